@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The test suite: bootstraps .venv from the pinned lock file, then runs ruff and pytest.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export PYTHONDONTWRITEBYTECODE=1
+bash scripts/bootstrap.sh
+.venv/bin/ruff check .
+exec .venv/bin/python -m pytest "$@"

@@ -1,0 +1,49 @@
+"""Gait (eq. 19) + joint PD (eq. 20): the controller every run uses, continuous or sampled, ROS or not."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .gait import Gait
+from .pd import JointPD, initial_joint_state
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """What the controller sends for one control period: the eq. (20) torque at its start, the
+    references it was computed from, and the gains a joint servo needs to keep the PD loop running."""
+
+    effort: Array  # u_k, N m
+    position: Array  # phi*_k, rad
+    velocity: Array  # phid*_k, rad/s
+    kp: Array
+    kd: Array
+
+
+@dataclass(frozen=True)
+class GaitController:
+    gait: Gait
+    pd: JointPD
+
+    def __post_init__(self) -> None:
+        if self.pd.joints != self.gait.n - 1:
+            raise ValueError(f"PD has {self.pd.joints} joints but the gait has {self.gait.n - 1}")
+
+    def torque(self, t: float, phi: Array, phid: Array) -> Array:
+        """u(t) of eq. (20) with the references of eq. (19)."""
+        return self.pd.torque(phi, phid, *self.gait.reference(t))
+
+    def command(self, t: float, phi: Array, phid: Array) -> JointCommand:
+        ref, refd, refdd = self.gait.reference(t)
+        u = self.pd.torque(phi, phid, ref, refd, refdd)
+        return JointCommand(effort=u, position=ref, velocity=refd, kp=self.pd.kp, kd=self.pd.kd)
+
+    def initial_joint_state(self, rates: str = "gait") -> tuple[Array, Array]:
+        """Joint angles and rates at t = 0 on the reference (docs/model.md)."""
+        ref, refd, _ = self.gait.reference(0.0)
+        return initial_joint_state(ref, refd, rates)

@@ -1,0 +1,132 @@
+"""``snake-swim``: one continuous-time swim of the paper's model, summarised (or as one JSON object)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+
+from snake_control.controller import GaitController
+from snake_control.gait import GAIT_SHAPES, Gait, GaitError
+from snake_control.pd import FEEDFORWARDS, ControllerError, JointPD
+
+from .model import SnakeModel
+from .params import ParameterError, load_preset, preset_names
+from .swim import SwimError, SwimOptions, swim
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # exit code 2 with a one-line reason, as argparse does
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="snake-swim", description="Swim the underwater snake robot (Kelasidi et al.) until it has "
+                "travelled --distance, and report forward velocity, average power and cost of transportation. "
+                "Angles in degrees, omega in deg/s, as in the paper.")
+    p.add_argument("--n", type=int, default=10, help="number of links (default 10)")
+    p.add_argument("--gait", choices=GAIT_SHAPES, default="lateral_undulation")
+    p.add_argument("--alpha", type=float, default=20.0, help="amplitude, deg (default 20)")
+    p.add_argument("--omega", type=float, default=70.0, help="frequency, deg/s (default 70)")
+    p.add_argument("--delta", type=float, default=20.0, help="phase shift between joints, deg (default 20)")
+    p.add_argument("--gamma", type=float, default=0.0, help="joint offset, deg (default 0)")
+    p.add_argument("--distance", type=float, default=4.0, help="distance to swim, m (default 4)")
+    p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=(0.0, 0.0),
+                   help="constant ocean current, m/s (default 0 0)")
+    p.add_argument("--preset", default="paper", help="robot preset in config/robots (default paper, l = 0.07 m)")
+    p.add_argument("--kp", type=float, default=200.0)
+    p.add_argument("--kd", type=float, default=5.0)
+    p.add_argument("--feedforward", choices=FEEDFORWARDS, default="acceleration",
+                   help="eq. 20 feedforward: phidd* (default), the printed phid*, or none")
+    p.add_argument("--initial-rates", choices=("gait", "zero"), default="gait")
+    p.add_argument("--t-max", type=float, default=400.0, help="time cap, s (default 400)")
+    p.add_argument("--rtol", type=float, default=1e-4)
+    p.add_argument("--atol", type=float, default=1e-4)
+    p.add_argument("--method", default="Radau", choices=("Radau", "BDF", "LSODA"))
+    p.add_argument("--steady-cycles", type=int, default=2, help="cycles averaged for the steady-state figures")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    return p
+
+
+def run(args: argparse.Namespace) -> dict:
+    params = load_preset(args.preset, n=args.n, current=tuple(args.current))
+    gait = Gait.from_degrees(args.n, args.alpha, args.omega, args.delta, args.gamma, shape=args.gait)
+    pd = JointPD.create(args.n - 1, args.kp, args.kd, args.feedforward)
+    opts = SwimOptions(distance=args.distance, t_max=args.t_max, method=args.method, rtol=args.rtol,
+                       atol=args.atol, steady_cycles=args.steady_cycles, initial_rates=args.initial_rates)
+    start = time.perf_counter()
+    result = swim(SnakeModel(params), GaitController(gait, pd), opts)
+    wall = time.perf_counter() - start
+    m = result.metrics
+    return {
+        "v_bar": m.v_bar, "p_avg": m.p_avg, "energy": m.energy, "cot": m.cot,
+        "time_to_distance": m.time_to_distance, "reached": m.reached, "heading_change": m.heading_change,
+        "distance": m.distance, "end_time": m.end_time,
+        "v_bar_whole_run": m.v_bar_whole_run, "p_avg_whole_run": m.p_avg_whole_run,
+        "steady_cycles": m.steady_cycles, "wall_time": wall,
+        "parameters": {
+            "n": args.n, "gait": args.gait, "alpha_deg": args.alpha, "omega_deg_s": args.omega,
+            "delta_deg": args.delta, "gamma_deg": args.gamma, "distance": args.distance,
+            "current": list(args.current), "preset": args.preset, "kp": args.kp, "kd": args.kd,
+            "feedforward": args.feedforward, "initial_rates": args.initial_rates, "method": args.method,
+            "rtol": args.rtol, "atol": args.atol, "t_max": args.t_max, "robot": params.to_dict(),
+        },
+    }
+
+
+def _json_safe(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def format_summary(s: dict) -> str:
+    p = s["parameters"]
+    lines = [
+        f"underwater snake: n = {p['n']}, {p['gait']}, alpha = {p['alpha_deg']:g} deg, omega = {p['omega_deg_s']:g} "
+        f"deg/s, delta = {p['delta_deg']:g} deg, gamma = {p['gamma_deg']:g} deg, preset {p['preset']} "
+        f"(l = {p['robot']['l']:g} m)",
+        f"  reached {p['distance']:g} m:      {'yes' if s['reached'] else 'NO'}"
+        + (f" after {s['time_to_distance']:.3f} s" if s["reached"] else f" (stopped at {s['end_time']:.1f} s, "
+           f"{s['distance']:.3f} m)"),
+        f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (steady state, last {s['steady_cycles']:g} cycles)",
+        f"  average power P_avg:    {s['p_avg']:.4f} W    (steady state)",
+        f"  energy 0..distance:     {s['energy']:.4f} J    (start-up included)",
+        f"  cost of transportation: {s['cot']:.5f}",
+        f"  heading change:         {math.degrees(s['heading_change']):.2f} deg",
+        f"  wall time:              {s['wall_time']:.2f} s",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if not args.omega > 0:
+            parser.error(f"--omega must be > 0 deg/s, got {args.omega}")
+        if args.preset not in preset_names():
+            parser.error(f"unknown preset {args.preset!r}; available: {', '.join(preset_names())}")
+        summary = run(args)
+    except (ParameterError, GaitError, ControllerError, ValueError) as exc:
+        parser.error(str(exc))
+    except SwimError as exc:
+        print(f"snake-swim: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(_json_safe(summary)))
+    else:
+        print(format_summary(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

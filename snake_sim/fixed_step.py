@@ -1,0 +1,256 @@
+"""Fixed-step integration over one control period, as the ROS simulator's joint servos do it.
+
+A joint command for the period [t_k, t_k + dt) is the controller's torque u_k (eq. 20 at t_k) with
+its references phi*_k, phid*_k and gains kp, kd. Two command modes:
+
+- ``impedance`` (default): the servo runs the PD loop locally at every internal step,
+      u(t) = u_k + kp[(phi*_k + phid*_k (t - t_k) - phi(t)) - (phi*_k - phi_k)] - kd (phid(t) - phid_k),
+  so u(t_k) = u_k and the loop's damping acts continuously;
+- ``effort``: u(t) = u_k held (zero-order hold, pure torque control). With the paper's gains this
+  is unstable for dt above about 0.12 ms (docs/model.md, stiffness); the integrator detects the
+  divergence and raises :class:`SimulationDiverged` instead of returning garbage.
+
+Integrators: ``rk4`` (classic, substeps chosen from the closed loop's fastest mode unless given)
+and ``stable_pd`` (semi-implicit: the PD torque at the end of each substep is solved together with
+the accelerations, then a symplectic Euler update; stiffly stable, first order).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from snake_control.controller import JointCommand
+
+from .model import SnakeModel
+
+Array = NDArray[np.float64]
+CommandMode = Literal["impedance", "effort"]
+IntegratorName = Literal["rk4", "stable_pd"]
+COMMAND_MODES = ("impedance", "effort")
+INTEGRATORS = ("rk4", "stable_pd")
+RK4_STABILITY_LIMIT = 2.785  # |lambda h| on the real axis
+
+
+class SimulationDiverged(RuntimeError):
+    """The state left the physically meaningful range (or became non-finite)."""
+
+
+def closed_loop_fastest_rate(model: SnakeModel, x: Array, kd: Array) -> float:
+    """|lambda| of the fastest closed-loop mode: largest eigenvalue of M^-1 (D^T K_d D) at state x.
+
+    The derivative gain acting on the joint-space inertia dominates the stiffness; kp adds only
+    about kp/kd to it."""
+    M, _ = model.mass_matrix_and_bias(x)
+    n = model.n
+    Kd = np.zeros_like(M)
+    D = model.mats.D
+    Kd[:n, :n] = D.T @ (kd[:, None] * D)
+    return float(scipy.linalg.eigh(Kd, M, eigvals_only=True)[-1])
+
+
+def health_problem(model: SnakeModel, x: Array, max_joint_rate: float) -> str | None:
+    """Why x is not a state worth publishing, or None."""
+    if not np.all(np.isfinite(x)):
+        return "non-finite state"
+    n = model.n
+    phid = model.mats.D @ x[n + 2 : 2 * n + 2]
+    worst = float(np.max(np.abs(phid))) if phid.size else 0.0
+    if worst > max_joint_rate:
+        return f"joint rate {worst:.3g} rad/s exceeds {max_joint_rate:.3g} rad/s"
+    return None
+
+
+@dataclass
+class StepResult:
+    x: Array  # state at t_k + dt
+    effort: Array  # torque applied at the end of the period (left limit), N m
+    work: float  # joint work over the period, J
+
+
+class FixedStepIntegrator:
+    """Advance the robot over one control period under a held joint command."""
+
+    def __init__(
+        self, model: SnakeModel, integrator: str = "rk4", mode: str = "impedance", substeps: int | str = "auto",
+        max_substep: float | None = None, safety: float = 0.5, max_joint_rate: float = 100.0,
+    ) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+        if mode not in COMMAND_MODES:
+            raise ValueError(f"mode must be one of {', '.join(COMMAND_MODES)}, got {mode!r}")
+        if substeps != "auto" and (isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1):
+            raise ValueError(f"substeps must be 'auto' or an integer >= 1, got {substeps!r}")
+        if not 0 < safety <= 1:
+            raise ValueError(f"safety must be in (0, 1], got {safety}")
+        self.model = model
+        self.integrator = integrator
+        self.mode = mode
+        self.substeps = substeps
+        self.max_substep = max_substep
+        self.safety = safety
+        self.max_joint_rate = max_joint_rate
+        self._D = model.mats.D
+        self._Dt = model.mats.D.T
+        self._cached_kd: Array | None = None
+        self._cached_h: float = math.inf
+
+    # --- substep choice ---------------------------------------------------------------------------
+    def substep_count(self, x: Array, dt: float, kd: Array) -> int:
+        if self.substeps != "auto":
+            return int(self.substeps)
+        h_max = self.max_substep if self.max_substep is not None else self._auto_substep(x, kd)
+        return max(1, math.ceil(dt / h_max - 1e-9))
+
+    def _auto_substep(self, x: Array, kd: Array) -> float:
+        if self.integrator == "stable_pd":
+            return 1e-4  # accuracy, not stability, sets it: first order
+        if self._cached_kd is None or not np.array_equal(kd, self._cached_kd):
+            # Computed once per set of gains at the state in hand; safety covers configuration changes.
+            rate = closed_loop_fastest_rate(self.model, x, kd) if self.mode == "impedance" else 0.0
+            rate += 1.0 / 1e-3  # the fluid and feedforward dynamics: never coarser than 1 ms
+            self._cached_h = self.safety * RK4_STABILITY_LIMIT / rate
+            self._cached_kd = kd.copy()
+        return self._cached_h
+
+    def effort_mode_stability(self, x: Array, dt: float, kd: Array) -> float:
+        """|lambda| dt for a torque held over dt; above 2 the sampled PD loop is unstable."""
+        return closed_loop_fastest_rate(self.model, x, kd) * dt
+
+    # --- one period -------------------------------------------------------------------------------
+    def step(self, x: Array, dt: float, command: JointCommand) -> StepResult:
+        """State at t_k + dt from x = x(t_k) under ``command``; raises SimulationDiverged."""
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        x = np.asarray(x, float)
+        n = self.model.n
+        steps = self.substep_count(x, dt, command.kd)
+        h = dt / steps
+        phi_k = self._D @ x[:n]
+        phid_k = self._D @ x[n + 2 : 2 * n + 2]
+        if self.integrator == "rk4":
+            out = self._rk4(x, h, steps, command, phi_k, phid_k)
+        else:
+            out = self._stable_pd(x, h, steps, command, phi_k, phid_k)
+        problem = health_problem(self.model, out.x, self.max_joint_rate)
+        if problem is not None:
+            hint = ""
+            if self.mode == "effort":
+                ratio = self.effort_mode_stability(x, dt, command.kd) if np.all(np.isfinite(x)) else math.nan
+                hint = (f"; effort mode holds the torque over {dt * 1e3:.3g} ms, |lambda| dt = {ratio:.3g} "
+                        f"(stable only below 2): use impedance mode or a shorter period")
+            raise SimulationDiverged(f"simulation diverged ({problem}){hint}")
+        return out
+
+    def _torque(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> Array:
+        if self.mode == "effort":
+            return cmd.effort
+        n = self.model.n
+        phi = self._D @ x[:n]
+        phid = self._D @ x[n + 2 : 2 * n + 2]
+        return (cmd.effort + cmd.kp * ((cmd.position + cmd.velocity * tau - phi) - (cmd.position - phi_k))
+                - cmd.kd * (phid - phid_k))
+
+    def _derivative(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> tuple[Array, float]:
+        u = self._torque(tau, x, cmd, phi_k, phid_k)
+        n = self.model.n
+        return self.model.state_derivative(x, u), float(u @ (self._D @ x[n + 2 : 2 * n + 2]))
+
+    def _rk4(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array) -> StepResult:
+        work = 0.0
+        f = self._derivative
+        for i in range(steps):
+            tau = i * h
+            k1, w1 = f(tau, x, cmd, phi_k, phid_k)
+            k2, w2 = f(tau + 0.5 * h, x + 0.5 * h * k1, cmd, phi_k, phid_k)
+            k3, w3 = f(tau + 0.5 * h, x + 0.5 * h * k2, cmd, phi_k, phid_k)
+            k4, w4 = f(tau + h, x + h * k3, cmd, phi_k, phid_k)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+            if not np.all(np.isfinite(x)):
+                break
+        return StepResult(x=x, effort=self._torque(steps * h, x, cmd, phi_k, phid_k), work=work)
+
+    def _stable_pd(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array) -> StepResult:
+        """Semi-implicit Euler with the PD torque taken at the end of the substep:
+        u = u_free - (kp h^2 + kd h) D thdd, solved with M z = bias + [D^T u; 0]."""
+        model, n, D, Dt = self.model, self.model.n, self._D, self._Dt
+        impedance = self.mode == "impedance"
+        implicit = Dt @ ((cmd.kp * h * h + cmd.kd * h)[:, None] * D) if impedance else None
+        work = 0.0
+        u = cmd.effort
+        x = x.copy()
+        for i in range(steps):
+            tau_end = (i + 1) * h
+            theta, thd = x[:n], x[n + 2 : 2 * n + 2]
+            phi, phid = D @ theta, D @ thd
+            M, bias = model.mass_matrix_and_bias(x)
+            if impedance:
+                u_free = (cmd.effort + cmd.kp * ((cmd.position + cmd.velocity * tau_end - (phi + h * phid))
+                                                 - (cmd.position - phi_k)) - cmd.kd * (phid - phid_k))
+                M[:n, :n] += implicit
+            else:
+                u_free = cmd.effort
+            bias[:n] += Dt @ u_free
+            z = np.linalg.solve(M, bias)
+            thdd = z[:n]
+            u = u_free - (cmd.kp * h * h + cmd.kd * h) * (D @ thdd) if impedance else u_free
+            x[n + 2 :] += h * z
+            x[: n + 2] += h * x[n + 2 :]
+            work += h * float(u @ (D @ x[n + 2 : 2 * n + 2]))
+            if not np.all(np.isfinite(x)):
+                break
+        return StepResult(x=x, effort=np.asarray(u, float), work=work)
+
+
+@dataclass
+class SampledRun:
+    """A lockstep run without ROS: what the simulator would publish at each stamp t_k = k dt."""
+
+    t: Array  # (K+1,)
+    x: Array  # (K+1, 2n+4)
+    phi: Array  # (K+1, n-1)
+    phid: Array
+    effort: Array  # torque in force at t_k (left limit; zero at t_0)
+    command_effort: Array  # (K, n-1) u_k sent for each period
+    work: Array  # (K,) exact joint work per period
+
+
+def stamp_seconds(step: int, dt_ns: int) -> float:
+    """Sim time of step k from integer nanoseconds, as a ROS stamp carries it."""
+    total = step * dt_ns
+    return total // 1_000_000_000 + (total % 1_000_000_000) * 1e-9
+
+
+def run_sampled(
+    model: SnakeModel, controller, x0: Array, dt: float, duration: float, integrator: FixedStepIntegrator,
+) -> SampledRun:
+    """The controller sampled every dt (command computed from the state at t_k, held per period)."""
+    dt_ns = int(round(dt * 1e9))
+    if dt_ns <= 0:
+        raise ValueError(f"control period must be >= 1 ns, got {dt}")
+    steps = int(round(duration / dt))
+    n = model.n
+    D = model.mats.D
+    xs = np.empty((steps + 1, 2 * n + 4))
+    efforts = np.zeros((steps + 1, n - 1))
+    cmd_eff = np.empty((steps, n - 1))
+    work = np.empty(steps)
+    ts = np.array([stamp_seconds(k, dt_ns) for k in range(steps + 1)])
+    xs[0] = x0
+    x = np.asarray(x0, float)
+    for k in range(steps):
+        cmd = controller.command(ts[k], D @ x[:n], D @ x[n + 2 : 2 * n + 2])
+        res = integrator.step(x, dt_ns * 1e-9, cmd)
+        x = res.x
+        xs[k + 1] = x
+        efforts[k + 1] = res.effort
+        cmd_eff[k] = cmd.effort
+        work[k] = res.work
+    return SampledRun(t=ts, x=xs, phi=xs[:, :n] @ D.T, phid=xs[:, n + 2 : 2 * n + 2] @ D.T,
+                      effort=efforts, command_effort=cmd_eff, work=work)

@@ -1,0 +1,211 @@
+"""Robot and fluid parameters of the underwater snake robot (paper Section II, Table I, IV-A).
+
+Models are data: presets live as YAML files in ``config/robots/`` and are loaded by name.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ParameterError(ValueError):
+    """An impossible or malformed robot parameter."""
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Planar n-link robot in a fluid.
+
+    l is the HALF length of a link (links are 2l long). J defaults to m l^2 / 3.
+    c_t, c_n: tangential / normal drag coefficients, used by both the linear (eq. 6) and the
+    quadratic (eq. 7) drag, as in the paper. mu_n: added mass (eq. 5). lambda1..3: fluid torque
+    coefficients (eq. 9). current = (V_x, V_y), constant, inertial frame.
+    """
+
+    n: int
+    l: float  # noqa: E741 - the paper's symbol
+    m: float
+    c_t: float
+    c_n: float
+    mu_n: float
+    lambda1: float
+    lambda2: float
+    lambda3: float
+    J: float | None = None
+    current: tuple[float, float] = (0.0, 0.0)
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n, bool) or not isinstance(self.n, int | float) or self.n != int(self.n):
+            raise ParameterError(f"n must be an integer number of links, got {self.n!r}")
+        object.__setattr__(self, "n", int(self.n))
+        if self.n < 2:
+            raise ParameterError(f"n must be >= 2 (a snake needs at least one joint), got {self.n}")
+        for key in ("l", "m", "c_t", "c_n", "mu_n", "lambda1", "lambda2", "lambda3"):
+            object.__setattr__(self, key, _finite_float(key, getattr(self, key)))
+        for key in ("l", "m"):
+            if getattr(self, key) <= 0.0:
+                raise ParameterError(f"{key} must be > 0, got {getattr(self, key)}")
+        for key in ("c_t", "c_n", "mu_n", "lambda1", "lambda2", "lambda3"):
+            if getattr(self, key) < 0.0:
+                raise ParameterError(f"{key} must be >= 0 (a fluid coefficient), got {getattr(self, key)}")
+        if self.J is None:
+            object.__setattr__(self, "J", self.m * self.l**2 / 3.0)
+        else:
+            object.__setattr__(self, "J", _finite_float("J", self.J))
+            if self.J <= 0.0:
+                raise ParameterError(f"J must be > 0, got {self.J}")
+        try:
+            vx, vy = self.current
+        except (TypeError, ValueError):
+            raise ParameterError(f"current must be a pair (V_x, V_y), got {self.current!r}") from None
+        object.__setattr__(self, "current", (_finite_float("current V_x", vx), _finite_float("current V_y", vy)))
+
+    @property
+    def total_mass(self) -> float:
+        """n m, the mass in the cost of transportation (eq. 24)."""
+        return self.n * self.m
+
+    def with_current(self, vx: float, vy: float) -> RobotParams:
+        return replace(self, current=(vx, vy))
+
+    def with_links(self, n: int) -> RobotParams:
+        return replace(self, n=n)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["current"] = list(self.current)
+        return d
+
+
+def _finite_float(key: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise ParameterError(f"{key} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{key} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ParameterError(f"{key} must be finite, got {value!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Elliptic-section links in a fluid; the standard coefficient formulas (see docs/model.md)."""
+
+    l: float  # noqa: E741 - half link length
+    a: float = 0.03  # semi-axis across the link, m
+    b: float = 0.05  # semi-axis, m
+    rho: float = 1000.0
+    C_f: float = 0.03
+    C_D: float = 2.0
+    C_A: float = 1.0
+    C_M: float = 1.0
+
+    def __post_init__(self) -> None:
+        for key in ("l", "a", "b", "rho", "C_f", "C_D", "C_A", "C_M"):
+            object.__setattr__(self, key, _finite_float(key, getattr(self, key)))
+        for key in ("l", "a", "b", "rho"):
+            if getattr(self, key) <= 0.0:
+                raise ParameterError(f"{key} must be > 0, got {getattr(self, key)}")
+        for key in ("C_f", "C_D", "C_A", "C_M"):
+            if getattr(self, key) < 0.0:
+                raise ParameterError(f"{key} must be >= 0, got {getattr(self, key)}")
+
+
+def params_from_geometry(
+    n: int, geometry: Geometry, current: tuple[float, float] = (0.0, 0.0), name: str = "geometry"
+) -> RobotParams:
+    """Coefficients of a neutrally buoyant robot with elliptic links of length 2l."""
+    g = geometry
+    length = 2.0 * g.l
+    return RobotParams(
+        n=n,
+        l=g.l,
+        m=g.rho * math.pi * g.a * g.b * length,
+        c_t=0.5 * g.rho * math.pi * g.C_f * (g.a + g.b) / 2.0 * length,
+        c_n=0.5 * g.rho * g.C_D * (2.0 * g.a) * length,
+        mu_n=g.rho * math.pi * g.C_A * g.a**2 * length,
+        lambda1=g.rho * math.pi * g.C_M * (g.a**2 - g.b**2) ** 2 * g.l**3 / 12.0,
+        lambda2=g.rho * math.pi * g.C_f * (g.a + g.b) * g.l**3 / 6.0,
+        lambda3=g.rho * math.pi * g.C_f * (g.a + g.b) * g.l**4 / 8.0,
+        current=current,
+        name=name,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Presets (YAML files in config/robots)
+
+_COEFFICIENT_KEYS = ("l", "m", "c_t", "c_n", "mu_n", "lambda1", "lambda2", "lambda3", "J")
+
+
+def config_dir() -> Path:
+    """The project's ``config/`` folder: source tree, colcon/pip install share dir, or $UNDERWATER_SNAKE_CONFIG."""
+    candidates: list[Path] = []
+    if os.environ.get("UNDERWATER_SNAKE_CONFIG"):
+        candidates.append(Path(os.environ["UNDERWATER_SNAKE_CONFIG"]))
+    candidates.append(Path(__file__).resolve().parent.parent / "config")
+    candidates.append(Path(sys.prefix) / "share" / "underwater_snake" / "config")
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.append(Path(prefix) / "share" / "underwater_snake" / "config")
+    # An installed package file sits in <prefix>/lib/pythonX.Y/site-packages/snake_sim/.
+    parents = Path(__file__).resolve().parents
+    if len(parents) > 4:
+        candidates.append(parents[4] / "share" / "underwater_snake" / "config")
+    for c in candidates:
+        if (c / "robots").is_dir():
+            return c
+    raise FileNotFoundError("cannot find the underwater_snake config/ folder; set UNDERWATER_SNAKE_CONFIG")
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in (config_dir() / "robots").glob("*.yaml"))
+
+
+def load_preset(name: str, n: int | None = None, current: tuple[float, float] | None = None) -> RobotParams:
+    """Load ``config/robots/<name>.yaml``, optionally overriding n and the current."""
+    path = config_dir() / "robots" / f"{name}.yaml"
+    if not path.is_file():
+        raise ParameterError(f"unknown robot preset {name!r}; available: {', '.join(preset_names())}")
+    with path.open() as f:
+        data = yaml.safe_load(f) or {}
+    return params_from_mapping(data, n=n, current=current, name=name)
+
+
+def params_from_mapping(
+    data: Mapping[str, Any], n: int | None = None, current: tuple[float, float] | None = None, name: str = "custom"
+) -> RobotParams:
+    """Robot from a mapping with either ``coefficients:`` or ``geometry:`` (plus n, current)."""
+    if not isinstance(data, Mapping):
+        raise ParameterError(f"robot description must be a mapping, got {type(data).__name__}")
+    unknown = set(data) - {"n", "current", "coefficients", "geometry", "description"}
+    if unknown:
+        raise ParameterError(f"unknown robot keys: {sorted(unknown)}")
+    n_links = n if n is not None else data.get("n", 10)
+    cur = current if current is not None else tuple(data.get("current", (0.0, 0.0)))
+    has_c, has_g = "coefficients" in data, "geometry" in data
+    if has_c == has_g:
+        raise ParameterError("robot description needs exactly one of 'coefficients' or 'geometry'")
+    if has_c:
+        coeffs = dict(data["coefficients"])
+        bad = set(coeffs) - set(_COEFFICIENT_KEYS)
+        if bad:
+            raise ParameterError(f"unknown coefficient keys: {sorted(bad)}")
+        return RobotParams(n=n_links, current=cur, name=name, **coeffs)
+    geo = dict(data["geometry"])
+    try:
+        geometry = Geometry(**geo)
+    except TypeError as exc:
+        raise ParameterError(f"bad geometry keys: {exc}") from None
+    return params_from_geometry(n_links, geometry, current=cur, name=name)

@@ -1,0 +1,168 @@
+"""Continuous-time closed-loop swim: model + gait + PD in one ODE, integrated by a scipy stiff solver.
+
+The PD torque is evaluated inside the right-hand side, the joint work and the forward distance are
+integrated as two extra states, and the run stops when the CM has moved ``distance`` from its start
+(or at the time cap).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from snake_control.controller import GaitController
+from snake_energy.metrics import SwimMetrics, swim_metrics
+
+from .model import SnakeModel, closed_form_accelerations
+
+Array = NDArray[np.float64]
+Dynamics = Literal["newton_euler", "closed_form"]
+
+
+class SwimError(RuntimeError):
+    """The integration failed (solver error or a non-finite state)."""
+
+
+@dataclass(frozen=True)
+class SwimOptions:
+    distance: float = 4.0  # m; stop when |p - p(0)| reaches it
+    t_max: float = 400.0  # s; time cap
+    method: str = "Radau"
+    rtol: float = 1e-4  # the paper's tolerances
+    atol: float = 1e-4
+    steady_cycles: int = 2
+    initial_rates: str = "gait"
+    dynamics: Dynamics = "newton_euler"
+    dense_output: bool = False
+
+    def __post_init__(self) -> None:
+        if not (self.distance > 0 and math.isfinite(self.distance)):
+            raise ValueError(f"distance must be a positive number, got {self.distance}")
+        if not (self.t_max > 0 and math.isfinite(self.t_max)):
+            raise ValueError(f"t_max must be a positive number, got {self.t_max}")
+        if not (self.rtol > 0 and self.atol > 0):
+            raise ValueError("rtol and atol must be > 0")
+        if self.steady_cycles < 1:
+            raise ValueError(f"steady_cycles must be >= 1, got {self.steady_cycles}")
+        if self.dynamics not in ("newton_euler", "closed_form"):
+            raise ValueError(f"dynamics must be 'newton_euler' or 'closed_form', got {self.dynamics!r}")
+
+
+@dataclass
+class SwimResult:
+    metrics: SwimMetrics
+    t: Array  # solver steps
+    y: Array  # (2n+6, len(t)): state, energy, forward distance
+    sol: object | None  # scipy dense output when asked for
+    nfev: int
+    model: SnakeModel
+    controller: GaitController
+
+    @property
+    def x_final(self) -> Array:
+        return self.y[: 2 * self.model.n + 4, -1]
+
+
+def closed_loop_rhs(model: SnakeModel, controller: GaitController, dynamics: Dynamics = "newton_euler"):
+    """f(t, y) for y = [x (2n+4), E, s]: eq. (18) under eq. (20), dE/dt = u . phid (eq. 22), ds/dt = v_t (eq. 3)."""
+    n = model.n
+    D = model.mats.D
+
+    def rhs(t: float, y: Array) -> Array:
+        x = y[: 2 * n + 4]
+        theta, thd, pd = x[:n], x[n + 2 : 2 * n + 2], x[2 * n + 2 :]
+        phid = D @ thd
+        u = controller.torque(t, D @ theta, phid)
+        if dynamics == "newton_euler":
+            thdd, pdd = model.accelerations(x, u)
+        else:
+            thdd, pdd = closed_form_accelerations(model, x, u)
+        heading = theta.mean()
+        out = np.empty(2 * n + 6)
+        out[: n + 2] = x[n + 2 :]
+        out[n + 2 : 2 * n + 2] = thdd
+        out[2 * n + 2 : 2 * n + 4] = pdd
+        out[2 * n + 4] = u @ phid
+        out[2 * n + 5] = pd[0] * math.cos(heading) + pd[1] * math.sin(heading)
+        return out
+
+    return rhs
+
+
+def closed_loop_jacobian(rhs, state_size: int):
+    """Forward-difference Jacobian of ``rhs`` for Radau/BDF. The trailing integrator states (energy,
+    distance) feed nothing back, so their columns are zero and are not differenced (scipy's own
+    num_jac keeps growing its step on such columns until it overflows)."""
+    eps = np.sqrt(np.finfo(float).eps)
+
+    def jac(t: float, y: Array) -> Array:
+        f0 = rhs(t, y)
+        J = np.zeros((y.size, y.size))
+        for j in range(state_size):
+            h = eps * max(1.0, abs(y[j]))
+            yj = y.copy()
+            yj[j] += h
+            J[:, j] = (rhs(t, yj) - f0) / h
+        return J
+
+    return jac
+
+
+def initial_state(model: SnakeModel, controller: GaitController, rates: str = "gait") -> Array:
+    """theta from phi(0) = phi*(0) with heading 0; thd from phid(0) = phid*(0) with zero mean rate; p = pd = 0."""
+    phi0, phid0 = controller.initial_joint_state(rates)
+    return model.state_from_joints(phi0, phid0)
+
+
+def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None) -> SwimResult:
+    """Swim until |p - p(0)| = distance or t_max, and compute the metrics."""
+    opt = options or SwimOptions()
+    n = model.n
+    if controller.gait.n != n:
+        raise ValueError(f"gait is for n = {controller.gait.n} but the robot has n = {n}")
+    x0 = initial_state(model, controller, opt.initial_rates)
+    y0 = np.concatenate([x0, [0.0, 0.0]])
+    p0 = x0[n : n + 2].copy()
+
+    def reached(t: float, y: Array) -> float:
+        return math.hypot(y[n] - p0[0], y[n + 1] - p0[1]) - opt.distance
+
+    reached.terminal = True  # type: ignore[attr-defined]
+    reached.direction = 1.0  # type: ignore[attr-defined]
+
+    rhs = closed_loop_rhs(model, controller, opt.dynamics)
+    jac = closed_loop_jacobian(rhs, 2 * n + 4) if opt.method in ("Radau", "BDF") else None
+    sol = solve_ivp(rhs, (0.0, opt.t_max), y0, method=opt.method, rtol=opt.rtol, atol=opt.atol, events=reached,
+                    dense_output=True, jac=jac)
+    if sol.status < 0:
+        raise SwimError(f"integration failed at t = {sol.t[-1]:.4g} s: {sol.message}")
+    if not np.all(np.isfinite(sol.y[:, -1])):
+        raise SwimError("the state became non-finite")
+    hit = sol.status == 1 and len(sol.t_events[0]) > 0
+    t_end = float(sol.t_events[0][0]) if hit else float(sol.t[-1])
+    y_end = sol.y_events[0][0] if hit else sol.y[:, -1]
+    dense = sol.sol
+
+    def energy_at(t: float) -> float:
+        return float(y_end[2 * n + 4]) if t >= t_end else float(dense(t)[2 * n + 4])
+
+    def forward_at(t: float) -> float:
+        return float(y_end[2 * n + 5]) if t >= t_end else float(dense(t)[2 * n + 5])
+
+    metrics = swim_metrics(
+        energy_at=energy_at, forward_distance_at=forward_at, end_time=t_end, reached=hit,
+        distance=float(math.hypot(y_end[n] - p0[0], y_end[n + 1] - p0[1])), period=controller.gait.period,
+        total_mass=model.params.total_mass, heading_change=float(np.mean(y_end[:n]) - np.mean(x0[:n])),
+        steady_cycles=opt.steady_cycles,
+    )
+    t_out, y_out = sol.t, sol.y
+    if hit:
+        t_out = np.append(sol.t, t_end)
+        y_out = np.column_stack([sol.y, y_end])
+    return SwimResult(metrics=metrics, t=t_out, y=y_out, sol=dense if opt.dense_output else None,
+                      nfev=int(sol.nfev), model=model, controller=controller)

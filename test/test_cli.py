@@ -1,0 +1,46 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+CLI = [sys.executable, "-m", "snake_sim.cli"]
+
+
+def _run(*args):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120, env=os.environ.copy())
+
+
+def test_snake_swim_json_is_one_object_with_the_documented_keys():
+    r = _run("--n", "10", "--gait", "lateral_undulation", "--alpha", "20", "--omega", "70", "--delta", "20",
+             "--distance", "4", "--json")
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    for key in ("v_bar", "p_avg", "energy", "cot", "time_to_distance", "reached", "heading_change", "parameters"):
+        assert key in out
+    assert out["reached"] is True and 0.15 < out["v_bar"] < 0.35
+    assert out["cot"] == pytest.approx(out["energy"] / (10 * 0.6597 * 9.81 * 4.0), rel=1e-9)
+    assert out["parameters"]["alpha_deg"] == 20 and out["parameters"]["robot"]["l"] == 0.07
+
+
+def test_snake_swim_human_summary():
+    r = _run("--n", "5", "--distance", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert "forward velocity" in r.stdout and "cost of transportation" in r.stdout
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--n", "1"], "n must be >= 2"),
+    (["--omega", "0"], "--omega must be > 0"),
+    (["--alpha", "nan"], "alpha must be a finite number"),
+    (["--preset", "nope"], "unknown preset"),
+    (["--gait", "crawl"], "invalid choice"),
+    (["--distance", "-2"], "distance must be a positive number"),
+])
+def test_bad_arguments_exit_2_with_a_message(args, message):
+    r = _run(*args)
+    assert r.returncode == 2
+    assert message in r.stderr and "Traceback" not in r.stderr

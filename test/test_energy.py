@@ -1,0 +1,71 @@
+import math
+
+import numpy as np
+import pytest
+from conftest import make
+
+from snake_energy.metrics import (
+    MetricError,
+    cost_of_transportation,
+    cumulative_trapezoid,
+    energy_from_samples,
+    joint_power,
+    sampled_cumulative,
+    steady_state_window,
+    swim_metrics,
+    whole_run_window,
+    window_average,
+)
+from snake_sim.swim import SwimOptions, swim
+
+
+def test_joint_power_and_trapezoid():
+    assert joint_power([1.0, 2.0], [3.0, -1.0]) == pytest.approx(1.0)
+    t = np.linspace(0, 2, 201)
+    # u = t, phid = 1 on both joints: power 2t, energy t^2 -> 4 at t = 2 (trapezoid exact for linear).
+    u = np.column_stack([t, t])
+    assert energy_from_samples(t, u, np.ones_like(u)) == pytest.approx(4.0, rel=1e-12)
+    with pytest.raises(MetricError):
+        cumulative_trapezoid([0, 2, 1], [0, 0, 0])
+
+
+def test_cot_synthetic_case_by_hand():
+    # 10 links of 0.6597 kg swimming 4 m for 10 J: 10 / (6.597 * 9.81 * 4).
+    assert cost_of_transportation(10.0, 6.597, 4.0) == pytest.approx(10.0 / (6.597 * 9.81 * 4.0))
+    assert math.isnan(cost_of_transportation(1.0, 1.0, 0.0))
+
+
+def test_windows_are_whole_cycles():
+    assert steady_state_window(10.0, 3.0, 2) == (4.0, 10.0)
+    assert steady_state_window(4.0, 3.0, 2) == (1.0, 4.0)
+    assert steady_state_window(2.0, 3.0, 2) is None
+    assert whole_run_window(10.0, 3.0) == (0.0, 9.0)
+    # Average of a running integral of a constant rate.
+    assert window_average(lambda t: 2.5 * t, (1.0, 7.0)) == pytest.approx(2.5)
+    assert math.isnan(window_average(lambda t: t, None))
+
+
+def test_swim_metrics_on_synthetic_periodic_power():
+    T = 2.0
+    # Power 1 + sin(2 pi t / T): average over whole cycles is exactly 1.
+    energy = lambda t: t + T / (2 * math.pi) * (1 - math.cos(2 * math.pi * t / T))  # noqa: E731
+    m = swim_metrics(energy_at=energy, forward_distance_at=lambda t: 0.2 * t, end_time=9.0, reached=True, distance=1.8,
+                     period=T, total_mass=2.0, heading_change=0.0, steady_cycles=2)
+    assert m.p_avg == pytest.approx(1.0) and m.p_avg_whole_run == pytest.approx(1.0)
+    assert m.v_bar == pytest.approx(0.2)
+    assert m.cot == pytest.approx(energy(9.0) / (2.0 * 9.81 * 1.8))
+
+
+def test_in_ode_energy_agrees_with_trapezoid_on_sampled_data():
+    model, ctrl = make(5, omega=90, delta=30)
+    r = swim(model, ctrl, SwimOptions(distance=100.0, t_max=8.0, rtol=1e-8, atol=1e-8, dense_output=True))
+    n = model.n
+    t = np.linspace(0.0, 8.0, 32001)
+    Y = r.sol(t)
+    D = model.mats.D
+    phi, phid = D @ Y[:n], D @ Y[n + 2 : 2 * n + 2]
+    u = np.array([ctrl.torque(tk, phi[:, k], phid[:, k]) for k, tk in enumerate(t)])
+    e_trap = energy_from_samples(t, u, phid.T)
+    assert e_trap == pytest.approx(Y[2 * n + 4, -1], rel=1e-5)
+    p_trap = window_average(sampled_cumulative(t, cumulative_trapezoid(t, joint_power(u, phid.T))), (4.0, 8.0))
+    assert p_trap == pytest.approx((r.sol(8.0)[2 * n + 4] - r.sol(4.0)[2 * n + 4]) / 4.0, rel=1e-5)

@@ -1,0 +1,72 @@
+import math
+
+import numpy as np
+import pytest
+from conftest import make
+from scipy.integrate import solve_ivp
+
+from snake_sim.model import fluid_power
+from snake_sim.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs, initial_state, swim
+
+
+def test_work_energy_identity_over_40_s_with_all_fluid_forces():
+    # d/dt (rigid-body kinetic energy) = joint power + fluid power (constraint forces do no work).
+    model, ctrl = make(5, omega=90, delta=30, current=(0.05, -0.03))
+    n = model.n
+    base = closed_loop_rhs(model, ctrl)
+
+    def rhs(t, y):
+        dy = base(t, y[:-1])
+        return np.append(dy, fluid_power(model, y[: 2 * n + 4], dy[n + 2 : 2 * n + 2], dy[2 * n + 2 : 2 * n + 4]))
+
+    x0 = initial_state(model, ctrl)
+    sol = solve_ivp(rhs, (0.0, 40.0), np.concatenate([x0, [0.0, 0.0, 0.0]]), method="Radau", rtol=1e-10, atol=1e-10,
+                    jac=closed_loop_jacobian(rhs, 2 * n + 4))
+    assert sol.success
+    y = sol.y[:, -1]
+    dke = model.kinetic_energy(y[: 2 * n + 4]) - model.kinetic_energy(x0)
+    joint_work, fluid_work = y[2 * n + 4], y[2 * n + 6]
+    scale = abs(joint_work) + abs(fluid_work)
+    assert joint_work > 1.0 and fluid_work < -1.0
+    assert abs(dke - (joint_work + fluid_work)) <= 1e-6 * scale
+
+
+def test_mirrored_gait_gives_mirrored_trajectory():
+    model, ctrl = make(5, omega=90, delta=30)
+    mirror = make(5, alpha=-20.0, omega=90, delta=30)[1]
+    opts = SwimOptions(distance=100.0, t_max=10.0, rtol=1e-9, atol=1e-9, dense_output=True)
+    a, b = swim(model, ctrl, opts), swim(model, mirror, opts)
+    n = model.n
+    for t in (2.0, 6.0, 10.0):
+        ya, yb = a.sol(t), b.sol(t)
+        np.testing.assert_allclose(yb[:n], -ya[:n], atol=1e-7)  # link angles
+        assert yb[n] == pytest.approx(ya[n], abs=1e-7) and yb[n + 1] == pytest.approx(-ya[n + 1], abs=1e-7)
+        assert yb[2 * n + 4] == pytest.approx(ya[2 * n + 4], rel=1e-6)  # same energy
+    assert abs(a.sol(10.0)[n + 1]) > 1e-4  # the mirror is not trivial
+
+
+def test_paper_case_metrics_are_physical_and_reproducible():
+    model, ctrl = make(10)
+    m = swim(model, ctrl).metrics
+    assert m.reached and m.distance == pytest.approx(4.0)
+    assert 0.15 < m.v_bar < 0.35 and 0.2 < m.p_avg < 1.5
+    assert m.time_to_distance == pytest.approx(4.0 / m.v_bar_whole_run, rel=0.1)
+    assert m.cot == pytest.approx(m.energy / (10 * 0.6597 * 9.81 * 4.0))
+    assert m.v_bar_whole_run < m.v_bar  # start-up is slower than steady state
+    # Newton-Euler engine and the printed closed form give the same swim.
+    m_cf = swim(model, ctrl, SwimOptions(dynamics="closed_form")).metrics
+    assert m_cf.v_bar == pytest.approx(m.v_bar, rel=1e-6) and m_cf.energy == pytest.approx(m.energy, rel=1e-6)
+
+
+def test_time_cap_reports_not_reached():
+    model, ctrl = make(5)
+    m = swim(model, ctrl, SwimOptions(distance=4.0, t_max=3.0)).metrics
+    assert not m.reached and math.isnan(m.time_to_distance) and m.end_time == pytest.approx(3.0)
+    assert 0 < m.distance < 4.0
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(ValueError, match="distance"):
+        SwimOptions(distance=-1)
+    with pytest.raises(ValueError, match="dynamics"):
+        SwimOptions(dynamics="euler")  # type: ignore[arg-type]
