@@ -36,6 +36,10 @@ setup(
     entry_points={
         "console_scripts": [
             "snake-swim = snake_sim.cli:main",
+            "simulator = snake_sim.simulator_node:main",
+            "controller = snake_control.controller_node:main",
+            "energy_monitor = snake_energy.monitor_node:main",
+            "swim = snake_sim.launcher:main",
         ],
     },
 )

@@ -38,8 +38,9 @@ class GaitController:
         """u(t) of eq. (20) with the references of eq. (19)."""
         return self.pd.torque(phi, phid, *self.gait.reference(t))
 
-    def command(self, t: float, phi: Array, phid: Array) -> JointCommand:
-        ref, refd, refdd = self.gait.reference(t)
+    def command(self, t: float, phi: Array, phid: Array, phase_offset: float = 0.0) -> JointCommand:
+        """The command for a period starting at t; phase_offset shifts omega t (phase-continuous retuning)."""
+        ref, refd, refdd = self.gait.reference_from_phase(self.gait.omega * t + phase_offset)
         u = self.pd.torque(phi, phid, ref, refd, refdd)
         return JointCommand(effort=u, position=ref, velocity=refd, kp=self.pd.kp, kd=self.pd.kd)
 

@@ -79,7 +79,10 @@ class FixedStepIntegrator:
     def __init__(
         self, model: SnakeModel, integrator: str = "rk4", mode: str = "impedance", substeps: int | str = "auto",
         max_substep: float | None = None, safety: float = 0.5, max_joint_rate: float = 100.0,
+        engine: str = "compiled",
     ) -> None:
+        if engine not in ("compiled", "numpy"):
+            raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
         if mode not in COMMAND_MODES:
@@ -97,6 +100,13 @@ class FixedStepIntegrator:
         self.max_joint_rate = max_joint_rate
         self._D = model.mats.D
         self._Dt = model.mats.D.T
+        self.engine = engine
+        self._fast_constants = None
+        if engine == "compiled" and integrator == "rk4":
+            from . import fast
+
+            self._fast = fast
+            self._fast_constants = fast.constants(model)
         self._cached_kd: Array | None = None
         self._cached_h: float = math.inf
 
@@ -133,7 +143,13 @@ class FixedStepIntegrator:
         h = dt / steps
         phi_k = self._D @ x[:n]
         phid_k = self._D @ x[n + 2 : 2 * n + 2]
-        if self.integrator == "rk4":
+        if self._fast_constants is not None:
+            xn, u_end, work = self._fast.rk4_period(
+                x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
+                np.asarray(command.velocity, float), np.asarray(command.kp, float), np.asarray(command.kd, float),
+                self.mode == "impedance", *self._fast_constants)
+            out = StepResult(x=xn, effort=u_end, work=float(work))
+        elif self.integrator == "rk4":
             out = self._rk4(x, h, steps, command, phi_k, phid_k)
         else:
             out = self._stable_pd(x, h, steps, command, phi_k, phid_k)

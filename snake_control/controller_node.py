@@ -1,0 +1,122 @@
+"""``controller`` node: answers each /joint_states with the eq. (20) torque and its references.
+
+Parameters are SI (rad, rad/s). Runtime changes are validated and applied phase-continuously.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from snake_sim import ros_common as rc
+
+from .controller import GaitController
+from .gait import Gait, GaitError
+from .pd import ControllerError, JointPD
+
+_GAIT_KEYS = ("gait", "alpha", "omega", "delta", "gamma", "kp", "kd", "feedforward")
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("controller", **kwargs)
+        d = self.declare_parameter
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        self.n = int(d("n", 10, ParameterDescriptor(read_only=True)).value)
+        values = {
+            "gait": d("gait", "lateral_undulation").value,
+            "alpha": d("alpha", math.radians(20.0)).value,
+            "omega": d("omega", math.radians(70.0)).value,
+            "delta": d("delta", math.radians(20.0)).value,
+            "gamma": d("gamma", 0.0).value,
+            "kp": d("kp", 200.0, dyn).value,
+            "kd": d("kd", 5.0, dyn).value,
+            "feedforward": d("feedforward", "acceleration").value,
+        }
+        self.values = values
+        self.controller = self.build(values)  # raises ValueError on impossible parameters
+        self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
+        self.last_t = 0.0
+        self.names = rc.joint_names(self.n)
+        self.rejected = 0
+        self.pub_cmd = self.create_publisher(JointState, rc.TOPIC_JOINT_COMMAND, rc.QOS_STREAM)
+        self.pub_gains = self.create_publisher(Float64MultiArray, rc.TOPIC_GAINS, rc.QOS_LATCHED)
+        self.pub_ref = self.create_publisher(JointState, rc.TOPIC_REFERENCE, rc.QOS_STREAM)
+        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_state, rc.QOS_STREAM)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.publish_gains()
+        g = self.controller.gait
+        self.get_logger().info(f"controller: {values['gait']}, alpha = {math.degrees(g.alpha):g} deg, omega = "
+                               f"{math.degrees(g.omega):g} deg/s, delta = {math.degrees(g.delta):g} deg")
+
+    def build(self, v: dict) -> GaitController:
+        try:
+            gait = Gait(n=self.n, alpha=v["alpha"], omega=v["omega"], delta=v["delta"], gamma=v["gamma"],
+                        shape=v["gait"])
+            pd = JointPD.create(self.n - 1, rc.float_list(v["kp"], "kp"), rc.float_list(v["kd"], "kd"),
+                                v["feedforward"])
+            return GaitController(gait, pd)
+        except (GaitError, ControllerError, ValueError, TypeError) as exc:
+            raise ValueError(str(exc)) from None
+
+    def on_set_parameters(self, params) -> SetParametersResult:
+        new = dict(self.values)
+        for p in params:
+            if p.name in _GAIT_KEYS:
+                new[p.name] = p.value
+        try:
+            controller = self.build(new)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        old = self.controller.gait
+        # Keep omega t + offset continuous at the last state's time.
+        self.phase_offset = old.omega * self.last_t + self.phase_offset - controller.gait.omega * self.last_t
+        gains_changed = not (np.array_equal(controller.pd.kp, self.controller.pd.kp)
+                             and np.array_equal(controller.pd.kd, self.controller.pd.kd))
+        self.controller, self.values = controller, new
+        if gains_changed:
+            self.publish_gains()
+        return SetParametersResult(successful=True)
+
+    def publish_gains(self) -> None:
+        pd = self.controller.pd
+        self.pub_gains.publish(Float64MultiArray(data=np.concatenate([pd.kp, pd.kd]).tolist()))
+
+    def on_state(self, msg: JointState) -> None:
+        try:
+            rc.check_names(msg.name, self.names)
+            phi = rc.checked_array("position", msg.position, self.n - 1)
+            phid = rc.checked_array("velocity", msg.velocity, self.n - 1)
+        except rc.MessageRejected as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
+            return
+        t = rc.stamp_seconds(msg.header.stamp)
+        self.last_t = t
+        cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset)
+        out = JointState()
+        out.header.stamp = msg.header.stamp
+        out.name = self.names
+        out.position = cmd.position.tolist()
+        out.velocity = cmd.velocity.tolist()
+        out.effort = cmd.effort.tolist()
+        self.pub_cmd.publish(out)
+        ref = JointState()
+        ref.header.stamp = msg.header.stamp
+        ref.name = self.names
+        ref.position, ref.velocity = out.position, out.velocity
+        self.pub_ref.publish(ref)
+
+
+def main(args=None) -> None:
+    rc.ensure_localhost_discovery()
+    rc.run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""``energy_monitor`` node: joint power, energy, P_avg, COT and distance from /joint_states and /snake/odom.
+
+Uses message stamps only (snake_energy.monitor), so it gives the same numbers live and on a bag.
+"""
+
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from snake_sim import ros_common as rc
+from snake_sim.params import ParameterError, load_preset
+
+from .monitor import EnergyBook
+
+
+class EnergyMonitorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("energy_monitor", **kwargs)
+        d = self.declare_parameter
+        preset = d("preset", "paper").value
+        n = d("n", 10).value
+        period = d("gait_period", 2 * math.pi / math.radians(70.0)).value
+        self.decimation = int(d("publish_decimation", 10).value)
+        if self.decimation < 1:
+            raise ValueError("publish_decimation must be >= 1")
+        try:
+            robot = load_preset(preset, n=n)
+        except ParameterError as exc:
+            raise ValueError(str(exc)) from None
+        self.book = EnergyBook(robot.total_mass, period)
+        self.n = robot.n
+        self.names = rc.joint_names(self.n)
+        self.samples = 0
+        self.rejected = 0
+        self.cycles_published = 0
+        pub = lambda name: self.create_publisher(Float64, f"{rc.ENERGY_PREFIX}/{name}", rc.QOS_STREAM)  # noqa: E731
+        self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
+        self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
+        self.pub_diag = self.create_publisher(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, 10)
+        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_STREAM)
+        self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_STREAM)
+        self.create_timer(1.0, self.publish_diagnostics)
+
+    def on_joints(self, msg: JointState) -> None:
+        try:
+            rc.check_names(msg.name, self.names)
+            phid = rc.checked_array("velocity", msg.velocity, self.n - 1)
+            u = rc.checked_array("effort", msg.effort, self.n - 1)
+        except rc.MessageRejected as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected joint state: {exc}", throttle_duration_sec=1.0)
+            return
+        if not self.book.add_joint_sample(rc.stamp_seconds(msg.header.stamp), u, phid):
+            return
+        self.samples += 1
+        if self.samples % self.decimation == 0:
+            self.pub_power.publish(Float64(data=self.book.power))
+            self.pub_energy.publish(Float64(data=self.book.energy))
+            self.pub_cot.publish(Float64(data=self.book.cot))
+        completed = len(self.book.energy_integral.completed)
+        if completed > self.cycles_published:
+            self.cycles_published = completed
+            self.pub_p_avg.publish(Float64(data=self.book.p_avg))
+
+    def on_odom(self, msg: Odometry) -> None:
+        pos = msg.pose.pose.position
+        v = msg.twist.twist.linear.x
+        if not all(math.isfinite(a) for a in (pos.x, pos.y, v)):
+            self.rejected += 1
+            self.get_logger().warn("rejected odometry with NaN or inf", throttle_duration_sec=1.0)
+            return
+        before = len(self.book.forward_integral.completed)
+        if self.book.add_pose_sample(rc.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):
+            self.pub_distance.publish(Float64(data=self.book.distance))
+            self.pub_energy.publish(Float64(data=self.book.energy))
+            self.pub_cot.publish(Float64(data=self.book.cot))
+            if len(self.book.forward_integral.completed) > before:
+                self.pub_v_bar.publish(Float64(data=self.book.v_bar))
+
+    def publish_diagnostics(self) -> None:
+        b = self.book
+        st = DiagnosticStatus(name="underwater_snake/energy_monitor", level=DiagnosticStatus.OK,
+                              message=f"{len(b.energy_integral.completed)} gait cycles")
+        st.values = [KeyValue(key=k, value=f"{v:.6g}") for k, v in (
+            ("energy_J", b.energy), ("p_avg_W", b.p_avg), ("v_bar_m_s", b.v_bar), ("cot", b.cot),
+            ("distance_m", b.distance), ("gait_period_s", b.period), ("rejected", self.rejected))]
+        self.pub_diag.publish(DiagnosticArray(status=[st]))
+
+
+def main(args=None) -> None:
+    rc.ensure_localhost_discovery()
+    rc.run_node(EnergyMonitorNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,136 @@
+"""Compiled (numba) Newton-Euler accelerations and RK4 control period: the fast path.
+
+Same equations as :meth:`snake_sim.model.SnakeModel.mass_matrix_and_bias` (the numpy reference);
+tests hold the two together. numba caches the machine code next to this file after the first run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .model import SnakeModel
+
+
+def constants(model: SnakeModel) -> tuple:
+    """The flat arguments every compiled function takes, built once per robot."""
+    p = model.params
+    scal = np.array([p.l, p.m, p.J, p.c_t, p.c_n, p.mu_n, p.lambda1, p.lambda2, p.lambda3,
+                     p.current[0], p.current[1]])
+    return (scal, np.ascontiguousarray(model.mats.K), np.ascontiguousarray(model.mats.K.T),
+            np.ascontiguousarray(model.mats.V), np.ascontiguousarray(model.mats.D))
+
+
+@njit(cache=True, fastmath=False)
+def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
+    n = K.shape[0]
+    l, m, J, ct, cn, mu, lam1, lam2, lam3, vcx, vcy = (  # noqa: E741 - the paper's symbols
+        scal[0], scal[1], scal[2], scal[3], scal[4], scal[5], scal[6], scal[7], scal[8], scal[9], scal[10])
+    s = np.empty(n)
+    c = np.empty(n)
+    thd = x[n + 2 : 2 * n + 2]
+    for i in range(n):
+        s[i] = math.sin(x[i])
+        c[i] = math.cos(x[i])
+    # Link velocities and the non-inertial fluid forces.
+    st = s * thd
+    ctd = c * thd
+    Xd = l * (Kt @ st) + x[2 * n + 2]
+    Yd = -l * (Kt @ ctd) + x[2 * n + 3]
+    fox = np.empty(n)
+    foy = np.empty(n)
+    for i in range(n):
+        dx = Xd[i] - vcx
+        dy = Yd[i] - vcy
+        vt = c[i] * dx + s[i] * dy
+        vn = -s[i] * dx + c[i] * dy
+        qt = ct * (vt + vt * abs(vt))
+        qn = cn * (vn + vn * abs(vn))
+        fox[i] = -(c[i] * qt - s[i] * qn)
+        foy[i] = -(s[i] * qt + c[i] * qn)
+        w = mu * (c[i] * vcx + s[i] * vcy) * thd[i]
+        fox[i] += s[i] * w
+        foy[i] -= c[i] * w
+    thd2 = thd * thd
+    a_n0 = l * (c * (Kt @ (s * thd2)) - s * (Kt @ (c * thd2)))
+    N = np.empty((n, n))
+    SVS = np.empty((n, n))
+    SVC = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            N[i, j] = s[i] * Kt[i, j] * s[j] + c[i] * Kt[i, j] * c[j]
+            SVS[i, j] = s[i] * V[i, j] * s[j] + c[i] * V[i, j] * c[j]
+            SVC[i, j] = s[i] * V[i, j] * c[j] - c[i] * V[i, j] * s[j]
+    Nt = N.T.copy()
+    NtN = Nt @ N
+    Nts = Nt @ s
+    Ntc = Nt @ c
+    M = np.empty((n + 2, n + 2))
+    h = np.empty(n + 2)
+    ml2 = m * l * l
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = ml2 * SVS[i, j] + l * l * mu * NtN[i, j]
+        M[i, i] += J + lam1
+        M[i, n] = M[n, i] = l * mu * Nts[i]
+        M[i, n + 1] = M[n + 1, i] = -l * mu * Ntc[i]
+    M[n, n] = n * m + mu * (s @ s)
+    M[n + 1, n + 1] = n * m + mu * (c @ c)
+    M[n, n + 1] = M[n + 1, n] = -mu * (s @ c)
+    Kfx = K @ fox
+    Kfy = K @ foy
+    Dtu = D.T @ u
+    h[:n] = (-lam2 * thd - lam3 * thd * np.abs(thd) - ml2 * (SVC @ thd2) + (l * mu) * (Nt @ a_n0)
+             + l * (s * Kfx - c * Kfy) + Dtu)
+    h[n] = fox.sum() + mu * (s @ a_n0)
+    h[n + 1] = foy.sum() - mu * (c @ a_n0)
+    return np.linalg.solve(M, h)
+
+
+@njit(cache=True)
+def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, out):
+    n = K.shape[0]
+    phid = D @ x[n + 2 : 2 * n + 2]
+    if impedance:
+        phi = D @ x[:n]
+        u = effort + kp * ((position + velocity * tau - phi) - (position - phi_k)) - kd * (phid - phid_k)
+    else:
+        u = effort.copy()
+    z = accelerations(x, u, scal, K, Kt, V, D)
+    out[: n + 2] = x[n + 2 :]
+    out[n + 2 :] = z
+    return u @ phid, u
+
+
+@njit(cache=True)
+def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, scal, K, Kt, V, D):  # pragma: no cover
+    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work)."""
+    n = K.shape[0]
+    phi_k = D @ x[:n]
+    phid_k = D @ x[n + 2 : 2 * n + 2]
+    h = dt / steps
+    size = x.shape[0]
+    k1 = np.empty(size)
+    k2 = np.empty(size)
+    k3 = np.empty(size)
+    k4 = np.empty(size)
+    x = x.copy()
+    work = 0.0
+    for i in range(steps):
+        tau = i * h
+        w1, _ = _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, k1)
+        w2, _ = _derivative(x + 0.5 * h * k1, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
+                            impedance, scal, K, Kt, V, D, k2)
+        w3, _ = _derivative(x + 0.5 * h * k2, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
+                            impedance, scal, K, Kt, V, D, k3)
+        w4, _ = _derivative(x + h * k3, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k,
+                            impedance, scal, K, Kt, V, D, k4)
+        x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+        if not np.all(np.isfinite(x)):
+            break
+    _, u_end = _derivative(x, steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
+                           scal, K, Kt, V, D, k1)
+    return x, u_end, work

@@ -1,0 +1,243 @@
+"""``swim``: start simulator, controller and energy monitor as separate processes, swim, summarise.
+
+No ROS launch system is available as a wheel, so this is the project's launcher: one params file
+(config/swim.yaml by default), LOCALHOST discovery and a private domain id unless given, the
+initial state and gait period derived from the controller's gait, a clean stop of every child
+(also on Ctrl-C / SIGTERM), and a summary (with --json: one JSON object on the last stdout line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import yaml
+
+NODES = {
+    "simulator": "snake_sim.simulator_node",
+    "controller": "snake_control.controller_node",
+    "energy_monitor": "snake_energy.monitor_node",
+}
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+def node_parameters(params_file: Path, node: str) -> dict:
+    """The parameters a node gets from the file: the ``/**`` wildcard merged with its own section."""
+    with params_file.open() as f:
+        data = yaml.safe_load(f) or {}
+    if not isinstance(data, dict):
+        raise LaunchError(f"{params_file}: expected a mapping of node names")
+    out: dict = {}
+    for key in ("/**", node, f"/{node}"):
+        section = data.get(key) or {}
+        out.update((section.get("ros__parameters") or {}) if isinstance(section, dict) else {})
+    return out
+
+
+def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]]:
+    """-p overrides computed from the gait so that the three nodes agree (initial state, cycle length)."""
+    from snake_control.gait import Gait
+
+    c = node_parameters(params_file, "controller")
+    n = int(c.get("n", 10))
+    gait = Gait(n=n, alpha=c.get("alpha", math.radians(20)), omega=c.get("omega", math.radians(70)),
+                delta=c.get("delta", math.radians(20)), gamma=c.get("gamma", 0.0),
+                shape=c.get("gait", "lateral_undulation"))
+    phi0, phid0, _ = gait.reference(0.0)
+    fmt = lambda v: "[" + ",".join(repr(float(a)) for a in v) + "]"  # noqa: E731
+    return {
+        "simulator": [f"initial_joint_positions:={fmt(phi0)}", f"initial_joint_velocities:={fmt(phid0)}",
+                      f"stop_distance:={distance!r}"],
+        "controller": ["use_sim_time:=true"],
+        "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true"],
+    }
+
+
+def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str]:
+    cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(params_file)]
+    for o in overrides:
+        cmd += ["-p", o]
+    return cmd
+
+
+def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL: nobody is left behind."""
+    for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        for p in alive:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
+def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen], quiet: bool) -> dict:
+    """Follow the run from the energy monitor's topics until the distance or the time limit."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    from . import ros_common as rc
+
+    latest: dict[str, float] = {}
+    errors: list[str] = []
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("swim_launcher", context=context)
+    try:
+        for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
+            node.create_subscription(Float64, f"{rc.ENERGY_PREFIX}/{name}",
+                                     lambda m, k=name: latest.__setitem__(k, m.data), rc.QOS_STREAM)
+        node.create_subscription(Clock, rc.TOPIC_CLOCK, lambda m: latest.__setitem__(
+            "sim_time", m.clock.sec + m.clock.nanosec * 1e-9), rc.QOS_CLOCK)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.level == DiagnosticStatus.ERROR and st.message not in errors:
+                    errors.append(f"{st.name}: {st.message}")
+
+        node.create_subscription(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, on_diag, 10)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        start = time.monotonic()
+        reached_at = None
+        last_print = start
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            dead = [k for k, p in procs.items() if p.poll() is not None]
+            if dead:
+                raise LaunchError(f"node(s) {', '.join(dead)} exited early (code "
+                                  f"{', '.join(str(procs[k].returncode) for k in dead)})")
+            if errors:
+                raise LaunchError("; ".join(errors))
+            if reached_at is None and latest.get("distance", 0.0) >= distance - 1e-9:
+                reached_at = now
+            if reached_at is not None and now - reached_at > 0.5:  # let the last messages arrive
+                break
+            if now - start > time_limit:
+                break
+            if not quiet and now - last_print > 5.0:
+                last_print = now
+                print(f"  t = {latest.get('sim_time', 0.0):7.2f} s  distance = {latest.get('distance', 0.0):.3f} m",
+                      file=sys.stderr, flush=True)
+        wall = time.monotonic() - start
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    sim_time = latest.get("sim_time", 0.0)
+    return {
+        "v_bar": latest.get("v_bar", math.nan), "p_avg": latest.get("p_avg", math.nan),
+        "energy": latest.get("energy", math.nan), "cot": latest.get("cot", math.nan),
+        "distance": latest.get("distance", 0.0), "sim_time": sim_time, "wall_time": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else math.nan,
+        "reached": latest.get("distance", 0.0) >= distance - 1e-9,
+    }
+
+
+def format_summary(s: dict, distance: float) -> str:
+    return "\n".join([
+        f"swim: {'reached' if s['reached'] else 'did NOT reach'} {distance:g} m "
+        f"(three nodes, lockstep through ROS 2 topics)",
+        f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (last complete gait cycle)",
+        f"  average power P_avg:    {s['p_avg']:.4f} W    (last complete gait cycle)",
+        f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
+        f"  cost of transportation: {s['cot']:.5f}",
+        f"  distance:               {s['distance']:.4f} m",
+        f"  simulated time:         {s['sim_time']:.3f} s",
+        f"  wall time:              {s['wall_time']:.2f} s  (real-time factor {s['real_time_factor']:.2f})",
+    ])
+
+
+def default_params_file() -> Path:
+    from .params import config_dir
+
+    return config_dir() / "swim.yaml"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="swim", description="Run simulator, controller and energy monitor "
+                                     "as separate ROS 2 processes until the robot has swum --distance.")
+    parser.add_argument("--params-file", type=Path, default=None, help="ROS params file (default config/swim.yaml)")
+    parser.add_argument("--distance", type=float, default=4.0, help="m (default 4)")
+    parser.add_argument("--time-limit", type=float, default=600.0, help="wall-clock seconds (default 600)")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or random)")
+    parser.add_argument("--json", action="store_true", help="summary as one JSON object on the last line")
+    parser.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
+    args = parser.parse_args(argv)
+    if not (args.distance > 0 and math.isfinite(args.distance)):
+        parser.error("--distance must be > 0")
+    if not args.time_limit > 0:
+        parser.error("--time-limit must be > 0")
+    params_file = (args.params_file or default_params_file()).resolve()
+    if not params_file.is_file():
+        parser.error(f"params file not found: {params_file}")
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    elif "ROS_DOMAIN_ID" not in os.environ:
+        os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
+    try:
+        overrides = derived_overrides(params_file, args.distance)
+    except (LaunchError, ValueError, yaml.YAMLError) as exc:
+        parser.error(f"{params_file}: {exc}")
+
+    procs: dict[str, subprocess.Popen] = {}
+    stopping = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stopping["signal"] = signum
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    if args.log_dir:
+        args.log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        for node in NODES:
+            out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
+            procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
+                                           stderr=subprocess.STDOUT if args.log_dir else None,
+                                           start_new_session=True, env=os.environ.copy())
+        summary = watch(args.distance, args.time_limit, procs, quiet=args.json)
+    except KeyboardInterrupt:
+        print("swim: interrupted; stopping the nodes", file=sys.stderr)
+        stop_processes(procs)
+        return 130
+    except LaunchError as exc:
+        stop_processes(procs)
+        print(f"swim: {exc}", file=sys.stderr)
+        return 1
+    stop_processes(procs)
+    summary["params_file"] = str(params_file)
+    if args.json:
+        finite = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
+        print(json.dumps(finite))
+    else:
+        print(format_summary(summary, args.distance))
+    return 0 if summary["reached"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""What the three nodes share: topic names, QoS, stamps, joint names, parameter and message checks.
+
+Imports rclpy message types only; the physics stays in the ROS-free modules.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+TOPIC_JOINT_STATES = "/joint_states"
+TOPIC_JOINT_COMMAND = "/joint_command"
+TOPIC_GAINS = "/joint_command/gains"
+TOPIC_EFFORT_COMMANDS = "/effort_controller/commands"
+TOPIC_REFERENCE = "/snake/joint_reference"
+TOPIC_POSE = "/snake/pose"
+TOPIC_ODOM = "/snake/odom"
+TOPIC_LINKS = "/snake/links"
+TOPIC_MARKERS = "/snake/markers"
+TOPIC_DIAGNOSTICS = "/diagnostics"
+TOPIC_CLOCK = "/clock"
+ENERGY_PREFIX = "/snake/energy"
+
+# Every state and command must arrive: reliable, deep enough for a burst.
+QOS_STREAM = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# Gains are state: late joiners get the last value.
+QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+QOS_CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def joint_names(n: int) -> list[str]:
+    """joint_1 .. joint_{n-1}; joint i sits between link i and link i+1 (joint 1 at the tail)."""
+    return [f"joint_{i}" for i in range(1, n)]
+
+
+def to_stamp(nanoseconds: int) -> Time:
+    return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
+
+
+def stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_seconds(stamp: Time) -> float:
+    """Seconds from a stamp, computed as snake_sim.fixed_step.stamp_seconds does (bit-identical)."""
+    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
+
+
+class MessageRejected(ValueError):
+    """A message that fails validation; the reason is the text."""
+
+
+def checked_array(field: str, values: Sequence[float], length: int, allow_empty: bool = False) -> np.ndarray | None:
+    arr = np.asarray(values, dtype=float)
+    if arr.size == 0 and allow_empty:
+        return None
+    if arr.shape != (length,):
+        raise MessageRejected(f"{field} has {arr.size} values, expected {length}")
+    if not np.all(np.isfinite(arr)):
+        raise MessageRejected(f"{field} contains NaN or inf")
+    return arr
+
+
+def check_names(names: Sequence[str], expected: list[str]) -> None:
+    if list(names) != expected:
+        shown = list(names)[:4]
+        raise MessageRejected(f"joint names {shown}{'...' if len(names) > 4 else ''} do not match "
+                              f"{expected[:2]}..{expected[-1:]} ({len(expected)} joints)")
+
+
+def float_list(value, name: str) -> list[float] | float:
+    """A ROS parameter that may be a scalar or an array of numbers (a scalar stays a scalar)."""
+    scalar = isinstance(value, int | float) and not isinstance(value, bool)
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = [value]
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or a list of numbers, got {value!r}") from None
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name} must be finite, got {out}")
+    return out[0] if scalar else out
+
+
+def ensure_localhost_discovery() -> None:
+    """Never multicast onto the network (see README); respect an explicit user choice."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def run_node(node_class, args=None) -> None:
+    """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
+
+    A node whose parameters are impossible raises ValueError in its constructor: logged, exit 2."""
+    import signal
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except ValueError as exc:
+        print(f"{node_class.__name__}: invalid parameters: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
