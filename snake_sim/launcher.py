@@ -68,7 +68,7 @@ def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]
 def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str]:
     cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(params_file)]
     for o in overrides:
-        cmd += ["-p", o]
+        cmd += ["-p", f"{node}:{o}"]  # node-scoped: a params file's node section beats a global -p in rcl
     return cmd
 
 

@@ -72,7 +72,7 @@ class SimulatorNode(Node):
         self.reached = False
         self.k = 0
         self.effort = np.zeros(self.n - 1)
-        self.paused = False
+        self.paused = p["start_paused"]  # so that late subscribers (recorders, tests) see t = 0
         self.failed: str | None = None
         self.counters = Counters()
         self.last_command: JointCommand | None = None
@@ -125,6 +125,7 @@ class SimulatorNode(Node):
         kp = d("default_kp", 200.0).value
         kd = d("default_kd", 5.0).value
         stop_distance = d("stop_distance", 0.0).value
+        start_paused = d("start_paused", False).value
         try:
             robot = load_preset(preset, n=n, current=tuple(rc.float_list(current, "current")))
         except (ParameterError, ValueError) as exc:
@@ -152,7 +153,8 @@ class SimulatorNode(Node):
         return dict(robot=robot, dt_ns=int(round(period * 1e9)), mode=mode, command_mode=command_mode,
                     integrator=integrator, substeps="auto" if substeps == 0 else int(substeps),
                     decimation=int(decimation), command_timeout=float(timeout), kp=float(kp), kd=float(kd),
-                    pose=pose, phi0=phi0, phid0=phid0, stop_distance=float(stop_distance))
+                    pose=pose, phi0=phi0, phid0=phid0, stop_distance=float(stop_distance),
+                    start_paused=bool(start_paused))
 
     # --- inputs -----------------------------------------------------------------------------------
     def _reject(self, what: str, reason: str) -> None:
@@ -225,9 +227,13 @@ class SimulatorNode(Node):
         self.paused = bool(request.data)
         response.success = True
         response.message = "paused" if self.paused else "running"
-        if not self.paused and self.mode == "lockstep" and self.last_command is not None:
-            cmd, self.last_command = self.last_command, None
-            self.advance(cmd)
+        if self.mode == "realtime" and not self.paused:
+            self.wall_start = time.monotonic() - self.k * self.dt  # sim time resumes where it stopped
+        if not self.paused and self.mode == "lockstep":
+            self.publish_state(resend=True)  # whoever joined during the pause sees the current state
+            if self.last_command is not None:
+                cmd, self.last_command = self.last_command, None
+                self.advance(cmd)
         return response
 
     # --- stepping ---------------------------------------------------------------------------------

@@ -1,0 +1,97 @@
+"""Start nodes as subprocesses on a private ROS domain and listen to them from an in-process context."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from snake_sim.launcher import NODES, derived_overrides
+
+ROOT = Path(__file__).resolve().parent.parent
+PARAMS = ROOT / "config" / "swim.yaml"
+_next_domain = [0]
+
+
+def fresh_domain() -> int:
+    """A domain id for this test alone: test processes and parallel runs cannot hear each other."""
+    _next_domain[0] += 1
+    return 101 + (os.getpid() * 7 + _next_domain[0]) % 100
+
+
+def env_for(domain: int) -> dict:
+    env = os.environ.copy()
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain)
+    return env
+
+
+@contextmanager
+def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0):
+    """Run the named nodes with the default params file plus extra -p overrides; always stop them."""
+    derived = derived_overrides(PARAMS, distance)
+    procs = []
+    try:
+        for node, extra in which.items():
+            cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(PARAMS)]
+            for o in derived[node] + extra:
+                cmd += ["-p", f"{node}:{o}"]
+            procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        yield procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+@contextmanager
+def listener(domain: int):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("test_listener", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def spin_until(ex, predicate, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+        if predicate():
+            return True
+    return predicate()
+
+
+DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def unpause(node, ex, timeout: float = 30.0) -> None:
+    """Release a simulator started with start_paused:=true once our subscriptions are matched."""
+    from std_srvs.srv import SetBool
+
+    client = node.create_client(SetBool, "/simulator/pause")
+    assert client.wait_for_service(timeout_sec=timeout), "simulator did not come up"
+    spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in ("/joint_states",)), timeout)
+    spin_until(ex, lambda: False, 0.5)  # let the matching settle on both sides
+    future = client.call_async(SetBool.Request(data=False))
+    assert spin_until(ex, future.done, timeout), "pause service did not answer"

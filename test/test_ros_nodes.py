@@ -1,0 +1,127 @@
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, spin_until, unpause
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from snake_control.controller import GaitController
+from snake_control.gait import Gait
+from snake_control.pd import JointPD
+from snake_sim.fixed_step import FixedStepIntegrator, run_sampled
+from snake_sim.model import SnakeModel
+from snake_sim.params import load_preset
+from snake_sim.ros_common import joint_names, stamp_ns, to_stamp
+from snake_sim.swim import SwimOptions, initial_state, swim
+
+N = 10
+
+
+def paper_case():
+    model = SnakeModel(load_preset("paper", n=N))
+    ctrl = GaitController(Gait.from_degrees(N, 20, 70, 20), JointPD.create(N - 1))
+    return model, ctrl
+
+
+def test_lockstep_three_processes_equal_the_ros_free_engine():
+    duration = 5.0
+    domain = fresh_domain()
+    states: dict[int, JointState] = {}
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/joint_states", lambda m: states.setdefault(stamp_ns(m.header.stamp), m),
+                                 DEEP)
+        with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}):
+            unpause(node, ex)
+            ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
+    assert ok, f"only reached {max(states, default=0) * 1e-9:.3f} s"
+    model, ctrl = paper_case()
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model))
+    steps = int(round(duration * 1e3))
+    assert set(range(0, steps * 1_000_000 + 1, 1_000_000)) <= set(states)  # nothing lost
+    got_phi = np.array([states[k * 1_000_000].position for k in range(steps + 1)])
+    got_phid = np.array([states[k * 1_000_000].velocity for k in range(steps + 1)])
+    got_u = np.array([states[k * 1_000_000].effort for k in range(1, steps + 1)])
+    assert np.max(np.abs(got_phi - run.phi)) < 1e-9
+    assert np.max(np.abs(got_phid - run.phid)) < 1e-9
+    assert np.max(np.abs(got_u - run.effort[1:])) < 1e-9
+    assert list(states[0].name) == joint_names(N)
+
+
+def test_lockstep_swim_matches_the_continuous_model():
+    # Fidelity: a 4 m swim through the nodes; monitor's last-cycle P_avg and v_bar against the
+    # continuous-time model over the same cycle.
+    domain = fresh_domain()
+    latest: dict[str, float] = {}
+    with listener(domain) as (node, ex):
+        for k in ("p_avg", "v_bar", "distance", "energy"):
+            node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data), DEEP)
+        with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}, distance=4.0):
+            unpause(node, ex)
+            ok = spin_until(ex, lambda: latest.get("distance", 0.0) >= 4.0, timeout=400)
+            spin_until(ex, lambda: False, timeout=1.0)
+    assert ok
+    model, ctrl = paper_case()
+    r = swim(model, ctrl, SwimOptions(rtol=1e-9, atol=1e-9, dense_output=True))
+    T = ctrl.gait.period
+    k = int(r.metrics.time_to_distance // T)
+    e = lambda t: r.sol(t)[2 * N + 4]  # noqa: E731
+    s = lambda t: r.sol(t)[2 * N + 5]  # noqa: E731
+    p_ref = (e(k * T) - e((k - 1) * T)) / T
+    v_ref = (s(k * T) - s((k - 1) * T)) / T
+    # The monitor integrates sampled torques that jump at period boundaries (u(t_k-) vs u_k): an
+    # O(dt) bias of about 1e-3 at 1 ms (see docs/ros.md); the simulator's own exact work is tighter.
+    assert latest["p_avg"] == pytest.approx(p_ref, rel=2e-3)
+    assert latest["v_bar"] == pytest.approx(v_ref, rel=1e-3)
+    assert latest["energy"] == pytest.approx(r.metrics.energy, rel=2e-3)
+
+
+def _diag_values(msgs, name):
+    for m in reversed(msgs):
+        for st in m.status:
+            if st.name == name:
+                return {kv.key: kv.value for kv in st.values}, st
+    return None, None
+
+
+def test_bad_commands_are_rejected_and_the_simulation_continues():
+    domain = fresh_domain()
+    states, diags = [], []
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        pub = node.create_publisher(JointState, "/joint_command", DEEP)
+        with nodes(domain, {"simulator": []}):
+            assert spin_until(ex, lambda: bool(states) and pub.get_subscription_count() > 0, timeout=60)
+            names = joint_names(N)
+
+            def cmd(**kw):
+                m = JointState(name=kw.get("name", names), position=kw.get("position", [0.0] * (N - 1)),
+                               velocity=kw.get("velocity", [0.0] * (N - 1)), effort=kw.get("effort", [0.0] * (N - 1)))
+                m.header.stamp = to_stamp(0)
+                return m
+
+            for bad in (cmd(effort=[0.0] * 3), cmd(name=[f"j{i}" for i in range(N - 1)]),
+                        cmd(effort=[math.nan] + [0.0] * (N - 2)), cmd(position=[math.inf] * (N - 1))):
+                pub.publish(bad)
+            spin_until(ex, lambda: False, timeout=0.5)
+            assert all(stamp_ns(s.header.stamp) == 0 for s in states)  # nothing advanced on bad input
+            pub.publish(cmd())
+            assert spin_until(ex, lambda: any(stamp_ns(s.header.stamp) == 1_000_000 for s in states), timeout=10)
+            assert spin_until(ex, lambda: (_diag_values(diags, "underwater_snake/simulator")[0] or {}).get(
+                "rejected_commands") == "4", timeout=5)
+
+
+def test_invalid_parameters_are_refused_with_a_reason():
+    domain = fresh_domain()
+    for module, param, needle in (("snake_sim.simulator_node", "simulator:control_period:=-0.001", "control_period"),
+                                  ("snake_sim.simulator_node", "preset:=nope", "unknown robot preset"),
+                                  ("snake_control.controller_node", "controller:omega:=-1.0", "omega must be > 0"),
+                                  ("snake_control.controller_node", "controller:gait:=crawl", "unknown gait")):
+        r = subprocess.run([sys.executable, "-m", module, "--ros-args", "--params-file", str(PARAMS), "-p", param],
+                           env=env_for(domain), capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (param, r.stderr)
+        assert needle in r.stderr and "Traceback" not in r.stderr
