@@ -89,9 +89,7 @@ class ControllerNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            rc.check_names(msg.name, self.names)
-            phi = rc.checked_array("position", msg.position, self.n - 1)
-            phid = rc.checked_array("velocity", msg.velocity, self.n - 1)
+            phi, phid = rc.joint_arrays(msg, self.names, ("position", "velocity"))
         except rc.MessageRejected as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)

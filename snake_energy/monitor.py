@@ -1,7 +1,11 @@
 """Streaming energy bookkeeping from stamped samples (no ROS): what the energy monitor computes.
 
 Power sum u_i phid_i (eq. 22) and the forward velocity (eq. 3) are integrated with the trapezoidal
-rule over message stamps; P_avg and v_bar are over the last complete gait cycle
+rule over message stamps. The applied torque jumps at each control stamp t_k: a joint state carries
+the torque just before t_k (the old command), the joint command stamped t_k carries u_k, in force
+just after. Each interval [t_k, t_k+1] is integrated from u_k phid_k to u(t_k+1-) phid_k+1 when the
+command is known (error ~1e-4 at 1 ms), otherwise from the joint states alone (error ~1e-3: the
+jump is smeared over the interval); P_avg and v_bar are over the last complete gait cycle
 [(k-1) T, k T] counted from the first joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
 d = |p - p(0)|. Only stamps are used, never wall time, so a live run and its replayed bag give the
 same numbers.
@@ -10,6 +14,7 @@ same numbers.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 from numpy.typing import ArrayLike
@@ -41,7 +46,8 @@ class CycleIntegral:
     completed: list[CycleAverage] = field(default_factory=list)
     _at_boundary: float = 0.0
 
-    def add(self, t: float, y: float) -> bool:
+    def add(self, t: float, y: float, y_start: float | None = None) -> bool:
+        """Sample y at t; ``y_start`` is the signal just after the previous sample (a jump there)."""
         if self.t_last is None:
             self.t_last, self.y_last = t, y
             if self.origin is None:
@@ -50,7 +56,8 @@ class CycleIntegral:
         if t <= self.t_last:
             return False
         before, t_prev = self.total, self.t_last
-        self.total += 0.5 * (self.y_last + y) * (t - t_prev)
+        start = self.y_last if y_start is None else y_start
+        self.total += 0.5 * (start + y) * (t - t_prev)
         self.t_last, self.y_last = t, y
         while True:
             boundary = self.origin + (len(self.completed) + 1) * self.period
@@ -78,12 +85,49 @@ class EnergyBook:
         self.forward_integral = CycleIntegral(period)
         self.p0: tuple[float, float] | None = None
         self.distance = 0.0
+        self._pending: deque[tuple[float, float, ArrayLike]] = deque()  # (t, power before t, phid)
+        self._commands: dict[float, ArrayLike] = {}  # u_k by the stamp of the state it answers
+        self._phid_last: ArrayLike | None = None
+        self.power = math.nan  # at the latest joint sample (torque just before its stamp)
 
     def add_joint_sample(self, t: float, u: ArrayLike, phid: ArrayLike) -> bool:
-        ok = self.energy_integral.add(t, float(joint_power(u, phid)))
-        if self.forward_integral.origin is None:
-            self.forward_integral.origin = self.energy_integral.origin  # cycles share one clock origin
-        return ok
+        """A joint state (torque in force just before t). False if its stamp is not new."""
+        newest = self._pending[-1][0] if self._pending else self.energy_integral.t_last
+        if newest is not None and t <= newest:
+            return False
+        self.power = float(joint_power(u, phid))
+        self._pending.append((t, self.power, phid))
+        self._settle()
+        return True
+
+    def add_command(self, t: float, u: ArrayLike) -> bool:
+        """The torque u_k commanded for the state stamped t (in force just after t)."""
+        last = self.energy_integral.t_last
+        if last is not None and t < last:
+            return False
+        self._commands[t] = u
+        self._settle()
+        return True
+
+    def _settle(self) -> None:
+        """Integrate every interval whose start torque is known, or can no longer become known."""
+        integral = self.energy_integral
+        while self._pending:
+            t, p_before, phid = self._pending[0]
+            if integral.t_last is None:
+                integral.add(t, p_before)
+                if self.forward_integral.origin is None:
+                    self.forward_integral.origin = integral.origin  # cycles share one clock origin
+            else:
+                u_k = self._commands.pop(integral.t_last, None)
+                if u_k is None and len(self._pending) < 2:
+                    break  # the command answering t_last may still be on its way
+                start = None if u_k is None else float(joint_power(u_k, self._phid_last))
+                integral.add(t, p_before, y_start=start)
+            self._phid_last = phid
+            self._pending.popleft()
+        for stale in [s for s in self._commands if s < integral.t_last]:
+            del self._commands[stale]
 
     def add_pose_sample(self, t: float, px: float, py: float, forward_velocity: float) -> bool:
         if self.p0 is None:
@@ -92,10 +136,6 @@ class EnergyBook:
         if ok:
             self.distance = math.hypot(px - self.p0[0], py - self.p0[1])
         return ok
-
-    @property
-    def power(self) -> float:
-        return self.energy_integral.y_last
 
     @property
     def energy(self) -> float:

@@ -1,5 +1,7 @@
 """``energy_monitor`` node: joint power, energy, P_avg, COT and distance from /joint_states and /snake/odom.
 
+/joint_command, when present, supplies the torque just after each stamp (see snake_energy.monitor).
+
 Uses message stamps only (snake_energy.monitor), so it gives the same numbers live and on a bag.
 """
 
@@ -45,16 +47,18 @@ class EnergyMonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_STREAM)
         self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_STREAM)
+        self.create_subscription(JointState, rc.TOPIC_JOINT_COMMAND, self.on_command, rc.QOS_STREAM)
         self.create_timer(1.0, self.publish_diagnostics)
+
+    def _reject(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warn(f"rejected {what}: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
 
     def on_joints(self, msg: JointState) -> None:
         try:
-            rc.check_names(msg.name, self.names)
-            phid = rc.checked_array("velocity", msg.velocity, self.n - 1)
-            u = rc.checked_array("effort", msg.effort, self.n - 1)
+            phid, u = rc.joint_arrays(msg, self.names, ("velocity", "effort"))
         except rc.MessageRejected as exc:
-            self.rejected += 1
-            self.get_logger().warn(f"rejected joint state: {exc}", throttle_duration_sec=1.0)
+            self._reject("joint state", exc)
             return
         if not self.book.add_joint_sample(rc.stamp_seconds(msg.header.stamp), u, phid):
             return
@@ -63,6 +67,19 @@ class EnergyMonitorNode(Node):
             self.pub_power.publish(Float64(data=self.book.power))
             self.pub_energy.publish(Float64(data=self.book.energy))
             self.pub_cot.publish(Float64(data=self.book.cot))
+        self._publish_new_cycles()
+
+    def on_command(self, msg: JointState) -> None:
+        # u_k, in force just after the stamp: removes the torque-jump bias of joint states alone.
+        try:
+            (u,) = rc.joint_arrays(msg, self.names, ("effort",))
+        except rc.MessageRejected as exc:
+            self._reject("joint command", exc)
+            return
+        self.book.add_command(rc.stamp_seconds(msg.header.stamp), u)
+        self._publish_new_cycles()
+
+    def _publish_new_cycles(self) -> None:
         completed = len(self.book.energy_integral.completed)
         if completed > self.cycles_published:
             self.cycles_published = completed
@@ -72,8 +89,7 @@ class EnergyMonitorNode(Node):
         pos = msg.pose.pose.position
         v = msg.twist.twist.linear.x
         if not all(math.isfinite(a) for a in (pos.x, pos.y, v)):
-            self.rejected += 1
-            self.get_logger().warn("rejected odometry with NaN or inf", throttle_duration_sec=1.0)
+            self._reject("odometry", ValueError("NaN or inf"))
             return
         before = len(self.book.forward_integral.completed)
         if self.book.add_pose_sample(rc.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):

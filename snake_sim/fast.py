@@ -105,11 +105,12 @@ def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, imped
 
 
 @njit(cache=True)
-def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, scal, K, Kt, V, D):  # pragma: no cover
-    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work)."""
-    n = K.shape[0]
-    phi_k = D @ x[:n]
-    phid_k = D @ x[n + 2 : 2 * n + 2]
+def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
+               scal, K, Kt, V, D):  # pragma: no cover
+    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work).
+
+    The impedance correction is anchored at the command's own state (phi_k, phid_k), tau0 seconds
+    before this period starts (0 in lockstep)."""
     h = dt / steps
     size = x.shape[0]
     k1 = np.empty(size)
@@ -119,7 +120,7 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, scal
     x = x.copy()
     work = 0.0
     for i in range(steps):
-        tau = i * h
+        tau = tau0 + i * h
         w1, _ = _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, k1)
         w2, _ = _derivative(x + 0.5 * h * k1, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
                             impedance, scal, K, Kt, V, D, k2)
@@ -131,6 +132,6 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, scal
         work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
         if not np.all(np.isfinite(x)):
             break
-    _, u_end = _derivative(x, steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
+    _, u_end = _derivative(x, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
                            scal, K, Kt, V, D, k1)
     return x, u_end, work

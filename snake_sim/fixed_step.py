@@ -66,6 +66,15 @@ def health_problem(model: SnakeModel, x: Array, max_joint_rate: float) -> str | 
     return None
 
 
+@dataclass(frozen=True)
+class CommandAnchor:
+    """The state a late command answers: its joint angles and rates, ``age`` seconds ago."""
+
+    age: float
+    phi: Array
+    phid: Array
+
+
 @dataclass
 class StepResult:
     x: Array  # state at t_k + dt
@@ -133,26 +142,32 @@ class FixedStepIntegrator:
         return closed_loop_fastest_rate(self.model, x, kd) * dt
 
     # --- one period -------------------------------------------------------------------------------
-    def step(self, x: Array, dt: float, command: JointCommand) -> StepResult:
-        """State at t_k + dt from x = x(t_k) under ``command``; raises SimulationDiverged."""
+    def step(self, x: Array, dt: float, command: JointCommand, anchor: CommandAnchor | None = None) -> StepResult:
+        """State at t + dt from x = x(t) under ``command``; raises SimulationDiverged.
+
+        Without ``anchor`` the command answers x itself (lockstep). A command that answers an older
+        state (real time: it arrives late) carries that state as its anchor, so that the servo's
+        correction is relative to the state the torque u_k was computed from."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         x = np.asarray(x, float)
         n = self.model.n
         steps = self.substep_count(x, dt, command.kd)
         h = dt / steps
-        phi_k = self._D @ x[:n]
-        phid_k = self._D @ x[n + 2 : 2 * n + 2]
+        if anchor is None:
+            tau0, phi_k, phid_k = 0.0, self._D @ x[:n], self._D @ x[n + 2 : 2 * n + 2]
+        else:
+            tau0, phi_k, phid_k = float(anchor.age), np.asarray(anchor.phi, float), np.asarray(anchor.phid, float)
         if self._fast_constants is not None:
             xn, u_end, work = self._fast.rk4_period(
                 x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
                 np.asarray(command.velocity, float), np.asarray(command.kp, float), np.asarray(command.kd, float),
-                self.mode == "impedance", *self._fast_constants)
+                self.mode == "impedance", tau0, phi_k, phid_k, *self._fast_constants)
             out = StepResult(x=xn, effort=u_end, work=float(work))
         elif self.integrator == "rk4":
-            out = self._rk4(x, h, steps, command, phi_k, phid_k)
+            out = self._rk4(x, h, steps, command, phi_k, phid_k, tau0)
         else:
-            out = self._stable_pd(x, h, steps, command, phi_k, phid_k)
+            out = self._stable_pd(x, h, steps, command, phi_k, phid_k, tau0)
         problem = health_problem(self.model, out.x, self.max_joint_rate)
         if problem is not None:
             hint = ""
@@ -177,11 +192,12 @@ class FixedStepIntegrator:
         n = self.model.n
         return self.model.state_derivative(x, u), float(u @ (self._D @ x[n + 2 : 2 * n + 2]))
 
-    def _rk4(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array) -> StepResult:
+    def _rk4(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
+             tau0: float = 0.0) -> StepResult:
         work = 0.0
         f = self._derivative
         for i in range(steps):
-            tau = i * h
+            tau = tau0 + i * h
             k1, w1 = f(tau, x, cmd, phi_k, phid_k)
             k2, w2 = f(tau + 0.5 * h, x + 0.5 * h * k1, cmd, phi_k, phid_k)
             k3, w3 = f(tau + 0.5 * h, x + 0.5 * h * k2, cmd, phi_k, phid_k)
@@ -190,9 +206,10 @@ class FixedStepIntegrator:
             work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
             if not np.all(np.isfinite(x)):
                 break
-        return StepResult(x=x, effort=self._torque(steps * h, x, cmd, phi_k, phid_k), work=work)
+        return StepResult(x=x, effort=self._torque(tau0 + steps * h, x, cmd, phi_k, phid_k), work=work)
 
-    def _stable_pd(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array) -> StepResult:
+    def _stable_pd(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
+                   tau0: float = 0.0) -> StepResult:
         """Semi-implicit Euler with the PD torque taken at the end of the substep:
         u = u_free - (kp h^2 + kd h) D thdd, solved with M z = bias + [D^T u; 0]."""
         model, n, D, Dt = self.model, self.model.n, self._D, self._Dt
@@ -202,7 +219,7 @@ class FixedStepIntegrator:
         u = cmd.effort
         x = x.copy()
         for i in range(steps):
-            tau_end = (i + 1) * h
+            tau_end = tau0 + (i + 1) * h
             theta, thd = x[:n], x[n + 2 : 2 * n + 2]
             phi, phid = D @ theta, D @ thd
             M, bias = model.mass_matrix_and_bias(x)

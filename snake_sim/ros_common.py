@@ -73,6 +73,12 @@ def check_names(names: Sequence[str], expected: list[str]) -> None:
                               f"{expected[:2]}..{expected[-1:]} ({len(expected)} joints)")
 
 
+def joint_arrays(msg, names: list[str], fields: Sequence[str]) -> list[np.ndarray]:
+    """The named JointState arrays, checked: names must equal ``names``, each array full and finite."""
+    check_names(msg.name, names)
+    return [checked_array(f, getattr(msg, f), len(names)) for f in fields]
+
+
 def float_list(value, name: str) -> list[float] | float:
     """A ROS parameter that may be a scalar or an array of numbers (a scalar stays a scalar)."""
     scalar = isinstance(value, int | float) and not isinstance(value, bool)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +27,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 from snake_control.controller import JointCommand
 
 from . import ros_common as rc
-from .fixed_step import COMMAND_MODES, INTEGRATORS, FixedStepIntegrator, SimulationDiverged
+from .fixed_step import COMMAND_MODES, INTEGRATORS, CommandAnchor, FixedStepIntegrator, SimulationDiverged
 from .model import SnakeModel
 from .params import ParameterError, load_preset
 
 MODES = ("lockstep", "realtime")
+HISTORY = 2000  # published states kept to anchor late realtime commands (2 s at 1 ms)
 
 
 def yaw_quaternion(yaw: float) -> Quaternion:
@@ -43,7 +45,8 @@ class Counters:
     rejected: int = 0
     stale: int = 0
     timeouts: int = 0
-    late_ticks: int = 0
+    late_ticks: int = 0  # ticks that had to catch up more than one period
+    dropped_periods: int = 0  # periods given up on because the simulator was too far behind
     max_lateness: float = 0.0
     lateness_sum: float = 0.0
     lateness_count: int = 0
@@ -76,11 +79,16 @@ class SimulatorNode(Node):
         self.failed: str | None = None
         self.counters = Counters()
         self.last_command: JointCommand | None = None
+        self.last_command_stamp: int | None = None  # realtime: the stamp of the state it answers
+        self.history: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self.waiting_since = time.monotonic()
         self.wall_start = time.monotonic()
         self.last_diag_wall = self.wall_start
         self.last_diag_steps = 0
+        self.last_diag_dropped = 0
         self.physics_seconds = 0.0
+        zeros = np.zeros(self.n - 1)
+        self.zero_command = JointCommand(effort=zeros, position=zeros, velocity=zeros, kp=zeros, kd=zeros)
 
         self.pub_joints = self.create_publisher(JointState, rc.TOPIC_JOINT_STATES, rc.QOS_STREAM)
         self.pub_clock = self.create_publisher(Clock, rc.TOPIC_CLOCK, rc.QOS_CLOCK)
@@ -179,10 +187,15 @@ class SimulatorNode(Node):
         except rc.MessageRejected as exc:
             self._reject("joint command", str(exc))
             return
+        stamp = rc.stamp_ns(msg.header.stamp)
         if self.mode == "realtime":
-            self.last_command = cmd
+            if stamp not in self.history:
+                self.counters.stale += 1  # answers no state we published recently: cannot anchor it
+                return
+            if self.last_command_stamp is None or stamp > self.last_command_stamp:
+                self.last_command, self.last_command_stamp = cmd, stamp
             return
-        if rc.stamp_ns(msg.header.stamp) != self.k * self.dt_ns:
+        if stamp != self.k * self.dt_ns:
             self.counters.stale += 1  # an answer to a state already advanced past (e.g. a resend)
             return
         if self.paused or self.failed:
@@ -208,16 +221,18 @@ class SimulatorNode(Node):
         except rc.MessageRejected as exc:
             self._reject("effort command", str(exc))
             return
-        phi = self.model.mats.D @ self.x[: self.n]
-        # Pure torque command: no PD correction inside the period.
-        self.last_command = JointCommand(effort=effort, position=phi, velocity=np.zeros(self.n - 1),
-                                         kp=np.zeros(self.n - 1), kd=np.zeros(self.n - 1))
+        zeros = np.zeros(self.n - 1)
+        # Pure torque command (ros2_control effort interface): no PD correction inside the period.
+        self.last_command = JointCommand(effort=effort, position=zeros, velocity=zeros, kp=zeros, kd=zeros)
+        self.last_command_stamp = None
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.x = self.x0.copy()
         self.reached = False
         self.effort = np.zeros(self.n - 1)
         self.failed = None
+        self.history.clear()
+        self.last_command, self.last_command_stamp = None, None
         response.success = True
         response.message = f"state reset to the initial state at sim time {self.k * self.dt:.3f} s (time keeps running)"
         self.publish_state()
@@ -237,10 +252,15 @@ class SimulatorNode(Node):
         return response
 
     # --- stepping ---------------------------------------------------------------------------------
-    def advance(self, cmd: JointCommand) -> None:
+    def advance(self, cmd: JointCommand, answers: int | None = None) -> None:
+        """One control period; ``answers`` is the stamp of the state cmd was computed from if older."""
         t0 = time.perf_counter()
+        anchor = None
+        if answers is not None and answers != self.k * self.dt_ns:
+            phi, phid = self.history[answers]
+            anchor = CommandAnchor(age=(self.k * self.dt_ns - answers) * 1e-9, phi=phi, phid=phid)
         try:
-            res = self.integrator.step(self.x, self.dt, cmd)
+            res = self.integrator.step(self.x, self.dt, cmd, anchor)
         except SimulationDiverged as exc:
             self.failed = str(exc)
             self.get_logger().error(f"simulation stopped at t = {self.k * self.dt:.4f} s: {exc}")
@@ -285,15 +305,16 @@ class SimulatorNode(Node):
         c.lateness_count += 1
         if behind > 1:
             c.late_ticks += 1
-        m = self.n - 1
-        phi = self.model.mats.D @ self.x[: self.n]
-        cmd = self.last_command or JointCommand(np.zeros(m), phi, np.zeros(m), np.zeros(m), np.zeros(m))
+        cmd = self.last_command or self.zero_command
         for _ in range(min(behind, 10)):  # catch up, but never spiral
-            self.advance(cmd)
+            if self.last_command_stamp is not None and self.last_command_stamp not in self.history:
+                break  # a reset dropped the state it answers
+            self.advance(cmd, self.last_command_stamp)
             if self.failed:
                 return
         if behind > 10:
-            self.wall_start += (behind - 10) * self.dt  # drop what cannot be caught up; counted as late
+            c.dropped_periods += behind - 10
+            self.wall_start += (behind - 10) * self.dt  # drop what cannot be caught up; sim time slips
 
     # --- outputs ----------------------------------------------------------------------------------
     def publish_state(self, resend: bool = False) -> None:
@@ -302,8 +323,13 @@ class SimulatorNode(Node):
         js = JointState()
         js.header.stamp = stamp
         js.name = self.names
-        js.position = (D @ x[:n]).tolist()
-        js.velocity = (D @ x[n + 2 : 2 * n + 2]).tolist()
+        phi, phid = D @ x[:n], D @ x[n + 2 : 2 * n + 2]
+        js.position = phi.tolist()
+        js.velocity = phid.tolist()
+        if self.mode == "realtime":
+            self.history[self.k * self.dt_ns] = (phi, phid)
+            while len(self.history) > HISTORY:
+                self.history.popitem(last=False)
         js.effort = self.effort.tolist()
         self.pub_clock.publish(Clock(clock=stamp))
         self.pub_joints.publish(js)
@@ -354,13 +380,14 @@ class SimulatorNode(Node):
         now = time.monotonic()
         c = self.counters
         rate = (c.steps - self.last_diag_steps) / max(now - self.last_diag_wall, 1e-9)
-        self.last_diag_wall, self.last_diag_steps = now, c.steps
+        dropped_now = c.dropped_periods - self.last_diag_dropped
+        self.last_diag_wall, self.last_diag_steps, self.last_diag_dropped = now, c.steps, c.dropped_periods
         st = DiagnosticStatus(name="underwater_snake/simulator", hardware_id="simulated_snake")
         if self.failed:
             st.level, st.message = DiagnosticStatus.ERROR, f"stopped: {self.failed}"
         elif c.timeouts and self.mode == "lockstep" and now - self.waiting_since > self.command_timeout:
             st.level, st.message = DiagnosticStatus.WARN, "waiting for a joint command"
-        elif self.mode == "realtime" and c.late_ticks:
+        elif self.mode == "realtime" and not self.paused and (dropped_now or rate * self.dt < 0.9):
             st.level, st.message = DiagnosticStatus.WARN, "falling behind real time"
         else:
             st.level = DiagnosticStatus.OK
@@ -377,7 +404,8 @@ class SimulatorNode(Node):
         }
         if self.mode == "realtime":
             mean = c.lateness_sum / c.lateness_count if c.lateness_count else 0.0
-            values.update(late_ticks=str(c.late_ticks), max_lateness_s=f"{c.max_lateness:.6f}",
+            values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),
+                          max_lateness_s=f"{c.max_lateness:.6f}",
                           mean_lateness_s=f"{mean:.6f}")
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])

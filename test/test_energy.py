@@ -69,3 +69,51 @@ def test_in_ode_energy_agrees_with_trapezoid_on_sampled_data():
     assert e_trap == pytest.approx(Y[2 * n + 4, -1], rel=1e-5)
     p_trap = window_average(sampled_cumulative(t, cumulative_trapezoid(t, joint_power(u, phid.T))), (4.0, 8.0))
     assert p_trap == pytest.approx((r.sol(8.0)[2 * n + 4] - r.sol(4.0)[2 * n + 4]) / 4.0, rel=1e-5)
+
+
+def _jumping_torque(steps: int = 400, dt: float = 0.01):
+    """Torque linear inside each period, jumping at every stamp, on a single joint with phid = 1."""
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(0.5, 1.5, steps), rng.uniform(-20, 20, steps)
+    exact = float(np.sum((a + 0.5 * b * dt) * dt))
+    t = dt * np.arange(steps + 1)
+    before = np.concatenate([[0.0], a + b * dt])  # torque just before each stamp
+    return t, a, before, exact
+
+
+def test_energy_book_uses_the_commanded_torque_after_each_jump():
+    from snake_energy.monitor import EnergyBook
+
+    t, a, before, exact = _jumping_torque()
+    paired, states_only, reordered = EnergyBook(1.0, 1.0), EnergyBook(1.0, 1.0), EnergyBook(1.0, 1.0)
+    for k in range(len(t)):
+        paired.add_joint_sample(t[k], [before[k]], [1.0])
+        states_only.add_joint_sample(t[k], [before[k]], [1.0])
+        if k < len(a):
+            paired.add_command(t[k], [a[k]])
+    # Delivery order across topics is not guaranteed (executor, replay): state k+1 before command k.
+    reordered.add_joint_sample(t[0], [before[0]], [1.0])
+    for k in range(len(a)):
+        reordered.add_joint_sample(t[k + 1], [before[k + 1]], [1.0])
+        reordered.add_command(t[k], [a[k]])
+    assert paired.energy == pytest.approx(exact, rel=1e-12)
+    assert reordered.energy == pytest.approx(exact, rel=1e-12)
+    # Without commands the jump is smeared over each interval: a visible bias, one sample behind.
+    assert abs(states_only.energy - exact) > 1e-3 * exact
+    assert len(paired.energy_integral.completed) == 4 and paired.p_avg == pytest.approx(
+        float(np.sum((a[300:400] + 0.5 * (before[301:401] - a[300:400])) * 0.01)), rel=1e-12)
+
+
+def test_energy_book_ignores_old_and_repeated_stamps():
+    from snake_energy.monitor import EnergyBook
+
+    book = EnergyBook(2.0, 1.0)
+    assert book.add_joint_sample(0.0, [1.0], [1.0])
+    assert book.add_command(0.0, [1.0])
+    assert book.add_joint_sample(0.5, [1.0], [1.0])
+    assert not book.add_joint_sample(0.5, [5.0], [1.0])  # a resend
+    assert not book.add_joint_sample(0.25, [5.0], [1.0])
+    assert not book.add_command(-1.0, [9.0])
+    assert book.energy == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        EnergyBook(0.0, 1.0)

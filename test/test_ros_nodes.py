@@ -72,11 +72,9 @@ def test_lockstep_swim_matches_the_continuous_model():
     s = lambda t: r.sol(t)[2 * N + 5]  # noqa: E731
     p_ref = (e(k * T) - e((k - 1) * T)) / T
     v_ref = (s(k * T) - s((k - 1) * T)) / T
-    # The monitor integrates sampled torques that jump at period boundaries (u(t_k-) vs u_k): an
-    # O(dt) bias of about 1e-3 at 1 ms (see docs/ros.md); the simulator's own exact work is tighter.
-    assert latest["p_avg"] == pytest.approx(p_ref, rel=2e-3)
+    assert latest["p_avg"] == pytest.approx(p_ref, rel=1e-3)
     assert latest["v_bar"] == pytest.approx(v_ref, rel=1e-3)
-    assert latest["energy"] == pytest.approx(r.metrics.energy, rel=2e-3)
+    assert latest["energy"] == pytest.approx(r.metrics.energy, rel=1e-3)
 
 
 def _diag_values(msgs, name):

@@ -1,0 +1,141 @@
+"""Realtime mode, services, runtime parameter changes and the ros2_control effort interface."""
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from ros_helpers import DEEP, fresh_domain, listener, nodes, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from snake_control.gait import Gait
+from snake_sim.ros_common import joint_names, stamp_ns, to_stamp
+
+N = 10
+
+
+def simulator_status(diags):
+    for m in reversed(diags):
+        for st in m.status:
+            if st.name == "underwater_snake/simulator":
+                return {kv.key: kv.value for kv in st.values}
+    return {}
+
+
+def call(node, ex, srv_type, name, request, timeout=30.0):
+    client = node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), f"{name} not offered"
+    future = client.call_async(request)
+    assert spin_until(ex, future.done, timeout), f"{name} did not answer"
+    return future.result()
+
+
+def test_realtime_mode_with_the_controller_keeps_up_and_stays_stable():
+    domain = fresh_domain()
+    diags, worst = [], [0.0]
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(JointState, "/joint_states", lambda m: worst.__setitem__(
+            0, max(worst[0], float(np.max(np.abs(m.position))))), DEEP)
+        with nodes(domain, {"simulator": ["mode:=realtime"], "controller": []}):
+            ok = spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 4.0, timeout=60)
+    assert ok, simulator_status(diags)
+    status = simulator_status(diags)
+    assert status["mode"] == "realtime" and status["numerical_health"] == "ok"
+    # Keeps up: the step rate over the last second is real time (some slack for a loaded CI box).
+    assert float(status["real_time_factor"]) > 0.8, status
+    assert float(status["sim_time"]) <= float(status["wall_seconds"]) + 0.01
+    assert int(status["stale_commands"]) == 0
+    alpha = math.radians(20.0)
+    assert 0.5 * alpha < worst[0] < 1.5 * alpha  # tracking the gait, neither frozen nor diverging
+
+
+def test_pause_and_reset_services():
+    domain = fresh_domain()
+    stamps: list[int] = []
+    states: list[JointState] = []
+
+    def on_state(m):
+        stamps.append(stamp_ns(m.header.stamp))
+        states.append(m)
+
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/joint_states", on_state, DEEP)
+        with nodes(domain, {"simulator": [], "controller": []}):
+            assert spin_until(ex, lambda: max(stamps, default=0) > 300_000_000, timeout=60)
+            assert call(node, ex, SetBool, "/simulator/pause", SetBool.Request(data=True)).success
+            spin_until(ex, lambda: False, timeout=0.3)
+            held = max(stamps)
+            spin_until(ex, lambda: False, timeout=0.7)
+            assert max(stamps) == held  # nothing advances while paused
+            assert call(node, ex, SetBool, "/simulator/pause", SetBool.Request(data=False)).success
+            assert spin_until(ex, lambda: max(stamps) > held + 50_000_000, timeout=30)
+            before = len(states)
+            answer = call(node, ex, Trigger, "/simulator/reset", Trigger.Request())
+            assert answer.success and "reset" in answer.message
+            assert spin_until(ex, lambda: len(states) > before + 10, timeout=30)
+    phi0 = Gait.from_degrees(N, 20, 70, 20).reference(0.0)[0]
+    after = states[before:]
+    first = next(m for m in after if np.allclose(m.position, phi0, atol=1e-12))  # back at the start pose
+    assert stamp_ns(first.header.stamp) >= held  # while sim time keeps running
+    assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))  # resends at most, never backwards
+
+
+def _double(name, value):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+def test_controller_refuses_impossible_parameters_and_changes_omega_phase_continuously():
+    domain = fresh_domain()
+    refs: dict[int, list] = {}
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/snake/joint_reference",
+                                 lambda m: refs.setdefault(stamp_ns(m.header.stamp), []).append(list(m.position)),
+                                 DEEP)
+        pub = node.create_publisher(JointState, "/joint_states", DEEP)
+        with nodes(domain, {"controller": []}):
+            assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=60)
+            spin_until(ex, lambda: False, timeout=0.3)
+
+            def state(t_ns):
+                m = JointState(name=joint_names(N), position=[0.0] * (N - 1), velocity=[0.0] * (N - 1))
+                m.header.stamp = to_stamp(t_ns)
+                pub.publish(m)
+
+            state(1_000_000_000)
+            assert spin_until(ex, lambda: 1_000_000_000 in refs, timeout=10)
+            bad = call(node, ex, SetParameters, "/controller/set_parameters",
+                       SetParameters.Request(parameters=[_double("omega", -1.0)])).results[0]
+            assert not bad.successful and "omega" in bad.reason
+            good = call(node, ex, SetParameters, "/controller/set_parameters",
+                        SetParameters.Request(parameters=[_double("omega", math.radians(100.0))])).results[0]
+            assert good.successful
+            state(1_000_000_000)
+            state(1_001_000_000)
+            assert spin_until(ex, lambda: len(refs.get(1_000_000_000, [])) == 2 and 1_001_000_000 in refs, timeout=10)
+    before, after = np.array(refs[1_000_000_000][0]), np.array(refs[1_000_000_000][1])
+    assert np.max(np.abs(after - before)) < 1e-12  # no jump where omega changed
+    step = np.max(np.abs(np.array(refs[1_001_000_000][0]) - after))
+    assert 0 < step < math.radians(20) * math.radians(100) * 1e-3 * 1.01  # |dphi*/dt| <= alpha omega
+
+
+def test_effort_controller_commands_drive_the_joints_in_realtime():
+    domain = fresh_domain()
+    states, diags = [], []
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        with nodes(domain, {"simulator": ["mode:=realtime"]}):
+            assert spin_until(ex, lambda: bool(states) and pub.get_subscription_count() > 0, timeout=60)
+            torque = [0.01 * (i + 1) for i in range(N - 1)]
+            pub.publish(Float64MultiArray(data=[1.0, 2.0]))  # wrong length: rejected, counted
+            pub.publish(Float64MultiArray(data=torque))
+            assert spin_until(ex, lambda: np.allclose(states[-1].effort, torque), timeout=10)
+            assert spin_until(ex, lambda: simulator_status(diags).get("rejected_commands") == "1", timeout=5)
+            pub.publish(Float64MultiArray(data=[math.nan] * (N - 1)))
+            assert spin_until(ex, lambda: simulator_status(diags).get("rejected_commands") == "2", timeout=5)
+    assert np.allclose(states[-1].effort, torque)  # the last valid command stays in force
