@@ -98,6 +98,18 @@ def ensure_localhost_discovery() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
+def make_executor():
+    """rclpy's EventsExecutor (experimental in Jazzy, several times less overhead per callback than the
+    SingleThreadedExecutor, which bounds the lockstep rate); SNAKE_EXECUTOR=single picks the classic one."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get("SNAKE_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
 def run_node(node_class, args=None) -> None:
     """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
 
@@ -113,7 +125,11 @@ def run_node(node_class, args=None) -> None:
     node = None
     try:
         node = node_class()
-        rclpy.spin(node)
+        executor = make_executor()
+        executor.add_node(node)
+        # Bounded waits: the EventsExecutor of these wheels never wakes for timers in a blocking spin().
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except ValueError as exc:
         print(f"{node_class.__name__}: invalid parameters: {exc}", file=sys.stderr)
         sys.exit(2)
