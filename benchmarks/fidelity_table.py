@@ -59,7 +59,8 @@ def main() -> None:
           f"(4 m reached at {ref.metrics.time_to_distance:.2f} s); errors relative to the continuous model")
     print(f"{'mode':10s} {'dt [ms]':>8s} {'|lambda| dt':>11s} {'substeps':>8s} {'v_bar err':>10s} "
           f"{'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s}")
-    jobs = [("impedance", p) for p in args.periods] + [("effort", p) for p in sorted(set(args.effort_periods + args.periods))]
+    effort_periods = sorted(set(args.effort_periods + args.periods))
+    jobs = [("impedance", p) for p in args.periods] + [("effort", p) for p in effort_periods]
     for mode, dt_ms in jobs:
         dt = dt_ms * 1e-3
         integrator = FixedStepIntegrator(model, mode=mode)
