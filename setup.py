@@ -21,7 +21,7 @@ def config_files() -> list[tuple[str, list[str]]]:
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["snake_sim", "snake_control", "snake_energy"],
+    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -40,6 +40,10 @@ setup(
             "controller = snake_control.controller_node:main",
             "energy_monitor = snake_energy.monitor_node:main",
             "swim = snake_sim.launcher:main",
+            "recorder = snake_sim.bag.recorder_node:main",
+            "player = snake_sim.bag.player_node:main",
+            "recover = snake_sim.bag.recover:main",
+            "snake-analyze = snake_energy.analyze:main",
         ],
     },
 )

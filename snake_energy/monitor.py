@@ -5,7 +5,8 @@ rule over message stamps. The applied torque jumps at each control stamp t_k: a 
 the torque just before t_k (the old command), the joint command stamped t_k carries u_k, in force
 just after. Each interval [t_k, t_k+1] is integrated from u_k phid_k to u(t_k+1-) phid_k+1 when the
 command is known (error ~1e-4 at 1 ms), otherwise from the joint states alone (error ~1e-3: the
-jump is smeared over the interval); P_avg and v_bar are over the last complete gait cycle
+jump is smeared over the interval). COT at a pose stamp uses the energy at that same stamp, whatever
+order the topics are delivered in; P_avg and v_bar are over the last complete gait cycle
 [(k-1) T, k T] counted from the first joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
 d = |p - p(0)|. Only stamps are used, never wall time, so a live run and its replayed bag give the
 same numbers.
@@ -13,6 +14,7 @@ same numbers.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -89,6 +91,10 @@ class EnergyBook:
         self._commands: dict[float, ArrayLike] = {}  # u_k by the stamp of the state it answers
         self._phid_last: ArrayLike | None = None
         self.power = math.nan  # at the latest joint sample (torque just before its stamp)
+        self._energy_stamps: deque[float] = deque(maxlen=5000)  # recent joint stamps and the energy there
+        self._energy_values: deque[float] = deque(maxlen=5000)
+        self._pending_poses: deque[tuple[float, float]] = deque()  # (t, distance) waiting for E(t)
+        self.cot_sample: tuple[float, float, float] | None = None  # (t, E(t), COT(t)) of the newest pose
 
     def add_joint_sample(self, t: float, u: ArrayLike, phid: ArrayLike) -> bool:
         """A joint state (torque in force just before t). False if its stamp is not new."""
@@ -126,8 +132,24 @@ class EnergyBook:
                 integral.add(t, p_before, y_start=start)
             self._phid_last = phid
             self._pending.popleft()
-        for stale in [s for s in self._commands if s < integral.t_last]:
-            del self._commands[stale]
+            self._energy_stamps.append(t)
+            self._energy_values.append(integral.total)
+        if integral.t_last is not None:
+            for stale in [s for s in self._commands if s < integral.t_last]:
+                del self._commands[stale]
+        self._resolve_poses()
+
+    def energy_at(self, t: float) -> float:
+        """Energy at stamp t: at the newest integrated joint stamp not after t (0 before the first)."""
+        i = bisect.bisect_right(self._energy_stamps, t)
+        return self._energy_values[i - 1] if i else 0.0
+
+    def _resolve_poses(self) -> None:
+        last = self.energy_integral.t_last
+        while self._pending_poses and last is not None and self._pending_poses[0][0] <= last:
+            t, distance = self._pending_poses.popleft()
+            energy = self.energy_at(t)
+            self.cot_sample = (t, energy, cost_of_transportation(energy, self.total_mass, distance, self.g))
 
     def add_pose_sample(self, t: float, px: float, py: float, forward_velocity: float) -> bool:
         if self.p0 is None:
@@ -135,6 +157,8 @@ class EnergyBook:
         ok = self.forward_integral.add(t, forward_velocity)
         if ok:
             self.distance = math.hypot(px - self.p0[0], py - self.p0[1])
+            self._pending_poses.append((t, self.distance))
+            self._resolve_poses()
         return ok
 
     @property
@@ -143,6 +167,9 @@ class EnergyBook:
 
     @property
     def cot(self) -> float:
+        """COT at the newest pose whose energy is known (eq. 24 with E and d at the same stamp)."""
+        if self.cot_sample is not None:
+            return self.cot_sample[2]
         return cost_of_transportation(self.energy, self.total_mass, self.distance, self.g)
 
     @property

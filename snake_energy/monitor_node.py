@@ -41,6 +41,7 @@ class EnergyMonitorNode(Node):
         self.samples = 0
         self.rejected = 0
         self.cycles_published = 0
+        self.cot_published = None
         pub = lambda name: self.create_publisher(Float64, f"{rc.ENERGY_PREFIX}/{name}", rc.QOS_STREAM)  # noqa: E731
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
@@ -66,8 +67,7 @@ class EnergyMonitorNode(Node):
         if self.samples % self.decimation == 0:
             self.pub_power.publish(Float64(data=self.book.power))
             self.pub_energy.publish(Float64(data=self.book.energy))
-            self.pub_cot.publish(Float64(data=self.book.cot))
-        self._publish_new_cycles()
+        self._publish_new_results()
 
     def on_command(self, msg: JointState) -> None:
         # u_k, in force just after the stamp: removes the torque-jump bias of joint states alone.
@@ -77,13 +77,18 @@ class EnergyMonitorNode(Node):
             self._reject("joint command", exc)
             return
         self.book.add_command(rc.stamp_seconds(msg.header.stamp), u)
-        self._publish_new_cycles()
+        self._publish_new_results()
 
-    def _publish_new_cycles(self) -> None:
+    def _publish_new_results(self) -> None:
         completed = len(self.book.energy_integral.completed)
         if completed > self.cycles_published:
             self.cycles_published = completed
             self.pub_p_avg.publish(Float64(data=self.book.p_avg))
+        sample = self.book.cot_sample
+        if sample is not None and sample is not self.cot_published:
+            self.cot_published = sample
+            self.pub_energy.publish(Float64(data=sample[1]))  # E and COT at the pose's stamp
+            self.pub_cot.publish(Float64(data=sample[2]))
 
     def on_odom(self, msg: Odometry) -> None:
         pos = msg.pose.pose.position
@@ -94,10 +99,9 @@ class EnergyMonitorNode(Node):
         before = len(self.book.forward_integral.completed)
         if self.book.add_pose_sample(rc.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):
             self.pub_distance.publish(Float64(data=self.book.distance))
-            self.pub_energy.publish(Float64(data=self.book.energy))
-            self.pub_cot.publish(Float64(data=self.book.cot))
             if len(self.book.forward_integral.completed) > before:
                 self.pub_v_bar.publish(Float64(data=self.book.v_bar))
+            self._publish_new_results()
 
     def publish_diagnostics(self) -> None:
         b = self.book

@@ -27,6 +27,12 @@ NODES = {
     "controller": "snake_control.controller_node",
     "energy_monitor": "snake_energy.monitor_node",
 }
+RECORDER = "snake_sim.bag.recorder_node"
+# Topics the recorder must have subscribed before the simulator is released, so the bag holds t = 0.
+RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gains", "/snake/joint_reference",
+                         "/snake/odom", "/snake/pose", "/snake/links", "/snake/markers", "/clock",
+                         "/snake/energy/power", "/snake/energy/energy", "/snake/energy/cot",
+                         "/snake/energy/distance", "/snake/energy/p_avg", "/snake/energy/v_bar")
 
 
 class LaunchError(RuntimeError):
@@ -91,8 +97,50 @@ def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
                 pass
 
 
-def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen], quiet: bool) -> dict:
-    """Follow the run from the energy monitor's topics until the distance or the time limit."""
+def recorder_command(bag: Path, custom: dict[str, str]) -> list[str]:
+    cmd = [sys.executable, "-m", RECORDER, "-o", str(bag), "--all", "--custom-data"]
+    cmd += [f"{k}={v}" for k, v in custom.items()]
+    # Wall-clock log times, as `ros2 bag record` writes them: distinct and in receive order (sim time
+    # would give many messages the same log time; their stamps carry sim time anyway).
+    return cmd
+
+
+def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool, timeout: float = 60.0) -> None:
+    """Unpause the simulator once the controller, the monitor and (if recording) the recorder listen."""
+    from std_srvs.srv import SetBool
+
+    def subscribers(topic: str) -> set[str]:
+        return {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+
+    def ready() -> bool:
+        if not {"controller", "energy_monitor"} <= subscribers("/joint_states"):
+            return False
+        return not recording or all("recorder" in subscribers(t) for t in RECORDED_BEFORE_START)
+
+    client = node.create_client(SetBool, "/simulator/pause")
+    deadline = time.monotonic() + timeout
+    while not (ready() and client.service_is_ready()):
+        executor.spin_once(timeout_sec=0.05)
+        dead = [k for k, p in procs.items() if p.poll() is not None]
+        if dead:
+            raise LaunchError(f"node(s) {', '.join(dead)} exited during start-up")
+        if time.monotonic() > deadline:
+            raise LaunchError("the nodes did not come up (no subscriptions / pause service) within "
+                              f"{timeout:g} s")
+    settle = time.monotonic() + 0.5  # matching completes on the publishers' side too
+    while time.monotonic() < settle:
+        executor.spin_once(timeout_sec=0.05)
+    future = client.call_async(SetBool.Request(data=False))
+    while not future.done():
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline + 10:
+            raise LaunchError("the simulator's pause service did not answer")
+
+
+def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen], quiet: bool,
+          recording: bool = False) -> dict:
+    """Release the simulator, then follow the run from the energy monitor's topics until the distance or
+    the time limit."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rosgraph_msgs.msg import Clock
@@ -120,6 +168,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
         node.create_subscription(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, on_diag, 10)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        release(node, executor, procs, recording)
         start = time.monotonic()
         reached_at = None
         last_print = start
@@ -185,6 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or random)")
     parser.add_argument("--json", action="store_true", help="summary as one JSON object on the last line")
     parser.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
+    parser.add_argument("--bag", type=Path, default=None,
+                        help="record every topic to this bag directory (default bags/swim_<date>_<time>)")
+    parser.add_argument("--no-bag", action="store_true", help="do not record")
     args = parser.parse_args(argv)
     if not (args.distance > 0 and math.isfinite(args.distance)):
         parser.error("--distance must be > 0")
@@ -201,8 +253,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
     try:
         overrides = derived_overrides(params_file, args.distance)
+        common = node_parameters(params_file, "energy_monitor")
     except (LaunchError, ValueError, yaml.YAMLError) as exc:
         parser.error(f"{params_file}: {exc}")
+    overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
+    bag = None
+    if not args.no_bag:
+        bag = (args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S")).resolve()
+        if bag.exists():
+            parser.error(f"bag directory exists: {bag}")
+        gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
+        custom = {"gait_period": gait_period, "n": str(common.get("n", 10)),
+                  "preset": str(common.get("preset", "paper")), "params_file": str(params_file),
+                  "distance": repr(args.distance)}
 
     procs: dict[str, subprocess.Popen] = {}
     stopping = {"signal": None}
@@ -215,28 +278,73 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.log_dir:
         args.log_dir.mkdir(parents=True, exist_ok=True)
     try:
+        if bag is not None:
+            bag.parent.mkdir(parents=True, exist_ok=True)
+            out = (args.log_dir / "recorder.log").open("w") if args.log_dir else subprocess.DEVNULL
+            procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out,
+                                                 stderr=subprocess.STDOUT if args.log_dir else subprocess.DEVNULL,
+                                                 start_new_session=True, env=os.environ.copy())
         for node in NODES:
             out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
             procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
                                            stderr=subprocess.STDOUT if args.log_dir else None,
                                            start_new_session=True, env=os.environ.copy())
-        summary = watch(args.distance, args.time_limit, procs, quiet=args.json)
+        summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
-        stop_processes(procs)
+        stop_all(procs)
         return 130
     except LaunchError as exc:
-        stop_processes(procs)
+        stop_all(procs)
         print(f"swim: {exc}", file=sys.stderr)
         return 1
-    stop_processes(procs)
+    stop_all(procs)
     summary["params_file"] = str(params_file)
+    if bag is not None:
+        summary["bag"] = str(bag)
+        summary["analysis"] = analyze_bag(bag)
     if args.json:
         finite = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
         print(json.dumps(finite))
     else:
         print(format_summary(summary, args.distance))
+        if bag is not None:
+            from snake_energy.analyze import format_summary as format_analysis
+
+            print(f"bag: {bag}")
+            analysis = summary["analysis"]
+            print(format_analysis(analysis) if "error" not in analysis else f"  analysis failed: {analysis['error']}")
+            if analysis.get("plots"):
+                print(f"  plots: {Path(analysis['plots'][0]).parent}")
     return 0 if summary["reached"] else 1
+
+
+def stop_all(procs: dict[str, subprocess.Popen]) -> None:
+    """The nodes first, then the recorder, so that it receives their last messages and finishes the bag."""
+    recorder = procs.pop("recorder", None)
+    stop_processes(procs)
+    if recorder is not None:
+        time.sleep(0.3)
+        if recorder.poll() is None:
+            os.killpg(recorder.pid, signal.SIGINT)
+            try:
+                recorder.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                stop_processes({"recorder": recorder})
+        procs["recorder"] = recorder
+
+
+def analyze_bag(bag: Path) -> dict:
+    from snake_energy.analyze import AnalysisError, analyze, plot
+
+    try:
+        summary, data = analyze(bag, None, None, None)
+        out = bag / "analysis"
+        out.mkdir(exist_ok=True)
+        summary["plots"] = [str(p) for p in plot(data, out)]
+    except AnalysisError as exc:
+        return {"error": str(exc)}
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
 
 
 if __name__ == "__main__":

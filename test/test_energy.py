@@ -117,3 +117,38 @@ def test_energy_book_ignores_old_and_repeated_stamps():
     assert book.energy == pytest.approx(0.5)
     with pytest.raises(ValueError):
         EnergyBook(0.0, 1.0)
+
+
+def test_energy_book_is_independent_of_delivery_order():
+    from snake_energy.monitor import EnergyBook
+
+    t, a, before, _ = _jumping_torque(steps=200)
+    events = []
+    for k in range(len(t)):
+        events.append(("state", k))
+        if k < len(a):
+            events.append(("command", k))
+        if k % 20 == 0:
+            events.append(("pose", k))
+    rng = np.random.default_rng(5)
+    results = []
+    for order in range(4):
+        shuffled = list(events)
+        if order:  # a command or pose may overtake the state before it, never by more than one state
+            i = 0
+            while i < len(shuffled) - 1:
+                if shuffled[i][0] == "state" and shuffled[i + 1][0] != "state" and rng.random() < 0.5:
+                    shuffled[i], shuffled[i + 1] = shuffled[i + 1], shuffled[i]
+                    i += 1
+                i += 1
+        book = EnergyBook(1.0, 1.0)
+        for kind, k in shuffled:
+            if kind == "state":
+                book.add_joint_sample(t[k], [before[k]], [1.0])
+            elif kind == "command":
+                book.add_command(t[k], [a[k]])
+            else:
+                book.add_pose_sample(t[k], 0.01 * k, 0.0, 0.1)
+        results.append((book.energy, book.cot, book.p_avg, book.cot_sample[0]))
+    assert all(r == results[0] for r in results[1:]), results
+    assert results[0][3] == t[200]  # COT at the last pose, with the energy at that same stamp

@@ -1,0 +1,1 @@
+"""rosbag2-compatible MCAP bags: writer, recovery, message definitions, QoS, recorder and player nodes."""

@@ -1,0 +1,142 @@
+"""``player``: republish a bag's messages with their recorded types and QoS, paced by log time.
+
+    player BAG [--rate R] [--loop] [--topics T ...] [--start S] [--clock [HZ]]
+               [--wait-for-subscriber TOPIC ...] [--ros-args ...]
+
+With --clock it publishes /clock from the log times, so that nodes with use_sim_time run on bag time.
+The recorded CDR bytes are published unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from snake_sim import ros_common as rc
+
+from . import msgdefs
+from .errors import BagError
+from .qos import qos_from_dict
+from .reader import read_bag
+
+ACK_EVERY = 200  # messages between waits for reliable subscribers: back-pressure instead of overwriting
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="player", description="Play a rosbag2 MCAP bag back onto ROS 2 topics.")
+    parser.add_argument("bag", help="bag directory (or .mcap file)")
+    parser.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    parser.add_argument("-l", "--loop", action="store_true")
+    parser.add_argument("--topics", nargs="+", default=None, help="only these topics")
+    parser.add_argument("--start", type=float, default=0.0, help="skip the first S seconds of the bag")
+    parser.add_argument("--clock", type=float, nargs="?", const=100.0, default=None, metavar="HZ",
+                        help="publish /clock from the log times (default 100 Hz)")
+    parser.add_argument("--wait-for-subscriber", nargs="+", default=[], metavar="TOPIC",
+                        help="before playing, wait until these topics have a subscriber")
+    args = parser.parse_args(argv)
+    if not args.rate > 0:
+        parser.error("--rate must be > 0")
+    if args.start < 0 or (args.clock is not None and not args.clock > 0):
+        parser.error("--start must be >= 0 and --clock > 0")
+    return args
+
+
+class PlayerNode(Node):
+    def __init__(self, topics) -> None:
+        super().__init__("player")
+        self.publishers_by_topic = {}
+        for topic in topics.values():
+            qos = qos_from_dict(topic.offered_qos_profiles[0]) if topic.offered_qos_profiles else qos_from_dict({})
+            self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
+                                                                         topic.name, qos)
+        self.reliable = [p for p in self.publishers_by_topic.values() if p.qos_profile.reliability ==
+                         ReliabilityPolicy.RELIABLE]
+        self.pub_clock = self.create_publisher(Clock, rc.TOPIC_CLOCK, rc.QOS_CLOCK)
+
+    def wait_for_acks(self) -> None:
+        for p in self.reliable:
+            if p.get_subscription_count():
+                p.wait_for_all_acked(Duration(seconds=2))
+
+
+def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
+    played = 0
+    while True:
+        _, messages = read_bag(args.bag, set(args.topics) if args.topics else None)
+        t0_log = wall0 = None
+        last_clock = None
+        clock_step = None if args.clock is None else int(1e9 / args.clock)
+        for m in messages:
+            if stop["signal"] is not None:
+                return played
+            if t0_log is None:
+                t0_log = m.log_time + int(args.start * 1e9)
+                wall0 = time.monotonic()
+            if m.log_time < t0_log:
+                continue
+            delay = wall0 + (m.log_time - t0_log) * 1e-9 / args.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if clock_step is not None and (last_clock is None or m.log_time - last_clock >= clock_step):
+                node.pub_clock.publish(Clock(clock=rc.to_stamp(m.log_time)))
+                last_clock = m.log_time
+            node.publishers_by_topic[m.topic].publish(m.data)
+            played += 1
+            if played % ACK_EVERY == 0:
+                node.wait_for_acks()
+        node.wait_for_acks()
+        if not args.loop:
+            return played
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rc.ensure_localhost_discovery()
+    try:
+        topics, _ = read_bag(args.bag, set(args.topics) if args.topics else None)
+        for t in topics.values():
+            msgdefs.message_class(t.type)
+    except BagError as exc:
+        print(f"player: {exc}", file=sys.stderr)
+        return 2
+    if args.topics:
+        topics = {k: v for k, v in topics.items() if k in args.topics}
+    stop = {"signal": None}
+    signal.signal(signal.SIGINT, lambda s, _f: stop.__setitem__("signal", s))
+    signal.signal(signal.SIGTERM, lambda s, _f: stop.__setitem__("signal", s))
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = PlayerNode(topics)
+    try:
+        deadline = time.monotonic() + 30.0
+        for topic in args.wait_for_subscriber:
+            pub = node.publishers_by_topic.get(topic)
+            if pub is None:
+                print(f"player: --wait-for-subscriber {topic}: not in the bag", file=sys.stderr)
+                return 2
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline and stop["signal"] is None:
+                time.sleep(0.05)
+        if args.wait_for_subscriber:
+            time.sleep(0.5)  # let matching settle on the subscriber's side too
+        played = play(node, args, stop)
+        print(f"player: published {played} messages from {args.bag}", file=sys.stderr)
+    except BagError as exc:
+        print(f"player: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""``recorder``: record topics to a rosbag2-compatible MCAP bag (what ``ros2 bag record -s mcap`` writes).
+
+    recorder -o BAG [TOPIC ...] [--all] [--exclude REGEX] [--chunk-size B] [--max-bag-size B]
+             [--max-bag-duration S] [--custom-data KEY=VALUE ...] [--ros-args ...]
+
+Subscriptions are raw (the received CDR bytes are stored, never re-serialized: see docs/bags.md),
+with the QoS adapted to the publishers' offers as rosbag2 does; topics that appear later are picked
+up. log_time is the receive time on the node's clock (sim time with use_sim_time). SIGINT/SIGTERM
+drain what has arrived, finish the file and write metadata.yaml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from snake_sim import ros_common as rc
+
+from . import msgdefs
+from .errors import BagError
+from .qos import qos_to_dict
+from .writer import DEFAULT_CHUNK_SIZE, BagWriter
+
+
+def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
+    """Reliable / transient-local only if every publisher offers it (rosbag2's adapt_request_to_offers)."""
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    def __init__(self, writer: BagWriter, topics: list[str], record_all: bool, exclude: str | None) -> None:
+        super().__init__("recorder")
+        self.writer = writer
+        self.wanted = [t if t.startswith("/") else "/" + t for t in topics]
+        self.record_all = record_all
+        self.exclude = re.compile(exclude) if exclude else None
+        self.subscriptions_by_topic: dict[str, object] = {}
+        self.received = 0
+        self.started = time.monotonic()
+        self.warned_missing = False
+        self.discover()
+        wall = Clock(clock_type=ClockType.STEADY_TIME)  # discovery must go on while sim time stands still
+        self.fast_timer = self.create_timer(0.05, self.discover, clock=wall)
+        self.create_timer(1.0, self.discover, clock=wall)
+
+    def selected(self, topic: str) -> bool:
+        if self.exclude and self.exclude.search(topic):
+            return False
+        return self.record_all or topic in self.wanted
+
+    def discover(self) -> None:
+        if time.monotonic() - self.started > 3.0 and self.fast_timer is not None:
+            self.fast_timer.cancel()
+            self.fast_timer = None
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subscriptions_by_topic or not self.selected(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warn(f"{topic} has several types {types}; not recorded", once=True)
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue  # only subscribers so far: wait for a publisher's QoS offer
+            type_name = types[0]
+            try:
+                msg_class = msgdefs.message_class(type_name)
+                type_hash = str(infos[0].topic_type_hash)
+                self.writer.add_topic(topic, type_name, [qos_to_dict(i.qos_profile) for i in infos],
+                                      type_hash if type_hash.startswith("RIHS") else None)
+            except BagError as exc:
+                self.get_logger().warn(f"{topic}: {exc}; not recorded", once=True)
+                self.subscriptions_by_topic[topic] = None
+                continue
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                msg_class, topic, lambda data, t=topic: self.on_message(t, data),
+                subscription_qos([i.qos_profile for i in infos]), raw=True)
+            self.get_logger().info(f"recording {topic} [{type_name}]")
+        missing = [t for t in self.wanted if t not in self.subscriptions_by_topic]
+        if missing and not self.warned_missing and time.monotonic() - self.started > 5.0:
+            self.warned_missing = True
+            self.get_logger().warn(f"not published (yet): {', '.join(missing)}")
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        self.received += 1
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="recorder", description="Record ROS 2 topics to a rosbag2 MCAP bag.")
+    parser.add_argument("-o", "--output", required=True, help="bag directory to create")
+    parser.add_argument("topics", nargs="*", help="topics to record")
+    parser.add_argument("-a", "--all", action="store_true", help="every topic, including ones that appear later")
+    parser.add_argument("-e", "--exclude", default=None, help="regular expression of topics not to record")
+    parser.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk")
+    parser.add_argument("--max-bag-size", type=int, default=0, help="split after this many bytes (0: never)")
+    parser.add_argument("--max-bag-duration", type=float, default=0.0, help="split after this many s (0: never)")
+    parser.add_argument("--custom-data", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="stored in metadata.yaml custom_data")
+    args = parser.parse_args(argv)
+    if not args.topics and not args.all:
+        parser.error("give topics to record or --all")
+    if args.exclude:
+        try:
+            re.compile(args.exclude)
+        except re.error as exc:
+            parser.error(f"--exclude is not a regular expression: {exc}")
+    for item in args.custom_data:
+        if "=" not in item:
+            parser.error(f"--custom-data expects KEY=VALUE, got {item!r}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rc.ensure_localhost_discovery()
+    try:
+        writer = BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
+                           max_file_duration_ns=int(args.max_bag_duration * 1e9),
+                           custom_data=dict(item.split("=", 1) for item in args.custom_data))
+    except (BagError, OSError) as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        return 2
+    stop = {"signal": None}
+    signal.signal(signal.SIGINT, lambda s, _f: stop.__setitem__("signal", s))
+    signal.signal(signal.SIGTERM, lambda s, _f: stop.__setitem__("signal", s))
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = RecorderNode(writer, args.topics, args.all, args.exclude)
+    executor = rc.make_executor()
+    executor.add_node(node)
+    try:
+        while stop["signal"] is None and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # Drain what has already arrived: nothing received is lost.
+        quiet_since = time.monotonic()
+        while time.monotonic() - quiet_since < 0.3:
+            before = node.received
+            executor.spin_once(timeout_sec=0.05)
+            if node.received != before:
+                quiet_since = time.monotonic()
+    finally:
+        path = writer.close()
+        count = sum(t.message_count for t in writer.info.topics.values())
+        print(f"recorder: wrote {count} messages on {len(writer.info.topics)} topics to {path}", file=sys.stderr)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

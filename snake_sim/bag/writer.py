@@ -1,0 +1,223 @@
+"""Write a bag exactly as rosbag2's MCAP storage does: ``BAG/BAG_0.mcap`` + ``BAG/metadata.yaml`` (v9).
+
+MCAP profile ``ros2``; one ``ros2msg`` schema per type (full concatenated definition); one channel
+per topic (``cdr``) with metadata ``offered_qos_profiles`` and ``topic_type_hash``; zstd chunks
+with message indexes and a summary; a metadata record ``rosbag2`` holding the bag information. The
+chunk size is small by default (64 KiB) so that a crash loses little (see :mod:`.recover`); the
+file is written unbuffered so that every finished chunk is on disk.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from . import msgdefs
+from .errors import BagError
+from .qos import QosDict, dump_qos_list
+
+STORAGE = "mcap"
+VERSION = 9
+ROS_DISTRO = "jazzy"
+DEFAULT_CHUNK_SIZE = 64 * 1024
+
+
+@dataclass
+class TopicInfo:
+    name: str
+    type: str  # pkg/msg/Type
+    offered_qos_profiles: list[QosDict]
+    type_description_hash: str
+    serialization_format: str = "cdr"
+    message_count: int = 0
+    definition: bytes | None = None  # the ros2msg schema; None: from the installed .msg files
+
+
+@dataclass
+class FileInfo:
+    path: str
+    starting_time: int | None = None
+    end_time: int | None = None
+    message_count: int = 0
+
+    def add(self, t: int) -> None:
+        self.starting_time = t if self.starting_time is None else min(self.starting_time, t)
+        self.end_time = t if self.end_time is None else max(self.end_time, t)
+        self.message_count += 1
+
+
+@dataclass
+class BagInfo:
+    """What metadata.yaml says, built as messages are written."""
+
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    files: list[FileInfo] = field(default_factory=list)
+    custom_data: dict[str, str] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        starts = [f.starting_time for f in self.files if f.starting_time is not None]
+        ends = [f.end_time for f in self.files if f.end_time is not None]
+        start, end = (min(starts), max(ends)) if starts else (0, 0)
+        return {
+            "version": VERSION,
+            "storage_identifier": STORAGE,
+            "duration": {"nanoseconds": end - start},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(f.message_count for f in self.files),
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": t.serialization_format,
+                                    "offered_qos_profiles": t.offered_qos_profiles,
+                                    "type_description_hash": t.type_description_hash},
+                 "message_count": t.message_count}
+                for t in self.topics.values()],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f.path for f in self.files],
+            "files": [{"path": f.path,
+                       "starting_time": {"nanoseconds_since_epoch": f.starting_time or 0},
+                       "duration": {"nanoseconds": (f.end_time or 0) - (f.starting_time or 0)},
+                       "message_count": f.message_count} for f in self.files],
+            "custom_data": dict(self.custom_data),
+            "ros_distro": ROS_DISTRO,
+        }
+
+    def yaml_text(self) -> str:
+        return yaml.safe_dump({"rosbag2_bagfile_information": self.as_dict()}, default_flow_style=False,
+                              sort_keys=False)
+
+
+class _UnbufferedFile:
+    """Every write goes straight to the file descriptor, so each finished chunk survives a SIGKILL.
+
+    (mcap's Writer would wrap a raw file in a BufferedWriter and never flush it.)"""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._position = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            written = os.write(self._fd, view)
+            view = view[written:]
+        self._position += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._position
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+
+def write_metadata(bag_dir: Path, info: BagInfo) -> Path:
+    path = bag_dir / "metadata.yaml"
+    tmp = path.with_suffix(".yaml.tmp")
+    tmp.write_text(info.yaml_text())
+    os.replace(tmp, path)
+    return path
+
+
+class BagWriter:
+    """A rosbag2 MCAP bag being written. ``close()`` (or the context manager) finalises it."""
+
+    def __init__(self, bag_dir: Path | str, chunk_size: int = DEFAULT_CHUNK_SIZE, max_file_size: int = 0,
+                 max_file_duration_ns: int = 0, custom_data: dict[str, str] | None = None) -> None:
+        self.dir = Path(bag_dir)
+        if self.dir.exists() and any(self.dir.iterdir()):
+            raise BagError(f"{self.dir} already exists and is not empty")
+        if chunk_size < 1024:
+            raise BagError(f"chunk size must be at least 1 KiB, got {chunk_size}")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.chunk_size = chunk_size
+        self.max_file_size = max_file_size
+        self.max_file_duration_ns = max_file_duration_ns
+        self.info = BagInfo(custom_data=dict(custom_data or {}))
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self._stream = None
+        self._mcap: McapWriter | None = None
+        self._written = 0
+        self._open_file()
+
+    # --- files ------------------------------------------------------------------------------------
+    def _open_file(self) -> None:
+        name = f"{self.dir.name}_{len(self.info.files)}.mcap"
+        self._stream = _UnbufferedFile(self.dir / name)
+        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+        self._mcap.start(profile="ros2", library="underwater_snake rosbag2-compatible writer")
+        self.info.files.append(FileInfo(path=name))
+        self._schemas.clear()
+        self._channels.clear()
+        self._written = 0
+        for topic in self.info.topics.values():
+            self._register(topic)
+
+    def _close_file(self) -> None:
+        if self._mcap is None:
+            return
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(
+            self.info.as_dict(), default_flow_style=False, sort_keys=False)})
+        self._mcap.finish()
+        self._stream.close()
+        self._mcap = self._stream = None
+
+    def _register(self, topic: TopicInfo) -> None:
+        if topic.type not in self._schemas:
+            data = topic.definition if topic.definition else msgdefs.full_definition(topic.type).encode()
+            self._schemas[topic.type] = self._mcap.register_schema(name=topic.type, encoding="ros2msg", data=data)
+        self._channels[topic.name] = self._mcap.register_channel(
+            topic=topic.name, message_encoding="cdr", schema_id=self._schemas[topic.type],
+            metadata={"offered_qos_profiles": dump_qos_list(topic.offered_qos_profiles),
+                      "topic_type_hash": topic.type_description_hash})
+
+    # --- public -----------------------------------------------------------------------------------
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[QosDict],
+                  type_hash: str | None = None, definition: bytes | None = None) -> None:
+        if name in self.info.topics:
+            return
+        msgdefs.split_type(type_name)
+        topic = TopicInfo(name, type_name, offered_qos_profiles,
+                          type_hash if type_hash else msgdefs.type_hash(type_name), definition=definition)
+        self.info.topics[name] = topic
+        self._sequence[name] = 0
+        self._register(topic)
+
+    def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None) -> None:
+        if self._mcap is None:
+            raise BagError("bag is closed")
+        current = self.info.files[-1]
+        if current.message_count and (
+                (self.max_file_size and self._written >= self.max_file_size)
+                or (self.max_file_duration_ns and log_time - current.starting_time >= self.max_file_duration_ns)):
+            self._close_file()
+            self._open_file()
+            current = self.info.files[-1]
+        self._mcap.add_message(channel_id=self._channels[topic], log_time=log_time, data=data,
+                               publish_time=log_time if publish_time is None else publish_time,
+                               sequence=self._sequence[topic])
+        self._sequence[topic] += 1
+        self._written += len(data) + 31
+        self.info.topics[topic].message_count += 1
+        current.add(log_time)
+
+    def close(self) -> Path:
+        """Finish the MCAP file and write metadata.yaml; returns the bag directory."""
+        self._close_file()
+        write_metadata(self.dir, self.info)
+        return self.dir
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,267 @@
+"""Bags: a recorded swim read by rosbags and mcap_ros2, replay, SIGTERM / SIGKILL + recover, analysis, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import yaml
+from ros_helpers import env_for, fresh_domain, listener, spin_until
+from std_msgs.msg import Float64
+
+from snake_sim.bag import msgdefs
+
+SWIM_DISTANCE = 1.5  # m: more than one gait cycle (5.1 s), so P_avg exists
+
+
+@pytest.fixture(scope="module")
+def swim_bag(tmp_path_factory):
+    bag = tmp_path_factory.mktemp("bags") / "swim"
+    domain = fresh_domain()
+    r = subprocess.run([sys.executable, "-m", "snake_sim.launcher", "--distance", str(SWIM_DISTANCE), "--bag", str(bag),
+                        "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return bag, json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def read_all(bag):
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([bag]) as reader:
+        for conn, log_time, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((log_time, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_recorded_swim_is_a_complete_rosbag2_bag(swim_bag):
+    bag, summary = swim_bag
+    assert summary["bag"] == str(bag) and summary["reached"]
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    for key in ("version", "storage_identifier", "duration", "starting_time", "message_count",
+                "topics_with_message_count", "compression_format", "compression_mode", "relative_file_paths",
+                "files", "custom_data", "ros_distro"):
+        assert key in meta, key
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert meta["relative_file_paths"] == ["swim_0.mcap"]
+    for entry in meta["topics_with_message_count"]:
+        t = entry["topic_metadata"]
+        assert set(t) == {"name", "type", "serialization_format", "offered_qos_profiles", "type_description_hash"}
+        assert t["type_description_hash"].startswith("RIHS01_") and t["serialization_format"] == "cdr"
+        assert t["offered_qos_profiles"] and t["offered_qos_profiles"][0]["reliability"] in ("reliable", "best_effort")
+
+    msgs = read_all(bag)  # rosbags, directory (strict CDR sizes)
+    counts = {e["topic_metadata"]["name"]: e["message_count"] for e in meta["topics_with_message_count"]}
+    assert {t: len(v) for t, v in msgs.items()} == {t: c for t, c in counts.items() if c}
+    assert sum(counts.values()) == meta["message_count"]
+
+    # Sequence check: every control period's state, command and every decimated odometry is there.
+    states = sorted({ns(m) for _, m in msgs["/joint_states"]})
+    last = states[-1]
+    assert states == list(range(0, last + 1, 1_000_000))
+    commands = {ns(m) for _, m in msgs["/joint_command"]}
+    assert set(range(0, last, 1_000_000)) <= commands
+    odom = {ns(m) for _, m in msgs["/snake/odom"]}
+    assert set(range(0, last + 1, 20_000_000)) <= odom
+    assert last * 1e-9 == pytest.approx(summary["sim_time"], abs=2e-3)
+
+    from rosbags.highlevel import AnyReader  # the bare file opens too
+
+    with AnyReader([bag / "swim_0.mcap"]) as reader:
+        assert reader.message_count == meta["message_count"]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with (bag / "swim_0.mcap").open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        summ = reader.get_summary()
+        assert header.profile == "ros2"
+        for channel in summ.channels.values():
+            assert channel.message_encoding == "cdr"
+            assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
+            assert yaml.safe_load(channel.metadata["offered_qos_profiles"])
+        for schema in summ.schemas.values():
+            assert schema.encoding == "ros2msg"
+            assert schema.data.decode() == msgdefs.full_definition(schema.name)
+        assert any(m.name == "rosbag2" for m in reader.iter_metadata())
+        decoded = sum(1 for _ in reader.iter_decoded_messages())
+    assert decoded == meta["message_count"]
+
+
+def test_schemas_contain_every_dependent_type():
+    text = msgdefs.full_definition("visualization_msgs/msg/MarkerArray")
+    included = {line[5:] for line in text.splitlines() if line.startswith("MSG: ")}
+    assert {"visualization_msgs/Marker", "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Pose",
+            "geometry_msgs/Point", "geometry_msgs/Quaternion", "std_msgs/ColorRGBA"} <= included
+    sections = text.split("=" * 80 + "\n")
+    assert sections[0] == msgdefs.interface_file("visualization_msgs/msg/MarkerArray", "msg").read_text() + "\n"
+    for section in sections[1:]:  # each dependency's own dependencies are included as well
+        name, body = section.split("\n", 1)
+        deps = msgdefs.dependencies(body, name[5:].split("/")[0])
+        assert deps <= included, name
+
+
+def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
+    bag, summary = swim_bag
+    r = subprocess.run([sys.executable, "-m", "snake_energy.analyze", str(bag), "--out", str(tmp_path), "--csv",
+                        "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    for key in ("v_bar", "p_avg", "cot", "energy", "distance"):
+        assert got[key] == pytest.approx(got[f"monitor_{key}"], rel=1e-9), key
+    assert got["cot"] == pytest.approx(summary["cot"], rel=1e-9) and got["v_bar"] == pytest.approx(summary["v_bar"])
+    for name in ("joint_angles.png", "path.png", "power_energy.png", "forward_velocity.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert (tmp_path / "joint_states.csv").read_text().count("\n") > 1000
+
+
+def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
+    bag, _ = swim_bag
+    live = {t.rsplit("/", 1)[1]: v[-1][1].data for t, v in read_all(bag).items() if t.startswith("/snake/energy/")}
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    domain = fresh_domain()
+    latest: dict[str, float] = {}
+    env = env_for(domain)
+    monitor = subprocess.Popen([sys.executable, "-m", "snake_energy.monitor_node", "--ros-args", "-p",
+                                f"gait_period:={meta['custom_data']['gait_period']}", "-p", "use_sim_time:=true"],
+                               env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        with listener(domain) as (node, ex):
+            for k in ("p_avg", "cot", "energy"):
+                node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data),
+                                         100)
+            player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "4",
+                                     "--clock", "--topics", "/joint_states", "/joint_command", "/snake/odom",
+                                     "--wait-for-subscriber", "/joint_states", "/snake/odom"],
+                                    env=env, capture_output=True, text=True, timeout=300)
+            assert player.returncode == 0, player.stderr
+            spin_until(ex, lambda: latest.get("energy") == live["energy"], timeout=10)
+    finally:
+        monitor.send_signal(signal.SIGINT)
+        monitor.wait(timeout=20)
+    for key in ("p_avg", "cot", "energy"):
+        assert latest[key] == pytest.approx(live[key], rel=1e-9, abs=0), key
+
+
+def _start_recorder(bag, domain, *extra):
+    return subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", str(bag), "/counter",
+                             *extra], env=env_for(domain), start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _publish_counter(domain, recorder, count):
+    with listener(domain) as (node, ex):
+        pub = node.create_publisher(Float64, "/counter", 100)
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=60), "recorder did not subscribe"
+        spin_until(ex, lambda: False, timeout=0.5)
+        for i in range(count):
+            pub.publish(Float64(data=float(i)))
+            if i % 50 == 0:
+                spin_until(ex, lambda: False, timeout=0.005)
+        pub.wait_for_all_acked()
+        spin_until(ex, lambda: False, timeout=1.0)
+
+
+def _counter_values(bag):
+    return [m.data for _, m in read_all(bag)["/counter"]]
+
+
+def test_sigterm_finishes_the_bag(tmp_path):
+    domain = fresh_domain()
+    bag = tmp_path / "term"
+    recorder = _start_recorder(bag, domain)
+    try:
+        _publish_counter(domain, recorder, 2000)
+    finally:
+        recorder.send_signal(signal.SIGTERM)
+        assert recorder.wait(timeout=30) == 0, recorder.stderr.read()
+    assert _counter_values(bag) == [float(i) for i in range(2000)]  # nothing received is lost
+
+
+def test_sigkill_then_recover_keeps_all_but_the_last_chunk(tmp_path):
+    domain = fresh_domain()
+    bag = tmp_path / "killed"
+    chunk = 4096
+    recorder = _start_recorder(bag, domain, "--chunk-size", str(chunk))
+    try:
+        _publish_counter(domain, recorder, 3000)
+    finally:
+        os.killpg(recorder.pid, signal.SIGKILL)
+        recorder.wait(timeout=30)
+    assert not (bag / "metadata.yaml").exists()
+    bad = subprocess.run([sys.executable, "-m", "snake_energy.analyze", str(bag)], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode != 0 and "recover" in bad.stderr and "Traceback" not in bad.stderr
+    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.recover", str(bag)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    values = _counter_values(bag)
+    per_chunk = chunk // (8 + 31 + 4)  # a Float64 record is at least this big: the most one chunk holds
+    assert values == [float(i) for i in range(len(values))]  # a prefix, in order
+    assert len(values) >= 3000 - per_chunk
+
+
+def test_recover_rebuilds_a_truncated_file_without_ros(tmp_path):
+    from rosbags.typesys import Stores, get_typestore
+
+    from snake_sim.bag.recover import recover
+    from snake_sim.bag.writer import BagWriter
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    F64 = store.types["std_msgs/msg/Float64"]
+    bag = tmp_path / "cut"
+    writer = BagWriter(bag, chunk_size=2048)
+    writer.add_topic("/x", "std_msgs/msg/Float64", [])
+    for i in range(2000):
+        writer.write("/x", i * 1000, bytes(store.serialize_cdr(F64(data=float(i)), "std_msgs/msg/Float64")))
+    writer.close()
+    data = (bag / "cut_0.mcap").read_bytes()
+    (bag / "cut_0.mcap").write_bytes(data[: len(data) * 2 // 3])  # a crash in the middle of the data
+    (bag / "metadata.yaml").unlink()
+    report = recover(bag)
+    assert not report.complete and 1000 < report.messages < 2000
+    assert _counter_values_topic(bag, "/x") == [float(i) for i in range(report.messages)]
+
+
+def _counter_values_topic(bag, topic):
+    return [m.data for _, m in read_all(bag)[topic]]
+
+
+def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
+    bag, _ = swim_bag
+    text = tmp_path / "notes.txt"
+    text.write_text("not a bag")
+    truncated = tmp_path / "truncated.mcap"
+    data = (bag / "swim_0.mcap").read_bytes()
+    truncated.write_bytes(data[: len(data) // 2])
+    empty_dir = tmp_path / "empty"
+    empty_dir.mkdir()
+    for tool, path in (("snake_energy.analyze", text), ("snake_energy.analyze", truncated),
+                       ("snake_energy.analyze", empty_dir), ("snake_energy.analyze", tmp_path / "missing"),
+                       ("snake_sim.bag.player_node", text), ("snake_sim.bag.player_node", truncated),
+                       ("snake_sim.bag.recover", text), ("snake_sim.bag.recover", empty_dir)):
+        r = subprocess.run([sys.executable, "-m", tool, str(path)], capture_output=True, text=True, timeout=60,
+                           env=env_for(fresh_domain()))
+        assert r.returncode != 0, (tool, path)
+        assert "Traceback" not in r.stderr and r.stderr.strip(), (tool, path, r.stderr)
+
+
+def test_unknown_message_type_is_refused_by_the_player(tmp_path):
+    from snake_sim.bag.writer import BagWriter
+
+    bag = tmp_path / "alien"
+    with BagWriter(bag) as writer:
+        writer.add_topic("/alien", "alien_msgs/msg/Probe", [], type_hash="RIHS01_" + "0" * 64,
+                         definition=b"float64 x\n")
+        writer.write("/alien", 1, b"\x00\x01\x00\x00" + b"\x00" * 8)
+    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag)], capture_output=True, text=True,
+                       timeout=60, env=env_for(fresh_domain()))
+    assert r.returncode == 2 and "alien_msgs/msg/Probe" in r.stderr and "Traceback" not in r.stderr
