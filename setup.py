@@ -21,7 +21,7 @@ def config_files() -> list[tuple[str, list[str]]]:
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy"],
+    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy", "snake_energy.study"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -44,6 +44,7 @@ setup(
             "player = snake_sim.bag.player_node:main",
             "recover = snake_sim.bag.recover:main",
             "snake-analyze = snake_energy.analyze:main",
+            "snake-study = snake_energy.study.cli:main",
         ],
     },
 )

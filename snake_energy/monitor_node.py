@@ -115,7 +115,8 @@ class EnergyMonitorNode(Node):
 
 def main(args=None) -> None:
     rc.ensure_localhost_discovery()
-    rc.run_node(EnergyMonitorNode, args)
+    # Every sample counts and replays come in bursts: the executor that never leaves a message queued.
+    rc.run_node(EnergyMonitorNode, args, executor_kind="single")
 
 
 if __name__ == "__main__":

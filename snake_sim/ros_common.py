@@ -98,19 +98,20 @@ def ensure_localhost_discovery() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def make_executor():
-    """rclpy's EventsExecutor (experimental in Jazzy, several times less overhead per callback than the
-    SingleThreadedExecutor, which bounds the lockstep rate); SNAKE_EXECUTOR=single picks the classic one."""
+def make_executor(preferred: str = "events"):
+    """``events``: rclpy's EventsExecutor (experimental in Jazzy; a quarter of the per-callback overhead
+    of the SingleThreadedExecutor, which bounds the lockstep rate); ``single``: the classic one, for
+    nodes that must take every message of a burst (docs/ros.md). SNAKE_EXECUTOR overrides both."""
     from rclpy.executors import SingleThreadedExecutor
 
-    if os.environ.get("SNAKE_EXECUTOR", "events") == "single":
+    if os.environ.get("SNAKE_EXECUTOR", preferred) == "single":
         return SingleThreadedExecutor()
     from rclpy.experimental import EventsExecutor
 
     return EventsExecutor()
 
 
-def run_node(node_class, args=None) -> None:
+def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
 
     A node whose parameters are impossible raises ValueError in its constructor: logged, exit 2."""
@@ -125,7 +126,7 @@ def run_node(node_class, args=None) -> None:
     node = None
     try:
         node = node_class()
-        executor = make_executor()
+        executor = make_executor(executor_kind)
         executor.add_node(node)
         # Bounded waits: the EventsExecutor of these wheels never wakes for timers in a blocking spin().
         while rclpy.ok():

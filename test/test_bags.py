@@ -138,7 +138,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
             for k in ("p_avg", "cot", "energy"):
                 node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data),
                                          100)
-            player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "4",
+            player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
                                      "--clock", "--topics", "/joint_states", "/joint_command", "/snake/odom",
                                      "--wait-for-subscriber", "/joint_states", "/snake/odom"],
                                     env=env, capture_output=True, text=True, timeout=300)

@@ -15,9 +15,7 @@ import sys
 import time
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
@@ -28,7 +26,7 @@ from .errors import BagError
 from .qos import qos_from_dict
 from .reader import read_bag
 
-ACK_EVERY = 200  # messages between waits for reliable subscribers: back-pressure instead of overwriting
+DRAIN_SECONDS = 1.0  # after the last message: reliable delivery needs the process alive
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -58,14 +56,7 @@ class PlayerNode(Node):
             qos = qos_from_dict(topic.offered_qos_profiles[0]) if topic.offered_qos_profiles else qos_from_dict({})
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
                                                                          topic.name, qos)
-        self.reliable = [p for p in self.publishers_by_topic.values() if p.qos_profile.reliability ==
-                         ReliabilityPolicy.RELIABLE]
         self.pub_clock = self.create_publisher(Clock, rc.TOPIC_CLOCK, rc.QOS_CLOCK)
-
-    def wait_for_acks(self) -> None:
-        for p in self.reliable:
-            if p.get_subscription_count():
-                p.wait_for_all_acked(Duration(seconds=2))
 
 
 def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
@@ -91,9 +82,7 @@ def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
                 last_clock = m.log_time
             node.publishers_by_topic[m.topic].publish(m.data)
             played += 1
-            if played % ACK_EVERY == 0:
-                node.wait_for_acks()
-        node.wait_for_acks()
+        time.sleep(DRAIN_SECONDS)
         if not args.loop:
             return played
 

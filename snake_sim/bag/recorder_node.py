@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda s, _f: stop.__setitem__("signal", s))
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
-    executor = rc.make_executor()
+    executor = rc.make_executor("single")  # nothing received may stay queued
     executor.add_node(node)
     try:
         while stop["signal"] is None and rclpy.ok():

@@ -1,0 +1,111 @@
+"""Run cases in parallel through any concurrent.futures-style executor (process pool, Dask)."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+
+from .grid import Case
+
+
+def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float = 1e-4, t_max: float = 100.0) -> dict:
+    """One swim: every parameter of the case and every metric (plus whether the distance was reached)."""
+    from snake_control.controller import GaitController
+    from snake_control.gait import Gait
+    from snake_control.pd import JointPD
+    from snake_sim.model import SnakeModel
+    from snake_sim.params import load_preset
+    from snake_sim.swim import SwimError, SwimOptions, swim
+
+    model = SnakeModel(load_preset(case.preset, n=case.n))
+    controller = GaitController(Gait.from_degrees(case.n, case.alpha, case.omega, case.delta, case.gamma, case.gait),
+                                JointPD.create(case.n - 1, feedforward=case.feedforward))
+    options = SwimOptions(distance=case.distance, rtol=rtol, atol=atol, initial_rates=case.initial_rates,
+                          t_max=t_max)
+    start = time.perf_counter()
+    row = case.as_dict()
+    try:
+        if engine == "fast":
+            from snake_sim.fast_swim import fast_swim
+
+            metrics = fast_swim(model, controller, options).metrics
+        else:
+            metrics = swim(model, controller, options).metrics
+        row.update(metrics.to_dict())
+        row["error"] = ""
+    except SwimError as exc:
+        row.update(reached=False, error=str(exc))
+    row["v_distance"] = (row.get("distance", math.nan) / row["time_to_distance"]
+                         if row.get("reached") else math.nan)  # 4 m / time-to-4 m
+    row["wall_seconds"] = time.perf_counter() - start
+    row["engine"] = engine
+    return row
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the fast path once before workers start."""
+    from snake_sim import fast_swim  # noqa: F401
+
+    run_case(Case("warm-up", 5, "lateral_undulation", 20.0, 90.0, 30.0, distance=0.05))
+
+
+class Progress:
+    def __init__(self, total: int, enabled: bool = True) -> None:
+        self.total, self.done, self.enabled = total, 0, enabled and total > 0
+        self.start = time.monotonic()
+        self.last = 0.0
+
+    def step(self) -> None:
+        self.done += 1
+        now = time.monotonic()
+        if self.enabled and (now - self.last > 0.25 or self.done == self.total):
+            self.last = now
+            elapsed = now - self.start
+            rate = self.done / elapsed if elapsed > 0 else 0.0
+            left = (self.total - self.done) / rate if rate > 0 else math.inf
+            width = 30
+            fill = int(width * self.done / self.total)
+            sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} swims  "
+                             f"{rate:5.1f}/s  {left:5.0f} s left ")
+            if self.done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def run_cases(cases: Iterable[Case], executor: cf.Executor | None = None, jobs: int | None = None,
+              progress: bool = True, task: Callable[[Case], dict] = run_case) -> list[dict]:
+    """Rows in the order of ``cases``. Without an executor: a process pool over ``jobs`` (default: all cores)."""
+    cases = list(cases)
+    bar = Progress(len(cases), progress)
+    own = executor is None
+    if own:
+        jobs = jobs or os.cpu_count() or 1
+        if jobs == 1:
+            rows = []
+            for c in cases:
+                rows.append(task(c))
+                bar.step()
+            return rows
+        executor = cf.ProcessPoolExecutor(max_workers=jobs)
+    try:
+        futures = {executor.submit(task, c): i for i, c in enumerate(cases)}
+        rows: list[dict | None] = [None] * len(cases)
+        for fut in cf.as_completed(futures):
+            rows[futures[fut]] = fut.result()
+            bar.step()
+    finally:
+        if own:
+            executor.shutdown()
+    return rows  # type: ignore[return-value]
+
+
+def dask_executor(address: str):
+    """A concurrent.futures executor on a Dask distributed cluster (``tcp://host:port``)."""
+    from distributed import Client
+
+    client = Client(address)
+    return client, client.get_executor()

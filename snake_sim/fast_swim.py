@@ -1,0 +1,331 @@
+"""Compiled (numba) continuous-time swim: the closed-loop right-hand side and a stiff integrator.
+
+The fast path of the study. The reference is :func:`snake_sim.swim.swim` (scipy Radau on the numpy
+model); tests hold the two together. Everything that runs per step is compiled:
+
+- the closed loop f(t, y), y = [x (2n+4), E, s]: eq. (19) gait, eq. (20) PD, Newton-Euler dynamics
+  from :mod:`snake_sim.fast`, dE/dt = u . phid (eq. 22), ds/dt = forward velocity (eq. 3);
+- TR-BDF2 (Bank et al.; Hosea & Shampine, the method of MATLAB's ode23tb that the paper used):
+  a trapezoidal stage to t + gamma h and a BDF2 stage to t + h, both with the matrix
+  I - (gamma/2) h J, L-stable, second order. The error estimate is the step's residual against the
+  third-order quadrature on the three nodes, filtered through (I - (gamma/2) h J)^-1 as Shampine
+  recommends for stiff problems. J by forward differences, reused while Newton converges;
+- the stop at |p - p(0)| = distance, located on the cubic Hermite interpolant of the step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from snake_control.controller import GaitController
+from snake_energy.metrics import SwimMetrics, swim_metrics
+
+from . import fast
+from .model import SnakeModel
+from .swim import SwimError, SwimOptions, initial_state
+
+FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
+GAMMA = 2.0 - math.sqrt(2.0)
+
+
+@njit(cache=True)
+def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D):  # pragma: no cover
+    n = K.shape[0]
+    x = y[: 2 * n + 4]
+    phi = D @ x[:n]
+    phid = D @ x[n + 2 : 2 * n + 2]
+    ph = omega * t + offsets
+    sn = np.sin(ph)
+    ref = amp * sn + gamma  # eq. (19)
+    refd = amp * omega * np.cos(ph)
+    u = kp * (ref - phi) + kd * (refd - phid)  # eq. (20)
+    if ff_mode == 0:
+        u += -amp * omega * omega * sn
+    elif ff_mode == 1:
+        u += refd
+    z = fast.accelerations(x, u, scal, K, Kt, V, D)
+    out[: n + 2] = x[n + 2 : 2 * n + 4]
+    out[n + 2 : 2 * n + 4] = z
+    heading = x[:n].mean()
+    out[2 * n + 4] = u @ phid  # eq. (22)
+    out[2 * n + 5] = x[2 * n + 2] * math.cos(heading) + x[2 * n + 3] * math.sin(heading)  # eq. (3)
+
+
+@njit(cache=True)
+def _lu(a, piv):  # pragma: no cover - LU with partial pivoting, in place
+    m = a.shape[0]
+    for k in range(m):
+        p = k + np.argmax(np.abs(a[k:, k]))
+        piv[k] = p
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+        if a[k, k] == 0.0:
+            return False
+        for i in range(k + 1, m):
+            a[i, k] /= a[k, k]
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, m):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@njit(cache=True)
+def _lu_solve(a, piv, b):  # pragma: no cover
+    m = a.shape[0]
+    x = b.copy()
+    for k in range(m):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+    for i in range(m):
+        for j in range(i):
+            x[i] -= a[i, j] * x[j]
+    for i in range(m - 1, -1, -1):
+        for j in range(i + 1, m):
+            x[i] -= a[i, j] * x[j]
+        x[i] /= a[i, i]
+    return x
+
+
+@njit(cache=True)
+def _trim(ts, Es, ss, fEs, fss, m):  # pragma: no cover
+    return ts[:m], Es[:m], ss[:m], fEs[:m], fss[:m]
+
+
+@njit(cache=True)
+def _rms(v, scale):  # pragma: no cover
+    return math.sqrt(np.mean((v / scale) ** 2))
+
+
+@njit(cache=True)
+def _hermite(t0, h, y0, y1, f0, f1, t):  # pragma: no cover
+    s = (t - t0) / h
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    return h00 * y0 + h10 * h * f0 + h01 * y1 + h11 * h * f1
+
+
+@njit(cache=True)
+def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, omega, gamma, kp, kd, ff_mode,
+              scal, K, Kt, V, D):  # pragma: no cover
+    """TR-BDF2 from t = 0 until |p - p(0)| = distance or t_max.
+
+    Returns (status, t_end, y_end, ts, Es, ss, fEs, fss, steps, nfev): status 1 = distance reached,
+    0 = t_max, -1 = step size underflow, -2 = too many steps, -3 = non-finite state."""
+    n = K.shape[0]
+    size = y0.shape[0]
+    nx = 2 * n + 4  # states that feed back (E and s are pure quadratures)
+    g = 2.0 - math.sqrt(2.0)
+    d = 0.5 * g
+    a_z = 1.0 / (g * (2.0 - g))
+    a_y = (1.0 - g) ** 2 / (g * (2.0 - g))
+    w_g = 1.0 / (6.0 * g * (1.0 - g))
+    w_1 = 0.5 - 1.0 / (6.0 * (1.0 - g))
+    w_0 = 1.0 - w_g - w_1
+    newton_tol = max(10.0 * 2.2e-16 / rtol, min(0.03, math.sqrt(rtol)))
+    cap = 4096
+    ts = np.empty(cap)
+    Es = np.empty(cap)
+    ss = np.empty(cap)
+    fEs = np.empty(cap)
+    fss = np.empty(cap)
+    t = 0.0
+    y = y0.copy()
+    f = np.empty(size)
+    closed_loop_rhs(t, y, f, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+    nfev = 1
+    p0x, p0y = y0[n], y0[n + 1]
+    count = 0
+    ts[0], Es[0], ss[0], fEs[0], fss[0] = t, y[2 * n + 4], y[2 * n + 5], f[2 * n + 4], f[2 * n + 5]
+    J = np.zeros((size, size))
+    fj = np.empty(size)
+    jac_fresh = False
+    need_jac = True
+    M = np.empty((size, size))
+    piv = np.empty(size, dtype=np.int64)
+    h = 1e-3
+    h_factored = -1.0
+    fz = np.empty(size)
+    f1 = np.empty(size)
+    steps = 0
+    while t < t_max:
+        if steps >= max_steps:
+            return -2, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+        if need_jac:
+            for j in range(nx):
+                dy = 1.49e-8 * max(1.0, abs(y[j]))
+                yj = y.copy()
+                yj[j] += dy
+                closed_loop_rhs(t, yj, fj, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+                J[:, j] = (fj - f) / dy
+            nfev += nx
+            stats[0] += 1
+            need_jac = False
+            jac_fresh = True
+            h_factored = -1.0
+        h = min(h, t_max - t)
+        if h < 1e-12:
+            return -1, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+        if h != h_factored:
+            for i in range(size):
+                for j in range(size):
+                    M[i, j] = -d * h * J[i, j]
+                M[i, i] += 1.0
+            _lu(M, piv)
+            stats[1] += 1
+            h_factored = h
+        scale = atol + rtol * np.abs(y)
+        # Stage 1, trapezoid to t + g h: z - d h f(z) = y + d h f(y).
+        rhs1 = y + d * h * f
+        z = y + g * h * f
+        ok = True
+        for stage in range(2):
+            if stage == 0:
+                w, rhs, tw = z, rhs1, t + g * h
+            else:
+                w, rhs, tw = z + (1.0 - g) * h * fz, a_z * z - a_y * y, t + h
+            last = 0.0
+            converged = False
+            for it in range(12):
+                fw = np.empty(size)
+                closed_loop_rhs(tw, w, fw, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+                nfev += 1
+                delta = _lu_solve(M, piv, rhs + d * h * fw - w)
+                w = w + delta
+                dn = _rms(delta, scale)
+                if not math.isfinite(dn):
+                    break
+                if it > 0 and last > 0:
+                    rate = dn / last
+                    if rate >= 2.0 or (it > 3 and rate >= 0.9):
+                        break  # diverging: a new Jacobian or a shorter step
+                    if rate / (1.0 - rate) * dn < newton_tol:
+                        converged = True
+                        break
+                elif dn < 0.1 * newton_tol:
+                    converged = True
+                    break
+                last = dn
+            if not converged:
+                ok = False
+                break
+            # f(w) evaluated, not taken from w - d h f(w) = rhs: that amplifies the Newton residual by 1/(d h).
+            if stage == 0:
+                z = w
+                closed_loop_rhs(tw, z, fz, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+            else:
+                y1 = w
+                closed_loop_rhs(tw, y1, f1, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+            nfev += 1
+        if not ok:
+            if jac_fresh:
+                h *= 0.3  # the Jacobian is current: the step is too long for Newton
+                stats[2] += 1
+            else:
+                need_jac = True
+            continue
+        est = _lu_solve(M, piv, y1 - y - h * (w_0 * f + w_g * fz + w_1 * f1))
+        err = _rms(est, atol + rtol * np.maximum(np.abs(y), np.abs(y1)))
+        if not math.isfinite(err):
+            return -3, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+        if err > 1.0:
+            h *= max(0.2, 0.9 * err ** (-1.0 / 3.0))
+            stats[3] += 1
+            continue
+        steps += 1
+        t_new = t + h
+        reached = math.hypot(y1[n] - p0x, y1[n + 1] - p0y) >= distance
+        t_end, y_end = t_new, y1
+        if reached:
+            lo, hi = t, t_new
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                ym = _hermite(t, h, y, y1, f, f1, mid)
+                if math.hypot(ym[n] - p0x, ym[n + 1] - p0y) >= distance:
+                    hi = mid
+                else:
+                    lo = mid
+            t_end = hi
+            y_end = _hermite(t, h, y, y1, f, f1, t_end)
+        count += 1
+        if count >= cap:
+            cap *= 2
+            ts2, Es2, ss2, fEs2, fss2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+            ts2[:count], Es2[:count], ss2[:count], fEs2[:count], fss2[:count] = (
+                ts[:count], Es[:count], ss[:count], fEs[:count], fss[:count])
+            ts, Es, ss, fEs, fss = ts2, Es2, ss2, fEs2, fss2
+        ts[count], Es[count], ss[count] = t_new, y1[2 * n + 4], y1[2 * n + 5]
+        fEs[count], fss[count] = f1[2 * n + 4], f1[2 * n + 5]
+        if reached:
+            return 1, t_end, y_end, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+        t, y = t_new, y1
+        f[:] = f1
+        jac_fresh = False
+        h *= min(2.0, max(0.2, 0.9 * err ** (-1.0 / 3.0))) if err > 0 else 2.0
+    return 0, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+
+
+@dataclass
+class FastSwimResult:
+    metrics: SwimMetrics
+    x_final: np.ndarray
+    steps: int
+    nfev: int
+    stats: dict
+
+
+def _cumulative(ts, values, slopes, t_end, y_end):
+    """Cubic Hermite interpolation of a running integral between the accepted steps."""
+
+    def at(t: float) -> float:
+        if t >= t_end:
+            return float(y_end)
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        k = min(max(k, 0), len(ts) - 2)
+        h = ts[k + 1] - ts[k]
+        s = (t - ts[k]) / h
+        return float((2 * s**3 - 3 * s**2 + 1) * values[k] + (s**3 - 2 * s**2 + s) * h * slopes[k]
+                     + (-2 * s**3 + 3 * s**2) * values[k + 1] + (s**3 - s**2) * h * slopes[k + 1])
+
+    return at
+
+
+def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None,
+              max_steps: int = 5_000_000) -> FastSwimResult:
+    """Same swim and metrics as :func:`snake_sim.swim.swim`, compiled."""
+    opt = options or SwimOptions()
+    n = model.n
+    if controller.gait.n != n:
+        raise ValueError(f"gait is for n = {controller.gait.n} but the robot has n = {n}")
+    if opt.dynamics != "newton_euler":
+        raise ValueError("the fast path implements the Newton-Euler dynamics only")
+    x0 = initial_state(model, controller, opt.initial_rates)
+    y0 = np.concatenate([x0, [0.0, 0.0]])
+    gait, pd = controller.gait, controller.pd
+    stats = np.zeros(4, dtype=np.int64)  # Jacobians, factorisations, Newton failures, error rejections
+    status, t_end, y_end, ts, Es, ss, fEs, fss, steps, nfev = integrate(
+        y0, float(opt.t_max), float(opt.distance), float(opt.rtol), float(opt.atol), int(max_steps), stats,
+        np.ascontiguousarray(gait.amplitudes), np.arange(n - 1) * gait.delta, gait.omega, gait.gamma,
+        np.asarray(pd.kp, float), np.asarray(pd.kd, float), FEEDFORWARD_CODES[pd.feedforward], *fast.constants(model))
+    if status < 0:
+        why = {-1: "step size underflow", -2: f"more than {max_steps} steps", -3: "non-finite state"}[status]
+        raise SwimError(f"fast integration failed at t = {t_end:.4g} s: {why}")
+    p0 = x0[n : n + 2]
+    metrics = swim_metrics(
+        energy_at=_cumulative(ts, Es, fEs, t_end, y_end[2 * n + 4]),
+        forward_distance_at=_cumulative(ts, ss, fss, t_end, y_end[2 * n + 5]),
+        end_time=float(t_end), reached=status == 1,
+        distance=float(math.hypot(y_end[n] - p0[0], y_end[n + 1] - p0[1])), period=gait.period,
+        total_mass=model.params.total_mass, heading_change=float(np.mean(y_end[:n]) - np.mean(x0[:n])),
+        steady_cycles=opt.steady_cycles)
+    return FastSwimResult(metrics=metrics, x_final=np.asarray(y_end[: 2 * n + 4]), steps=int(steps), nfev=int(nfev),
+                          stats=dict(zip(("jacobians", "factorizations", "newton_failures", "rejected"),
+                                         stats.tolist(), strict=True)))

@@ -1,0 +1,172 @@
+"""The study: fast path vs reference, grid definitions, property checks on synthetic data, Dask."""
+
+import math
+
+import pytest
+
+from snake_control.controller import GaitController
+from snake_control.gait import Gait
+from snake_control.pd import JointPD
+from snake_energy.study.analysis import delta_max, monotone, properties, typical_delta_max, unimodal
+from snake_energy.study.grid import (
+    DELTAS,
+    Case,
+    GridError,
+    custom_cases,
+    figure_cases,
+    study_cases,
+    variant_cases,
+)
+from snake_energy.study.runner import run_case, run_cases
+from snake_sim.fast_swim import fast_swim
+from snake_sim.model import SnakeModel
+from snake_sim.params import load_preset
+from snake_sim.swim import SwimOptions, swim
+
+KEYS = ("v_bar", "p_avg", "v_bar_whole_run", "p_avg_whole_run", "energy", "cot", "time_to_distance", "distance")
+
+
+@pytest.mark.parametrize("n, gait, alpha, omega, delta, feedforward, rates, current", [
+    (5, "eel_like", 30, 90, 40, "acceleration", "gait", (0.0, 0.0)),
+    (10, "lateral_undulation", 20, 70, 20, "velocity", "zero", (0.0, 0.0)),
+    (10, "lateral_undulation", 20, 70, 20, "acceleration", "gait", (0.05, -0.02)),
+    (20, "lateral_undulation", 40, 120, 10, "none", "gait", (0.0, 0.0)),
+])
+def test_fast_path_equals_the_reference(n, gait, alpha, omega, delta, feedforward, rates, current):
+    model = SnakeModel(load_preset("paper", n=n, current=current))
+    ctrl = GaitController(Gait.from_degrees(n, alpha, omega, delta, shape=gait),
+                          JointPD.create(n - 1, feedforward=feedforward))
+    opts = dict(distance=0.5, initial_rates=rates, t_max=100.0)
+    fast = fast_swim(model, ctrl, SwimOptions(rtol=1e-10, atol=1e-10, **opts)).metrics.to_dict()
+    ref = swim(model, ctrl, SwimOptions(rtol=1e-9, atol=1e-9, **opts)).metrics.to_dict()
+    assert fast["reached"] and ref["reached"]
+    for key in KEYS:
+        if math.isfinite(ref[key]):
+            assert fast[key] == pytest.approx(ref[key], rel=1e-6), key
+
+
+def test_fast_path_at_the_paper_tolerance_is_close_and_rejects_bad_input():
+    model = SnakeModel(load_preset("paper", n=10))
+    ctrl = GaitController(Gait.from_degrees(10, 20, 70, 20), JointPD.create(9))
+    fast = fast_swim(model, ctrl, SwimOptions()).metrics  # rtol = atol = 1e-4, as ode23tb in the paper
+    ref = swim(model, ctrl, SwimOptions(rtol=1e-8, atol=1e-8)).metrics
+    assert fast.v_bar == pytest.approx(ref.v_bar, rel=2e-3) and fast.p_avg == pytest.approx(ref.p_avg, rel=3e-3)
+    with pytest.raises(ValueError):
+        fast_swim(model, GaitController(Gait.from_degrees(5, 20, 70, 20), JointPD.create(4)))
+    with pytest.raises(ValueError):
+        fast_swim(model, ctrl, SwimOptions(dynamics="closed_form"))
+
+
+def test_grids_are_the_papers():
+    assert DELTAS == tuple(range(0, 91, 5))
+    f2 = figure_cases("fig2")
+    assert len(f2) == 19 * 5 * 3 and {c.gait for c in f2} == {"lateral_undulation"}
+    assert {c.omega for c in f2} == {30, 60, 90, 120, 150} and {c.alpha for c in f2} == {20}
+    f5 = figure_cases("fig5")
+    assert {c.gait for c in f5} == {"eel_like"} and {c.alpha for c in f5} == {10, 20, 30, 40, 50}
+    assert {c.omega for c in f5} == {70}
+    f6 = figure_cases("fig6")
+    assert {(c.n, c.delta) for c in f6} == {(5, 35), (10, 15), (20, 15)}
+    assert {c.omega for c in f6} == {30, 50, 70, 90, 110, 130, 150} and len(f6) == 3 * 5 * 7
+    assert len(study_cases("all")) == 2 * (285 + 285 + 105)
+    assert all(c.distance == 4.0 and c.n in (5, 10, 20) for c in study_cases("all"))
+    variants = variant_cases(study_cases("all"))
+    assert {c.variant for c in variants} == {"link_length_0.14", "feedforward_velocity", "feedforward_none",
+                                             "initial_rates_zero"}
+    assert {c.preset for c in variants if c.variant == "link_length_0.14"} == {"paper_literal"}
+    with pytest.raises(GridError):
+        figure_cases("fig9")
+
+
+def test_custom_grid(tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("n: [5, 10]\ndelta: [10, 20, 30]\ngait: eel_like\n")
+    cases = custom_cases(grid)
+    assert len(cases) == 6 and {c.gait for c in cases} == {"eel_like"} and {c.alpha for c in cases} == {20.0}
+    grid.write_text("n: [5]\nspeed: 3\n")
+    with pytest.raises(GridError, match="unknown keys"):
+        custom_cases(grid)
+    grid.write_text("omega: [-1]\n")
+    with pytest.raises(GridError):
+        custom_cases(grid)
+
+
+def _rows(study, gait, n, xs, key_x, fn, **fixed):
+    return [dict(study=study, gait=gait, n=n, variant="baseline", **fixed, **{key_x: x}, **fn(x)) for x in xs]
+
+
+def test_delta_max_and_unimodality_on_synthetic_data():
+    rows = []
+    for omega in (30, 60, 90):
+        rows += _rows("fig2", "lateral_undulation", 10, DELTAS, "delta",
+                      lambda d, w=omega: {"v_bar": w * 1e-3 * math.exp(-((d - 25) / 15) ** 2),
+                                          "p_avg": w / (1 + d)}, omega=omega, alpha=20)
+    table = delta_max(rows)
+    assert set(table.values()) == {25}
+    assert typical_delta_max(table, "lateral_undulation", 10) == 25
+    assert unimodal(rows, ("omega",), "delta", "v_bar", "one max").passed
+    assert monotone(rows, ("omega",), "delta", "p_avg", False, "decreasing").passed
+    assert monotone(rows, ("delta",), "omega", "v_bar", True, "increasing in omega").passed
+    two_peaks = _rows("fig2", "lateral_undulation", 10, DELTAS, "delta",
+                      lambda d: {"v_bar": math.cos(math.radians(4 * d)) + 2, "p_avg": 1.0}, omega=70, alpha=20)
+    check = unimodal(two_peaks, ("omega",), "delta", "v_bar", "one max")
+    assert not check.passed and "maxima" in check.worst
+    rising = _rows("fig2", "lateral_undulation", 10, DELTAS, "delta", lambda d: {"v_bar": 0.1, "p_avg": 1 + d},
+                   omega=70, alpha=20)
+    check = monotone(rising, ("omega",), "delta", "p_avg", False, "decreasing")
+    assert not check.passed and check.holding == 0 and "p_avg" in check.worst
+
+
+def test_properties_pass_and_fail_on_synthetic_data():
+    def rows_for(sign):
+        out = []
+        for gait in ("lateral_undulation", "eel_like"):
+            fig = {"lateral_undulation": ("fig2", "fig4", "fig6"), "eel_like": ("fig3", "fig5", "fig7")}[gait]
+            for omega in (30, 90, 150):
+                out += _rows(fig[0], gait, 10, DELTAS, "delta", lambda d, w=omega: {
+                    "v_bar": w * math.exp(-((d - 20) / 20) ** 2), "p_avg": w * (2 - sign * d / 90)},
+                    omega=omega, alpha=20)
+            for alpha in (10, 30, 50):
+                out += _rows(fig[1], gait, 10, DELTAS, "delta", lambda d, a=alpha: {
+                    "v_bar": a * math.exp(-((d - 20) / 20) ** 2), "p_avg": a * (2 - d / 90)}, omega=70, alpha=alpha)
+            for alpha in (10, 30, 50):
+                out += _rows(fig[2], gait, 10, range(30, 151, 20), "omega", lambda w, a=alpha: {
+                    "v_bar": a * w, "p_avg": a * w}, delta=15, alpha=alpha)
+        return out
+
+    assert all(p.passed for p in properties(rows_for(+1)))
+    broken = {p.name: p.passed for p in properties(rows_for(-1))}  # P_avg now grows with delta
+    assert not broken["Property 2"] and broken["Property 1"] and broken["Property 6"]
+
+
+def test_runner_keeps_order_and_reports_failures():
+    cases = [Case("custom", 5, "lateral_undulation", 20.0, 90.0, d, distance=0.05) for d in (20.0, 30.0)]
+    rows = run_cases(cases, jobs=1, progress=False)
+    assert [r["delta"] for r in rows] == [20.0, 30.0] and all(r["reached"] and not r["error"] for r in rows)
+    row = run_case(Case("custom", 5, "lateral_undulation", 20.0, 90.0, 30.0, distance=10.0), t_max=2.0)
+    assert not row["reached"] and math.isnan(row["time_to_distance"]) and row["end_time"] == pytest.approx(2.0)
+
+
+def test_dask_local_cluster_runs_the_same_rows():
+    from distributed import Client, LocalCluster
+
+    cases = [Case("custom", 5, "eel_like", 20.0, 90.0, d, distance=0.05) for d in (30.0, 40.0, 50.0)]
+    local = run_cases(cases, jobs=1, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        remote = run_cases(cases, executor=client.get_executor(), progress=False)
+    for a, b in zip(local, remote, strict=True):
+        assert a["v_bar"] == b["v_bar"] and a["energy"] == b["energy"]
+
+
+def test_snake_study_cli_writes_csv_figures_and_report(tmp_path):
+    from snake_energy.study.cli import main
+
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("n: [5]\ndelta: [20, 40]\ndistance: 0.05\nomega: [90]\n")
+    assert main(["custom", "--grid", str(grid), "--out", str(tmp_path / "out"), "--jobs", "1",
+                 "--no-progress"]) == 0
+    assert (tmp_path / "out" / "custom.csv").read_text().count("\n") == 3
+    assert (tmp_path / "out" / "report.md").read_text().startswith("# Study custom")
+    with pytest.raises(SystemExit):
+        main(["custom", "--out", str(tmp_path / "x")])  # no --grid
