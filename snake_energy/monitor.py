@@ -5,9 +5,11 @@ rule over message stamps. The applied torque jumps at each control stamp t_k: a 
 the torque just before t_k (the old command), the joint command stamped t_k carries u_k, in force
 just after. Each interval [t_k, t_k+1] is integrated from u_k phid_k to u(t_k+1-) phid_k+1 when the
 command is known (error ~1e-4 at 1 ms), otherwise from the joint states alone (error ~1e-3: the
-jump is smeared over the interval). COT at a pose stamp uses the energy at that same stamp, whatever
-order the topics are delivered in; P_avg and v_bar are over the last complete gait cycle
-[(k-1) T, k T] counted from the first joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
+jump is smeared over the interval). Once commands have been seen, an interval waits up to
+COMMAND_WAIT further joint states for its command (results lag by at most that many samples).
+COT at a pose stamp uses the energy at that same stamp, whatever order the topics are delivered
+in. P_avg and v_bar are over the last complete gait cycle [(k-1) T, k T] counted from the first
+joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
 d = |p - p(0)|. Only stamps are used, never wall time, so a live run and its replayed bag give the
 same numbers.
 """
@@ -22,6 +24,11 @@ from dataclasses import dataclass, field
 from numpy.typing import ArrayLike
 
 from .metrics import GRAVITY, cost_of_transportation, joint_power
+
+# Joint states an interval may wait for the command answering its start. An executor serves ready
+# subscriptions in its own order, so a busy monitor can take several states before the commands
+# that arrived between them; waiting this long makes the result independent of that order.
+COMMAND_WAIT = 200
 
 
 @dataclass
@@ -90,6 +97,7 @@ class EnergyBook:
         self._pending: deque[tuple[float, float, ArrayLike]] = deque()  # (t, power before t, phid)
         self._commands: dict[float, ArrayLike] = {}  # u_k by the stamp of the state it answers
         self._phid_last: ArrayLike | None = None
+        self._commands_seen = False  # without a controller on /joint_command nothing is waited for
         self.power = math.nan  # at the latest joint sample (torque just before its stamp)
         self._energy_stamps: deque[float] = deque(maxlen=5000)  # recent joint stamps and the energy there
         self._energy_values: deque[float] = deque(maxlen=5000)
@@ -112,6 +120,7 @@ class EnergyBook:
         if last is not None and t < last:
             return False
         self._commands[t] = u
+        self._commands_seen = True
         self._settle()
         return True
 
@@ -126,7 +135,7 @@ class EnergyBook:
                     self.forward_integral.origin = integral.origin  # cycles share one clock origin
             else:
                 u_k = self._commands.pop(integral.t_last, None)
-                if u_k is None and len(self._pending) < 2:
+                if u_k is None and self._commands_seen and len(self._pending) <= COMMAND_WAIT:
                     break  # the command answering t_last may still be on its way
                 start = None if u_k is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)

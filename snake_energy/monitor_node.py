@@ -46,9 +46,10 @@ class EnergyMonitorNode(Node):
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
         self.pub_diag = self.create_publisher(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, 10)
-        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_STREAM)
-        self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_STREAM)
-        self.create_subscription(JointState, rc.TOPIC_JOINT_COMMAND, self.on_command, rc.QOS_STREAM)
+        # Deep queues: on a busy machine the monitor may lag the lockstep loop; it must not drop samples.
+        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_DEEP)
+        self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_DEEP)
+        self.create_subscription(JointState, rc.TOPIC_JOINT_COMMAND, self.on_command, rc.QOS_DEEP)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _reject(self, what: str, exc: Exception) -> None:

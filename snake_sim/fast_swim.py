@@ -32,6 +32,7 @@ FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
 GAMMA = 2.0 - math.sqrt(2.0)
 
 
+
 @njit(cache=True)
 def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D):  # pragma: no cover
     n = K.shape[0]

@@ -92,6 +92,7 @@ def test_energy_book_uses_the_commanded_torque_after_each_jump():
         if k < len(a):
             paired.add_command(t[k], [a[k]])
     # Delivery order across topics is not guaranteed (executor, replay): state k+1 before command k.
+    reordered.add_command(-1.0, [0.0])  # a controller is known to be there (its first command came)
     reordered.add_joint_sample(t[0], [before[0]], [1.0])
     for k in range(len(a)):
         reordered.add_joint_sample(t[k + 1], [before[k + 1]], [1.0])

@@ -114,9 +114,12 @@ SIMULATED_VARIANTS = {
     "initial_rates_zero": {"initial_rates": "zero"},
 }
 VARIANT_OMEGAS = (30.0, 90.0, 150.0)
+VARIANT_MAX_DELTA = 60.0  # every delta_max, the paper's and ours, is <= 50; larger delta swim slowly and cost most
 
 
 def variant_cases(base: list[Case]) -> list[Case]:
-    """The delta sweeps of ``base`` (fig2/fig3 rows) at VARIANT_OMEGAS, once per simulated variant."""
-    sweeps = [c for c in base if c.study in ("fig2", "fig3") and c.omega in VARIANT_OMEGAS]
+    """The delta sweeps of ``base`` (fig2/fig3 rows) at VARIANT_OMEGAS up to VARIANT_MAX_DELTA, once per
+    simulated variant."""
+    sweeps = [c for c in base if c.study in ("fig2", "fig3") and c.omega in VARIANT_OMEGAS
+              and c.delta <= VARIANT_MAX_DELTA]
     return [replace(c, variant=name, **change) for name, change in SIMULATED_VARIANTS.items() for c in sweeps]

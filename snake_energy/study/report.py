@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from .analysis import delta_max, group, paper_matches, properties, typical_delta_max
-from .grid import FIGURES, NS, PAPER_DELTA_MAX, SIMULATED_VARIANTS, VARIANT_OMEGAS
+from .grid import FIGURES, NS, PAPER_DELTA_MAX, SIMULATED_VARIANTS, VARIANT_MAX_DELTA, VARIANT_OMEGAS
 
 GAIT_TITLES = {"lateral_undulation": "lateral undulation", "eel_like": "eel-like motion"}
 
@@ -45,6 +45,9 @@ def figure(rows: list[dict], name: str, path: Path) -> Path | None:
             for (c,), points in sorted(series.items()):
                 ax.plot([p[0] for p in points], [p[1] for p in points], "o-", ms=3,
                         label=f"{curve} = {c:g}{' deg/s' if curve == 'omega' else ' deg'}")
+            if key == "cot" and ax.has_data() and all(r["cot"] > 0 for r in data if r["n"] == n and
+                                                          math.isfinite(r.get("cot", math.nan))):
+                ax.set_yscale("log")  # COT spans decades: near delta = 0 the robot barely moves
             if row_i == 0:
                 ax.set_title(f"n = {n}")
             if col == 0:
@@ -102,7 +105,7 @@ def properties_section(rows: list[dict]) -> list[str]:
 
 def variants_section(rows: list[dict]) -> list[str]:
     base = [r for r in rows if r["study"] in ("fig2", "fig3") and r.get("variant", "baseline") == "baseline"
-            and r["omega"] in VARIANT_OMEGAS]
+            and r["omega"] in VARIANT_OMEGAS and r["delta"] <= VARIANT_MAX_DELTA]
     if not base:
         return []
     readings = [("baseline: l = 0.07 m, feedforward phidd*, steady-state v_bar, gait initial rates",
@@ -114,8 +117,8 @@ def variants_section(rows: list[dict]) -> list[str]:
             readings.append((name.replace("_", " "), delta_max(sub)))
     cols = [(g, n) for g in ("lateral_undulation", "eel_like") for n in NS]
     out = ["## Readings of the paper and the delta_max each gives", "",
-           f"Delta sweeps at alpha = 20 deg and omega in {', '.join(f'{w:g}' for w in VARIANT_OMEGAS)} deg/s; "
-           "typical delta_max over omega.", "",
+           f"Delta sweeps (0 to {VARIANT_MAX_DELTA:g} deg) at alpha = 20 deg and omega in "
+           f"{', '.join(f'{w:g}' for w in VARIANT_OMEGAS)} deg/s; typical delta_max over omega.", "",
            "| reading | " + " | ".join(f"{'lat' if g == 'lateral_undulation' else 'eel'} n={n}" for g, n in cols)
            + " | matches the paper |", "| --- | " + " | ".join("---" for _ in cols) + " | --- |",
            "| paper | " + " | ".join(f"{PAPER_DELTA_MAX[c]:g}" for c in cols) + " | 6/6 |"]
@@ -126,10 +129,11 @@ def variants_section(rows: list[dict]) -> list[str]:
         out.append(f"| {label} | " + " | ".join(_fmt(typical_delta_max(table, g, n)) for g, n in cols)
                    + f" | {matches}/6 |")
     full = [label for m, label in best if m == 6]
-    top = max(best)
+    most = max(m for m, _ in best)
+    closest = "; ".join(f"'{label}'" for m, label in best if m == most)
     out += ["", ("Reading(s) that reproduce the paper's delta_max values: " + "; ".join(full)) if full else
-            f"No reading reproduces all six of the paper's delta_max values; the closest is '{top[1]}' with "
-            f"{top[0]}/6.", "The energy reading (0..4 m vs steady state) changes COT and P_avg, not delta_max, "
+            f"No reading reproduces all six of the paper's delta_max values; the closest ({most}/6): {closest}.",
+            "The energy reading (0..4 m vs steady state) changes COT and P_avg, not delta_max, "
             "which the velocity alone decides; the CSV has both (energy, cot; p_avg, p_avg_whole_run).", ""]
     return out
 

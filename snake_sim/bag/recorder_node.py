@@ -32,10 +32,11 @@ from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
 
 def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
-    """Reliable / transient-local only if every publisher offers it (rosbag2's adapt_request_to_offers)."""
+    """Reliable / transient-local only if every publisher offers it (rosbag2's adapt_request_to_offers); deep."""
     reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
     latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
-    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+    return QoSProfile(depth=10000,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 

@@ -1,0 +1,62 @@
+"""Study speed: per-swim time of the reference path (scipy Radau, numpy) and the fast path (compiled
+TR-BDF2), both at the paper's tolerance 1e-4, on a sample of the `all` grid; their ratio; the
+projected wall time of `snake-study all` on this machine's cores, and (with --all) the measured one.
+
+    .venv/bin/python benchmarks/bench_study.py [--sample 12] [--all]
+
+Targets on 2 cores: fast >= 20x the reference per swim; `snake-study all` <= 90 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from snake_energy.study.grid import study_cases, variant_cases  # noqa: E402
+from snake_energy.study.runner import run_case, warm_up  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sample", type=int, default=12, help="swims per engine (stratified over n)")
+    parser.add_argument("--all", action="store_true", help="also run `snake-study all` and time it")
+    args = parser.parse_args()
+    cases = study_cases("all")
+    rng = random.Random(1)
+    sample = [c for n in (5, 10, 20) for c in rng.sample([c for c in cases if c.n == n], args.sample // 3)]
+    warm_up()
+    fast_t, ref_t = [], []
+    print(f"{'case':44s} {'reference [s]':>13s} {'fast [s]':>9s} {'ratio':>6s}")
+    for c in sample:
+        fast = run_case(c, engine="fast")["wall_seconds"]
+        ref = run_case(c, engine="reference")["wall_seconds"]
+        fast_t.append(fast)
+        ref_t.append(ref)
+        label = f"{c.study} n={c.n} {c.gait[:3]} a={c.alpha:g} w={c.omega:g} d={c.delta:g}"
+        print(f"{label:44s} {ref:13.3f} {fast:9.3f} {ref / fast:6.1f}", flush=True)
+    ratio = sum(ref_t) / sum(fast_t)
+    cores = os.cpu_count() or 1
+    total = len(cases) + len(variant_cases(cases))
+    per_swim = sum(fast_t) / len(fast_t)
+    print(f"mean per swim: reference {sum(ref_t) / len(ref_t):.3f} s, fast {per_swim:.3f} s; "
+          f"ratio {ratio:.1f}x (target >= 20x)")
+    print(f"projected `snake-study all`: {total} swims x {per_swim:.3f} s / {cores} cores = "
+          f"{total * per_swim / cores:.0f} s (target <= 90 s; {len(cases)} figure swims + variants)")
+    if args.all:
+        with tempfile.TemporaryDirectory() as out:
+            start = time.monotonic()
+            subprocess.run([sys.executable, "-m", "snake_energy.study.cli", "all", "--out", out, "--no-progress"],
+                           check=True)
+            print(f"measured `snake-study all`: {time.monotonic() - start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
