@@ -265,3 +265,23 @@ def test_unknown_message_type_is_refused_by_the_player(tmp_path):
     r = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag)], capture_output=True, text=True,
                        timeout=60, env=env_for(fresh_domain()))
     assert r.returncode == 2 and "alien_msgs/msg/Probe" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_split_by_size_writes_several_complete_files(tmp_path):
+    from rosbags.typesys import Stores, get_typestore
+
+    from snake_sim.bag.writer import BagWriter
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    F64 = store.types["std_msgs/msg/Float64"]
+    bag = tmp_path / "split"
+    with BagWriter(bag, chunk_size=1024, max_file_size=20_000) as writer:
+        writer.add_topic("/x", "std_msgs/msg/Float64", [])
+        for i in range(3000):
+            writer.write("/x", i * 1000, bytes(store.serialize_cdr(F64(data=float(i)), "std_msgs/msg/Float64")))
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert len(meta["relative_file_paths"]) > 2
+    assert [f["path"] for f in meta["files"]] == meta["relative_file_paths"] == [f"split_{i}.mcap" for i in
+                                                                                   range(len(meta["files"]))]
+    assert sum(f["message_count"] for f in meta["files"]) == meta["message_count"] == 3000
+    assert _counter_values_topic(bag, "/x") == [float(i) for i in range(3000)]
