@@ -3,7 +3,7 @@
 import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from ros_helpers import DEEP, fresh_domain, listener, nodes, spin_until
@@ -139,3 +139,24 @@ def test_effort_controller_commands_drive_the_joints_in_realtime():
             pub.publish(Float64MultiArray(data=[math.nan] * (N - 1)))
             assert spin_until(ex, lambda: simulator_status(diags).get("rejected_commands") == "2", timeout=5)
     assert np.allclose(states[-1].effort, torque)  # the last valid command stays in force
+
+
+def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_garbage():
+    # Effort mode holds the eq. (20) torque over 1 ms: unstable with the paper's gains (docs/ros.md).
+    domain = fresh_domain()
+    diags, states = [], []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+        with nodes(domain, {"simulator": ["command_mode:=effort"], "controller": []}):
+            def stopped():
+                return any(st.name == "underwater_snake/simulator" and st.level == DiagnosticStatus.ERROR
+                           for m in diags for st in m.status)
+
+            assert spin_until(ex, stopped, timeout=60), simulator_status(diags)
+            count = len(states)
+            spin_until(ex, lambda: False, timeout=1.0)
+    status = simulator_status(diags)
+    assert status["numerical_health"] == "diverged"
+    assert all(np.all(np.isfinite(m.position)) and np.all(np.abs(m.velocity) <= 100.0) for m in states)
+    assert len(states) <= count + 5  # nothing new after the stop (a resend at most)
