@@ -1,8 +1,9 @@
 """Study speed: per-swim time of the reference path (scipy Radau, numpy) and the fast path (compiled
 TR-BDF2), both at the paper's tolerance 1e-4, on a sample of the `all` grid; their ratio; the
-projected wall time of `snake-study all` on this machine's cores, and (with --all) the measured one.
+projected wall time of `snake-study all` on this machine's cores, and the measured one (about 2.5 min;
+--no-all skips it).
 
-    .venv/bin/python benchmarks/bench_study.py [--sample 12] [--all]
+    .venv/bin/python benchmarks/bench_study.py [--sample 12] [--no-all]
 
 Targets on 2 cores: fast >= 20x the reference per swim; `snake-study all` <= 90 s.
 """
@@ -27,7 +28,7 @@ from snake_energy.study.runner import run_case, warm_up  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sample", type=int, default=12, help="swims per engine (stratified over n)")
-    parser.add_argument("--all", action="store_true", help="also run `snake-study all` and time it")
+    parser.add_argument("--no-all", dest="all", action="store_false", help="do not run and time `snake-study all`")
     args = parser.parse_args()
     cases = study_cases("all")
     rng = random.Random(1)

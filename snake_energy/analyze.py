@@ -65,7 +65,7 @@ def _flatten(prefix: str, value, out: dict) -> None:
 
 
 def open_reader(bag: Path):
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
     if not bag.exists():
         raise AnalysisError(f"{bag} does not exist")
@@ -75,7 +75,7 @@ def open_reader(bag: Path):
     try:
         reader = AnyReader([bag])
         reader.open()
-    except (AnyReaderError, Exception) as exc:  # noqa: BLE001 - rosbags raises several unrelated types
+    except Exception as exc:  # noqa: BLE001 - rosbags raises several unrelated types for unreadable files
         raise AnalysisError(f"cannot read {bag}: {exc}") from None
     return reader
 
@@ -122,7 +122,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         for conn, _log_time, raw in reader.messages():
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - any decoding failure is the bag's, not ours
                 raise AnalysisError(f"{conn.topic}: message cannot be decoded as {conn.msgtype}: {exc}") from None
             if csv_dir is not None:
                 row: dict = {"log_time_ns": _log_time}

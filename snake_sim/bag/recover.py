@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
-from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -55,8 +54,8 @@ def read_records(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], lis
                     info = yaml.safe_load(record.metadata.get("serialized_metadata", "")) or {}
                     custom = info.get("custom_data") or {}
             complete = True
-        except (McapError, Exception):  # noqa: BLE001 - an unfinished tail is an arbitrary prefix of a record
-            pass
+        except Exception:  # noqa: BLE001 - an unfinished tail is an arbitrary prefix of a record: any decoding error
+            pass  # everything before it has been collected
         return schemas, channels, messages, custom, complete
 
 
