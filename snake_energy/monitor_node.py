@@ -46,7 +46,8 @@ class EnergyMonitorNode(Node):
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
         self.pub_diag = self.create_publisher(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, 10)
-        # Deep queues: on a busy machine the monitor may lag the lockstep loop; it must not drop samples.
+        # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
+        # reader histories are slow in these wheels (docs/ros.md).
         self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_DEEP)
         self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_DEEP)
         self.create_subscription(JointState, rc.TOPIC_JOINT_COMMAND, self.on_command, rc.QOS_DEEP)
@@ -116,8 +117,7 @@ class EnergyMonitorNode(Node):
 
 def main(args=None) -> None:
     rc.ensure_localhost_discovery()
-    # Every sample counts and replays come in bursts: the executor that never leaves a message queued.
-    rc.run_node(EnergyMonitorNode, args, executor_kind="single")
+    rc.run_node(EnergyMonitorNode, args)  # EventsExecutor: keeps up with lockstep (docs/ros.md)
 
 
 if __name__ == "__main__":

@@ -292,13 +292,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
-        stop_all(procs)
+        stop_all(procs)  # interrupted: no waiting for the recorder's backlog
         return 130
     except LaunchError as exc:
         stop_all(procs)
         print(f"swim: {exc}", file=sys.stderr)
         return 1
-    stop_all(procs)
+    stop_all(procs, bag)
     summary["params_file"] = str(params_file)
     if bag is not None:
         summary["bag"] = str(bag)
@@ -319,9 +319,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0 if summary["reached"] else 1
 
 
-def stop_all(procs: dict[str, subprocess.Popen]) -> None:
+def wait_until_recorded(bag: Path, quiet: float = 1.0, limit: float = 120.0) -> None:
+    """Wait while the recorder is still writing a backlog: it can fall seconds behind a fast lockstep
+    run, and what its publishers still hold is lost when they exit. The bag file grows by a chunk
+    (64 KiB, ~0.1 s of the swim's traffic) at a time, so ``quiet`` seconds without growth mean
+    caught up."""
+    files = sorted(bag.glob("*.mcap"))
+    if not files:
+        return
+    last_size, last_change, start = -1, time.monotonic(), time.monotonic()
+    while time.monotonic() - start < limit:
+        size = sum(f.stat().st_size for f in sorted(bag.glob("*.mcap")))
+        now = time.monotonic()
+        if size != last_size:
+            last_size, last_change = size, now
+        elif now - last_change >= quiet:
+            return
+        time.sleep(0.1)
+
+
+def stop_all(procs: dict[str, subprocess.Popen], bag: Path | None = None) -> None:
     """The nodes first, then the recorder, so that it receives their last messages and finishes the bag."""
     recorder = procs.pop("recorder", None)
+    if recorder is not None and bag is not None and recorder.poll() is None:
+        wait_until_recorded(bag)
     stop_processes(procs)
     if recorder is not None:
         time.sleep(0.3)

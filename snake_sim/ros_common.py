@@ -26,11 +26,13 @@ TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
 ENERGY_PREFIX = "/snake/energy"
 
-# Every state and command must arrive: reliable, and a writer history of 1 s at 1 kHz, because a
-# reliable keep-last writer overwrites samples a slow reader (a busy recorder) has not received yet.
-QOS_STREAM = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# For consumers that may fall behind a burst and must still see every sample (energy monitor).
-QOS_DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# Every state and command must arrive: reliable, and a writer history of 10 s at 1 kHz, because a
+# reliable keep-last writer overwrites samples a slow reader (a CPU-starved recorder) has not
+# received yet; 1 s was not enough on 2 cores. Writer depth costs no speed (reader depth does).
+QOS_STREAM = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# For consumers that may fall behind a burst and must still see every sample (energy monitor);
+# 1 s at 1 kHz: a 10 s reader history halves the lockstep rate.
+QOS_DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Gains are state: late joiners get the last value.
 QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)

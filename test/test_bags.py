@@ -140,7 +140,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
                                          100)
             player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
                                      "--clock", "--topics", "/joint_states", "/joint_command", "/snake/odom",
-                                     "--wait-for-subscriber", "/joint_states", "/snake/odom"],
+                                     "--wait-for-subscriber", "/joint_states", "/joint_command", "/snake/odom"],
                                     env=env, capture_output=True, text=True, timeout=300)
             assert player.returncode == 0, player.stderr
             spin_until(ex, lambda: latest.get("energy") == live["energy"], timeout=10)

@@ -27,6 +27,7 @@ from .qos import qos_from_dict
 from .reader import read_bag
 
 DRAIN_SECONDS = 1.0  # after the last message: reliable delivery needs the process alive
+WRITER_DEPTH = 2000
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -54,6 +55,8 @@ class PlayerNode(Node):
         self.publishers_by_topic = {}
         for topic in topics.values():
             qos = qos_from_dict(topic.offered_qos_profiles[0]) if topic.offered_qos_profiles else qos_from_dict({})
+            # A reliable keep-last writer overwrites what a lagging reader has not received: keep 1 s or more.
+            qos.depth = max(qos.depth, WRITER_DEPTH)
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
                                                                          topic.name, qos)
         self.pub_clock = self.create_publisher(Clock, rc.TOPIC_CLOCK, rc.QOS_CLOCK)
