@@ -22,6 +22,10 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <!-- From pip (no rosdep keys): mcap, mcap-ros2-support, rosbags, distributed; versions in requirements.lock. -->
 
   <test_depend>python3-pytest</test_depend>
 
