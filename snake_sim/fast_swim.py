@@ -148,6 +148,8 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     ts[0], Es[0], ss[0], fEs[0], fss[0] = t, y[2 * n + 4], y[2 * n + 5], f[2 * n + 4], f[2 * n + 5]
     J = np.zeros((size, size))
     fj = np.empty(size)
+    yj = np.empty(size)
+    fw = np.empty(size)  # f at the Newton iterate (work buffers: nothing is allocated per iteration)
     jac_fresh = False
     need_jac = True
     M = np.empty((size, size))
@@ -161,11 +163,12 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
         if steps >= max_steps:
             return -2, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
         if need_jac:
+            yj[:] = y
             for j in range(nx):
                 dy = 1.49e-8 * max(1.0, abs(y[j]))
-                yj = y.copy()
-                yj[j] += dy
+                yj[j] = y[j] + dy
                 closed_loop_rhs(t, yj, fj, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
+                yj[j] = y[j]
                 J[:, j] = (fj - f) / dy
             nfev += nx
             stats[0] += 1
@@ -196,7 +199,6 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             last = 0.0
             converged = False
             for it in range(12):
-                fw = np.empty(size)
                 closed_loop_rhs(tw, w, fw, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
                 nfev += 1
                 delta = _lu_solve(M, piv, rhs + d * h * fw - w)

@@ -103,6 +103,17 @@ def ensure_localhost_discovery() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
+def stop_on_signals() -> dict:
+    """SIGINT and SIGTERM set ``flag["signal"]`` instead of raising, so a loop can finish its work
+    (drain a recorder, stop a player between messages)."""
+    import signal
+
+    flag: dict = {"signal": None}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda s, _f: flag.__setitem__("signal", s))
+    return flag
+
+
 def make_executor(preferred: str = "events"):
     """``events``: rclpy's EventsExecutor (experimental in Jazzy; a quarter of the per-callback overhead
     of the SingleThreadedExecutor, which bounds the lockstep rate); ``single``: the classic one, for

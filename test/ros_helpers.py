@@ -95,3 +95,12 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
     spin_until(ex, lambda: False, 0.5)  # let the matching settle on both sides
     future = client.call_async(SetBool.Request(data=False))
     assert spin_until(ex, future.done, timeout), "pause service did not answer"
+
+
+def simulator_status(diags) -> dict:
+    """Key/values of the newest simulator status among received DiagnosticArrays ({} if none)."""
+    for m in reversed(diags):
+        for st in m.status:
+            if st.name == "underwater_snake/simulator":
+                return {kv.key: kv.value for kv in st.values}
+    return {}

@@ -40,7 +40,8 @@ def test_colcon_build_installs_what_ros2_run_finds(tmp_path):
                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert bad.returncode == 2 and "control_period" in bad.stderr, bad.stderr
     # ... and an accepted one changes what it publishes (n = 5: four joints), from the installed copy.
-    proc = subprocess.Popen([str(lib / "simulator"), "--ros-args", "-p", "n:=5", "-p", "start_paused:=true"], env=env,
+    # Not paused: while no controller answers, lockstep resends the state, so a late listener gets it.
+    proc = subprocess.Popen([str(lib / "simulator"), "--ros-args", "-p", "n:=5"], env=env,
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     states = []
     try:

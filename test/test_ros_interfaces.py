@@ -6,7 +6,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import DEEP, fresh_domain, listener, nodes, spin_until
+from ros_helpers import DEEP, fresh_domain, listener, nodes, simulator_status, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -15,14 +15,6 @@ from snake_control.gait import Gait
 from snake_sim.ros_common import joint_names, stamp_ns, to_stamp
 
 N = 10
-
-
-def simulator_status(diags):
-    for m in reversed(diags):
-        for st in m.status:
-            if st.name == "underwater_snake/simulator":
-                return {kv.key: kv.value for kv in st.values}
-    return {}
 
 
 def call(node, ex, srv_type, name, request, timeout=30.0):

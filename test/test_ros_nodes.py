@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, spin_until, unpause
+from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until, unpause
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -77,14 +77,6 @@ def test_lockstep_swim_matches_the_continuous_model():
     assert latest["energy"] == pytest.approx(r.metrics.energy, rel=1e-3)
 
 
-def _diag_values(msgs, name):
-    for m in reversed(msgs):
-        for st in m.status:
-            if st.name == name:
-                return {kv.key: kv.value for kv in st.values}, st
-    return None, None
-
-
 def test_bad_commands_are_rejected_and_the_simulation_continues():
     domain = fresh_domain()
     states, diags = [], []
@@ -109,7 +101,7 @@ def test_bad_commands_are_rejected_and_the_simulation_continues():
             assert all(stamp_ns(s.header.stamp) == 0 for s in states)  # nothing advanced on bad input
             pub.publish(cmd())
             assert spin_until(ex, lambda: any(stamp_ns(s.header.stamp) == 1_000_000 for s in states), timeout=10)
-            assert spin_until(ex, lambda: (_diag_values(diags, "underwater_snake/simulator")[0] or {}).get(
+            assert spin_until(ex, lambda: simulator_status(diags).get(
                 "rejected_commands") == "4", timeout=5)
 
 

@@ -10,7 +10,6 @@ The recorded CDR bytes are published unchanged.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 
@@ -103,9 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.topics:
         topics = {k: v for k, v in topics.items() if k in args.topics}
-    stop = {"signal": None}
-    signal.signal(signal.SIGINT, lambda s, _f: stop.__setitem__("signal", s))
-    signal.signal(signal.SIGTERM, lambda s, _f: stop.__setitem__("signal", s))
+    stop = rc.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = PlayerNode(topics)
     try:

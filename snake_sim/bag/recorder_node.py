@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
 import sys
 import time
 
@@ -134,9 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, OSError) as exc:
         print(f"recorder: {exc}", file=sys.stderr)
         return 2
-    stop = {"signal": None}
-    signal.signal(signal.SIGINT, lambda s, _f: stop.__setitem__("signal", s))
-    signal.signal(signal.SIGTERM, lambda s, _f: stop.__setitem__("signal", s))
+    stop = rc.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
     executor = rc.make_executor("single")  # nothing received may stay queued
