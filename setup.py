@@ -35,11 +35,11 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "snake-swim = snake_sim.cli:main",
+            "snake-swim = snake_energy.swim_cli:main",
             "simulator = snake_sim.simulator_node:main",
             "controller = snake_control.controller_node:main",
             "energy_monitor = snake_energy.monitor_node:main",
-            "swim = snake_sim.launcher:main",
+            "swim = snake_energy.launcher:main",
             "recorder = snake_sim.bag.recorder_node:main",
             "player = snake_sim.bag.player_node:main",
             "recover = snake_sim.bag.recover:main",

@@ -7,22 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from snake_sim.servo import JointCommand
+
 from .gait import Gait
 from .pd import JointPD, initial_joint_state
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class JointCommand:
-    """What the controller sends for one control period: the eq. (20) torque at its start, the
-    references it was computed from, and the gains a joint servo needs to keep the PD loop running."""
-
-    effort: Array  # u_k, N m
-    position: Array  # phi*_k, rad
-    velocity: Array  # phid*_k, rad/s
-    kp: Array
-    kd: Array
 
 
 @dataclass(frozen=True)

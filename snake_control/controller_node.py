@@ -13,7 +13,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from snake_sim import ros_common as rc
+from snake_sim import defaults
+from snake_sim import ros_interface as ros
+from snake_sim.params import float_list
 
 from .controller import GaitController
 from .gait import Gait, GaitError
@@ -27,27 +29,27 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         d = self.declare_parameter
         dyn = ParameterDescriptor(dynamic_typing=True)
-        self.n = int(d("n", 10, ParameterDescriptor(read_only=True)).value)
+        self.n = int(d("n", defaults.N_LINKS, ParameterDescriptor(read_only=True)).value)
         values = {
-            "gait": d("gait", "lateral_undulation").value,
-            "alpha": d("alpha", math.radians(20.0)).value,
-            "omega": d("omega", math.radians(70.0)).value,
-            "delta": d("delta", math.radians(20.0)).value,
-            "gamma": d("gamma", 0.0).value,
-            "kp": d("kp", 200.0, dyn).value,
-            "kd": d("kd", 5.0, dyn).value,
-            "feedforward": d("feedforward", "acceleration").value,
+            "gait": d("gait", defaults.GAIT).value,
+            "alpha": d("alpha", defaults.ALPHA).value,
+            "omega": d("omega", defaults.OMEGA).value,
+            "delta": d("delta", defaults.DELTA).value,
+            "gamma": d("gamma", defaults.GAMMA).value,
+            "kp": d("kp", defaults.KP, dyn).value,
+            "kd": d("kd", defaults.KD, dyn).value,
+            "feedforward": d("feedforward", defaults.FEEDFORWARD).value,
         }
         self.values = values
         self.controller = self.build(values)  # raises ValueError on impossible parameters
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
-        self.names = rc.joint_names(self.n)
+        self.names = ros.joint_names(self.n)
         self.rejected = 0
-        self.pub_cmd = self.create_publisher(JointState, rc.TOPIC_JOINT_COMMAND, rc.QOS_STREAM)
-        self.pub_gains = self.create_publisher(Float64MultiArray, rc.TOPIC_GAINS, rc.QOS_LATCHED)
-        self.pub_ref = self.create_publisher(JointState, rc.TOPIC_REFERENCE, rc.QOS_STREAM)
-        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_state, rc.QOS_STREAM)
+        self.pub_cmd = self.create_publisher(JointState, ros.TOPIC_JOINT_COMMAND, ros.QOS_STREAM)
+        self.pub_gains = self.create_publisher(Float64MultiArray, ros.TOPIC_GAINS, ros.QOS_LATCHED)
+        self.pub_ref = self.create_publisher(JointState, ros.TOPIC_REFERENCE, ros.QOS_STREAM)
+        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_state, ros.QOS_STREAM)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.publish_gains()
         g = self.controller.gait
@@ -58,7 +60,7 @@ class ControllerNode(Node):
         try:
             gait = Gait(n=self.n, alpha=v["alpha"], omega=v["omega"], delta=v["delta"], gamma=v["gamma"],
                         shape=v["gait"])
-            pd = JointPD.create(self.n - 1, rc.float_list(v["kp"], "kp"), rc.float_list(v["kd"], "kd"),
+            pd = JointPD.create(self.n - 1, float_list(v["kp"], "kp"), float_list(v["kd"], "kd"),
                                 v["feedforward"])
             return GaitController(gait, pd)
         except (GaitError, ControllerError, ValueError, TypeError) as exc:
@@ -89,12 +91,12 @@ class ControllerNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            phi, phid = rc.joint_arrays(msg, self.names, ("position", "velocity"))
-        except rc.MessageRejected as exc:
+            phi, phid = ros.joint_arrays(msg, self.names, ("position", "velocity"))
+        except ros.MessageRejected as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
             return
-        t = rc.stamp_seconds(msg.header.stamp)
+        t = ros.stamp_seconds(msg.header.stamp)
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset)
         out = JointState()
@@ -112,8 +114,8 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> None:
-    rc.ensure_localhost_discovery()
-    rc.run_node(ControllerNode, args)
+    ros.ensure_localhost_discovery()
+    ros.run_node(ControllerNode, args)
 
 
 if __name__ == "__main__":

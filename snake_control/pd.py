@@ -8,6 +8,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from snake_sim import defaults
+
 Array = NDArray[np.float64]
 Feedforward = Literal["acceleration", "velocity", "none"]
 FEEDFORWARDS: tuple[str, ...] = ("acceleration", "velocity", "none")
@@ -44,8 +46,8 @@ class JointPD:
     feedforward: Feedforward = "acceleration"
 
     @classmethod
-    def create(cls, joints: int, kp: ArrayLike = 200.0, kd: ArrayLike = 5.0,
-               feedforward: str = "acceleration") -> JointPD:
+    def create(cls, joints: int, kp: ArrayLike = defaults.KP, kd: ArrayLike = defaults.KD,
+               feedforward: str = defaults.FEEDFORWARD) -> JointPD:
         if feedforward not in FEEDFORWARDS:
             raise ControllerError(f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got {feedforward!r}")
         return cls(kp=per_joint("kp", kp, joints), kd=per_joint("kd", kd, joints), feedforward=feedforward)  # type: ignore[arg-type]

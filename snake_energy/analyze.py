@@ -18,6 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from snake_sim import defaults
+from snake_sim.stamps import stamp_seconds
+
 from .monitor import EnergyBook
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
@@ -42,7 +45,8 @@ class Series:
 
 
 def stamp(msg) -> float:
-    return int(msg.header.stamp.sec) + int(msg.header.stamp.nanosec) * 1e-9
+    """A recorded message's header stamp in seconds, as the live nodes compute it."""
+    return stamp_seconds(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
 
 
 def _flatten(prefix: str, value, out: dict) -> None:
@@ -103,9 +107,9 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
     period = gait_period or float(extra.get("gait_period", 0) or 0)
     if not period > 0:
         raise AnalysisError("the gait period is unknown: the bag has no custom_data gait_period; give --gait-period")
-    n = n or int(extra.get("n", 10))
+    n = n or int(extra.get("n", defaults.N_LINKS))
     try:
-        robot = load_preset(preset or extra.get("preset", "paper"), n=n)
+        robot = load_preset(preset or extra.get("preset", defaults.PRESET), n=n)
     except ParameterError as exc:
         raise AnalysisError(str(exc)) from None
     book = EnergyBook(robot.total_mass, period)

@@ -15,7 +15,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from snake_sim import ros_common as rc
+from snake_sim import defaults
+from snake_sim import ros_interface as ros
 from snake_sim.params import ParameterError, load_preset
 
 from .monitor import EnergyBook
@@ -25,9 +26,9 @@ class EnergyMonitorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("energy_monitor", **kwargs)
         d = self.declare_parameter
-        preset = d("preset", "paper").value
-        n = d("n", 10).value
-        period = d("gait_period", 2 * math.pi / math.radians(70.0)).value
+        preset = d("preset", defaults.PRESET).value
+        n = d("n", defaults.N_LINKS).value
+        period = d("gait_period", defaults.GAIT_PERIOD).value
         self.decimation = int(d("publish_decimation", 10).value)
         if self.decimation < 1:
             raise ValueError("publish_decimation must be >= 1")
@@ -37,20 +38,20 @@ class EnergyMonitorNode(Node):
             raise ValueError(str(exc)) from None
         self.book = EnergyBook(robot.total_mass, period)
         self.n = robot.n
-        self.names = rc.joint_names(self.n)
+        self.names = ros.joint_names(self.n)
         self.samples = 0
         self.rejected = 0
         self.cycles_published = 0
         self.cot_published = None
-        pub = lambda name: self.create_publisher(Float64, f"{rc.ENERGY_PREFIX}/{name}", rc.QOS_STREAM)  # noqa: E731
+        pub = lambda name: self.create_publisher(Float64, f"{ros.ENERGY_PREFIX}/{name}", ros.QOS_STREAM)  # noqa: E731
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
-        self.pub_diag = self.create_publisher(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
         # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
         # reader histories are slow in these wheels (docs/ros.md).
-        self.create_subscription(JointState, rc.TOPIC_JOINT_STATES, self.on_joints, rc.QOS_DEEP)
-        self.create_subscription(Odometry, rc.TOPIC_ODOM, self.on_odom, rc.QOS_DEEP)
-        self.create_subscription(JointState, rc.TOPIC_JOINT_COMMAND, self.on_command, rc.QOS_DEEP)
+        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP)
+        self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
+        self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _reject(self, what: str, exc: Exception) -> None:
@@ -59,11 +60,11 @@ class EnergyMonitorNode(Node):
 
     def on_joints(self, msg: JointState) -> None:
         try:
-            phid, u = rc.joint_arrays(msg, self.names, ("velocity", "effort"))
-        except rc.MessageRejected as exc:
+            phid, u = ros.joint_arrays(msg, self.names, ("velocity", "effort"))
+        except ros.MessageRejected as exc:
             self._reject("joint state", exc)
             return
-        if not self.book.add_joint_sample(rc.stamp_seconds(msg.header.stamp), u, phid):
+        if not self.book.add_joint_sample(ros.stamp_seconds(msg.header.stamp), u, phid):
             return
         self.samples += 1
         if self.samples % self.decimation == 0:
@@ -74,11 +75,11 @@ class EnergyMonitorNode(Node):
     def on_command(self, msg: JointState) -> None:
         # u_k, in force just after the stamp: removes the torque-jump bias of joint states alone.
         try:
-            (u,) = rc.joint_arrays(msg, self.names, ("effort",))
-        except rc.MessageRejected as exc:
+            (u,) = ros.joint_arrays(msg, self.names, ("effort",))
+        except ros.MessageRejected as exc:
             self._reject("joint command", exc)
             return
-        self.book.add_command(rc.stamp_seconds(msg.header.stamp), u)
+        self.book.add_command(ros.stamp_seconds(msg.header.stamp), u)
         self._publish_new_results()
 
     def _publish_new_results(self) -> None:
@@ -99,7 +100,7 @@ class EnergyMonitorNode(Node):
             self._reject("odometry", ValueError("NaN or inf"))
             return
         before = len(self.book.forward_integral.completed)
-        if self.book.add_pose_sample(rc.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):
+        if self.book.add_pose_sample(ros.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):
             self.pub_distance.publish(Float64(data=self.book.distance))
             if len(self.book.forward_integral.completed) > before:
                 self.pub_v_bar.publish(Float64(data=self.book.v_bar))
@@ -116,8 +117,8 @@ class EnergyMonitorNode(Node):
 
 
 def main(args=None) -> None:
-    rc.ensure_localhost_discovery()
-    rc.run_node(EnergyMonitorNode, args)  # EventsExecutor: keeps up with lockstep (docs/ros.md)
+    ros.ensure_localhost_discovery()
+    ros.run_node(EnergyMonitorNode, args)  # EventsExecutor: keeps up with lockstep (docs/ros.md)
 
 
 if __name__ == "__main__":

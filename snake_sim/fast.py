@@ -1,7 +1,9 @@
 """Compiled (numba) Newton-Euler accelerations and RK4 control period: the fast path.
 
-Same equations as :meth:`snake_sim.model.SnakeModel.mass_matrix_and_bias` (the numpy reference);
-tests hold the two together. numba caches the machine code next to this file after the first run.
+Same equations as :meth:`snake_sim.model.SnakeModel.mass_matrix_and_bias` (the numpy reference),
+the servo law of :func:`snake_sim.servo.impedance_torque` and the state layout of
+:func:`snake_sim.state.offsets`, both compiled from those very functions; tests hold the compiled
+accelerations and period to the numpy ones. numba caches the machine code after the first run.
 """
 
 from __future__ import annotations
@@ -11,7 +13,11 @@ import math
 import numpy as np
 from numba import njit
 
+from . import servo, state
 from .model import SnakeModel
+
+state_offsets = njit(inline="always")(state.offsets)
+impedance_torque = njit(inline="always")(servo.impedance_torque)
 
 
 def constants(model: SnakeModel) -> tuple:
@@ -28,17 +34,18 @@ def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
     n = K.shape[0]
     l, m, J, ct, cn, mu, lam1, lam2, lam3, vcx, vcy = (  # noqa: E741 - the paper's symbols
         scal[0], scal[1], scal[2], scal[3], scal[4], scal[5], scal[6], scal[7], scal[8], scal[9], scal[10])
+    _, rates, velocity, _ = state_offsets(n)
     s = np.empty(n)
     c = np.empty(n)
-    thd = x[n + 2 : 2 * n + 2]
+    thd = x[rates:velocity]
     for i in range(n):
         s[i] = math.sin(x[i])
         c[i] = math.cos(x[i])
     # Link velocities and the non-inertial fluid forces.
     st = s * thd
     ctd = c * thd
-    Xd = l * (Kt @ st) + x[2 * n + 2]
-    Yd = -l * (Kt @ ctd) + x[2 * n + 3]
+    Xd = l * (Kt @ st) + x[velocity]
+    Yd = -l * (Kt @ ctd) + x[velocity + 1]
     fox = np.empty(n)
     foy = np.empty(n)
     for i in range(n):
@@ -92,15 +99,15 @@ def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
 @njit(cache=True)
 def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, out):
     n = K.shape[0]
-    phid = D @ x[n + 2 : 2 * n + 2]
+    _, rates, rates_end, _ = state_offsets(n)
+    phid = D @ x[rates:rates_end]
     if impedance:
-        phi = D @ x[:n]
-        u = effort + kp * ((position + velocity * tau - phi) - (position - phi_k)) - kd * (phid - phid_k)
+        u = impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k)
     else:
         u = effort.copy()
     z = accelerations(x, u, scal, K, Kt, V, D)
-    out[: n + 2] = x[n + 2 :]
-    out[n + 2 :] = z
+    out[:rates] = x[rates:]
+    out[rates:] = z
     return u @ phid, u
 
 

@@ -1,11 +1,10 @@
 """Fixed-step integration over one control period, as the ROS simulator's joint servos do it.
 
-A joint command for the period [t_k, t_k + dt) is the controller's torque u_k (eq. 20 at t_k) with
-its references phi*_k, phid*_k and gains kp, kd. Two command modes:
+A joint command (:class:`snake_sim.servo.JointCommand`) for the period [t_k, t_k + dt) is the
+controller's torque u_k (eq. 20 at t_k) with its references and gains. Two command modes:
 
-- ``impedance`` (default): the servo runs the PD loop locally at every internal step,
-      u(t) = u_k + kp[(phi*_k + phid*_k (t - t_k) - phi(t)) - (phi*_k - phi_k)] - kd (phid(t) - phid_k),
-  so u(t_k) = u_k and the loop's damping acts continuously;
+- ``impedance`` (default): the servo runs the PD loop locally at every internal step
+  (:func:`snake_sim.servo.impedance_torque`), so u(t_k) = u_k and the loop's damping acts continuously;
 - ``effort``: u(t) = u_k held (zero-order hold, pure torque control). With the paper's gains this
   is unstable for dt above about 0.12 ms (docs/model.md, stiffness); the integrator detects the
   divergence and raises :class:`SimulationDiverged` instead of returning garbage.
@@ -25,9 +24,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from snake_control.controller import JointCommand
-
 from .model import SnakeModel
+from .servo import CommandAnchor, JointCommand, impedance_torque
 
 Array = NDArray[np.float64]
 CommandMode = Literal["impedance", "effort"]
@@ -58,21 +56,11 @@ def health_problem(model: SnakeModel, x: Array, max_joint_rate: float) -> str | 
     """Why x is not a state worth publishing, or None."""
     if not np.all(np.isfinite(x)):
         return "non-finite state"
-    n = model.n
-    phid = model.mats.D @ x[n + 2 : 2 * n + 2]
+    _, phid = model.joints(x)
     worst = float(np.max(np.abs(phid))) if phid.size else 0.0
     if worst > max_joint_rate:
         return f"joint rate {worst:.3g} rad/s exceeds {max_joint_rate:.3g} rad/s"
     return None
-
-
-@dataclass(frozen=True)
-class CommandAnchor:
-    """The state a late command answers: its joint angles and rates, ``age`` seconds ago."""
-
-    age: float
-    phi: Array
-    phid: Array
 
 
 @dataclass
@@ -151,11 +139,10 @@ class FixedStepIntegrator:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         x = np.asarray(x, float)
-        n = self.model.n
         steps = self.substep_count(x, dt, command.kd)
         h = dt / steps
         if anchor is None:
-            tau0, phi_k, phid_k = 0.0, self._D @ x[:n], self._D @ x[n + 2 : 2 * n + 2]
+            tau0, (phi_k, phid_k) = 0.0, self.model.joints(x)
         else:
             tau0, phi_k, phid_k = float(anchor.age), np.asarray(anchor.phi, float), np.asarray(anchor.phid, float)
         if self._fast_constants is not None:
@@ -181,16 +168,12 @@ class FixedStepIntegrator:
     def _torque(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> Array:
         if self.mode == "effort":
             return cmd.effort
-        n = self.model.n
-        phi = self._D @ x[:n]
-        phid = self._D @ x[n + 2 : 2 * n + 2]
-        return (cmd.effort + cmd.kp * ((cmd.position + cmd.velocity * tau - phi) - (cmd.position - phi_k))
-                - cmd.kd * (phid - phid_k))
+        phi, phid = self.model.joints(x)
+        return impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau, phi, phid, phi_k, phid_k)
 
     def _derivative(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> tuple[Array, float]:
         u = self._torque(tau, x, cmd, phi_k, phid_k)
-        n = self.model.n
-        return self.model.state_derivative(x, u), float(u @ (self._D @ x[n + 2 : 2 * n + 2]))
+        return self.model.state_derivative(x, u), float(u @ self.model.joints(x)[1])
 
     def _rk4(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
              tau0: float = 0.0) -> StepResult:
@@ -212,7 +195,7 @@ class FixedStepIntegrator:
                    tau0: float = 0.0) -> StepResult:
         """Semi-implicit Euler with the PD torque taken at the end of the substep:
         u = u_free - (kp h^2 + kd h) D thdd, solved with M z = bias + [D^T u; 0]."""
-        model, n, D, Dt = self.model, self.model.n, self._D, self._Dt
+        model, n, D, Dt, lay = self.model, self.model.n, self._D, self._Dt, self.model.layout
         impedance = self.mode == "impedance"
         implicit = Dt @ ((cmd.kp * h * h + cmd.kd * h)[:, None] * D) if impedance else None
         work = 0.0
@@ -220,12 +203,12 @@ class FixedStepIntegrator:
         x = x.copy()
         for i in range(steps):
             tau_end = tau0 + (i + 1) * h
-            theta, thd = x[:n], x[n + 2 : 2 * n + 2]
-            phi, phid = D @ theta, D @ thd
+            phi, phid = model.joints(x)
             M, bias = model.mass_matrix_and_bias(x)
             if impedance:
-                u_free = (cmd.effort + cmd.kp * ((cmd.position + cmd.velocity * tau_end - (phi + h * phid))
-                                                 - (cmd.position - phi_k)) - cmd.kd * (phid - phid_k))
+                # The servo law at the end of the substep, with phi predicted by phi + h phid.
+                u_free = impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau_end,
+                                          phi + h * phid, phid, phi_k, phid_k)
                 M[:n, :n] += implicit
             else:
                 u_free = cmd.effort
@@ -233,57 +216,9 @@ class FixedStepIntegrator:
             z = np.linalg.solve(M, bias)
             thdd = z[:n]
             u = u_free - (cmd.kp * h * h + cmd.kd * h) * (D @ thdd) if impedance else u_free
-            x[n + 2 :] += h * z
-            x[: n + 2] += h * x[n + 2 :]
-            work += h * float(u @ (D @ x[n + 2 : 2 * n + 2]))
+            x[lay.rates] += h * z
+            x[lay.coordinates] += h * x[lay.rates]
+            work += h * float(u @ model.joints(x)[1])
             if not np.all(np.isfinite(x)):
                 break
         return StepResult(x=x, effort=np.asarray(u, float), work=work)
-
-
-@dataclass
-class SampledRun:
-    """A lockstep run without ROS: what the simulator would publish at each stamp t_k = k dt."""
-
-    t: Array  # (K+1,)
-    x: Array  # (K+1, 2n+4)
-    phi: Array  # (K+1, n-1)
-    phid: Array
-    effort: Array  # torque in force at t_k (left limit; zero at t_0)
-    command_effort: Array  # (K, n-1) u_k sent for each period
-    work: Array  # (K,) exact joint work per period
-
-
-def stamp_seconds(step: int, dt_ns: int) -> float:
-    """Sim time of step k from integer nanoseconds, as a ROS stamp carries it."""
-    total = step * dt_ns
-    return total // 1_000_000_000 + (total % 1_000_000_000) * 1e-9
-
-
-def run_sampled(
-    model: SnakeModel, controller, x0: Array, dt: float, duration: float, integrator: FixedStepIntegrator,
-) -> SampledRun:
-    """The controller sampled every dt (command computed from the state at t_k, held per period)."""
-    dt_ns = int(round(dt * 1e9))
-    if dt_ns <= 0:
-        raise ValueError(f"control period must be >= 1 ns, got {dt}")
-    steps = int(round(duration / dt))
-    n = model.n
-    D = model.mats.D
-    xs = np.empty((steps + 1, 2 * n + 4))
-    efforts = np.zeros((steps + 1, n - 1))
-    cmd_eff = np.empty((steps, n - 1))
-    work = np.empty(steps)
-    ts = np.array([stamp_seconds(k, dt_ns) for k in range(steps + 1)])
-    xs[0] = x0
-    x = np.asarray(x0, float)
-    for k in range(steps):
-        cmd = controller.command(ts[k], D @ x[:n], D @ x[n + 2 : 2 * n + 2])
-        res = integrator.step(x, dt_ns * 1e-9, cmd)
-        x = res.x
-        xs[k + 1] = x
-        efforts[k + 1] = res.effort
-        cmd_eff[k] = cmd.effort
-        work[k] = res.work
-    return SampledRun(t=ts, x=xs, phi=xs[:, :n] @ D.T, phid=xs[:, n + 2 : 2 * n + 2] @ D.T,
-                      effort=efforts, command_effort=cmd_eff, work=work)

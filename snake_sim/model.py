@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .params import RobotParams
+from .state import StateLayout
 
 Array = NDArray[np.float64]
 
@@ -53,6 +54,7 @@ class SnakeModel:
     def __init__(self, params: RobotParams) -> None:
         self.params = params
         self.n = params.n
+        self.layout = StateLayout(params.n)
         self.mats = constant_matrices(params.n)
         p = params
         self._Kt = np.ascontiguousarray(self.mats.K.T)
@@ -70,8 +72,12 @@ class SnakeModel:
 
     # --- kinematics -----------------------------------------------------------------------------
     def split(self, x: Array) -> tuple[Array, Array, Array, Array]:
-        n = self.n
-        return x[:n], x[n : n + 2], x[n + 2 : 2 * n + 2], x[2 * n + 2 : 2 * n + 4]
+        """(theta, p_CM, thetadot, pdot_CM), eq. (18)."""
+        return self.layout.split(x)
+
+    def joints(self, x: Array) -> tuple[Array, Array]:
+        """Joint angles and rates (phi, phid) = (D theta, D thetadot)."""
+        return self._D @ x[self.layout.theta], self._D @ x[self.layout.theta_dot]
 
     def joint_angles(self, theta: Array) -> Array:
         """phi = D theta."""
@@ -91,7 +97,7 @@ class SnakeModel:
     def joint_positions(self, x: Array) -> tuple[Array, Array]:
         """The n+1 link ends from tail (link 1's free end) to head, for drawing."""
         X, Y = self.link_positions(x)
-        theta = x[: self.n]
+        theta = x[self.layout.theta]
         l = self.params.l  # noqa: E741
         xs = np.concatenate([[X[0] - l * np.cos(theta[0])], X + l * np.cos(theta)])
         ys = np.concatenate([[Y[0] - l * np.sin(theta[0])], Y + l * np.sin(theta)])
@@ -100,12 +106,11 @@ class SnakeModel:
     # --- fluid forces (eqs. 5-9), except the added-mass term proportional to accelerations -------
     def fluid_forces_without_added_mass_inertia(self, x: Array) -> tuple[Array, Array]:
         """Linear drag (6) + quadratic drag (7) + the current part of the added-mass force (5)."""
-        theta = x[: self.n]
+        theta, _, thd, _ = self.split(x)
         s, c = np.sin(theta), np.cos(theta)
         Xd, Yd = self.link_velocities(x)
         fx, fy = drag_forces(self.params, s, c, Xd - self._current[0], Yd - self._current[1])
         if self._has_current:
-            thd = x[self.n + 2 : 2 * self.n + 2]
             w = self.params.mu_n * (c * self._current[0] + s * self._current[1]) * thd
             fx += s * w
             fy -= c * w
@@ -162,23 +167,23 @@ class SnakeModel:
 
     def state_derivative(self, x: Array, u: Array) -> Array:
         """F(x, u) of eq. (18): [thd; pd; thdd; pdd]."""
-        n = self.n
+        lay = self.layout
         thdd, pdd = self.accelerations(x, u)
-        dx = np.empty(2 * n + 4)
-        dx[: n + 2] = x[n + 2 :]
-        dx[n + 2 : 2 * n + 2] = thdd
-        dx[2 * n + 2 :] = pdd
+        dx = np.empty(lay.size)
+        dx[lay.coordinates] = x[lay.rates]
+        dx[lay.theta_dot] = thdd
+        dx[lay.velocity] = pdd
         return dx
 
     # --- derived quantities ----------------------------------------------------------------------
     def heading(self, x: Array) -> float:
         """theta_bar, eq. (1)."""
-        return float(np.mean(x[: self.n]))
+        return float(np.mean(x[self.layout.theta]))
 
     def forward_velocity(self, x: Array) -> float:
         """v_bar_t = pdx cos(theta_bar) + pdy sin(theta_bar), eq. (3)."""
         tb = self.heading(x)
-        pd = x[2 * self.n + 2 :]
+        pd = x[self.layout.velocity]
         return float(pd[0] * np.cos(tb) + pd[1] * np.sin(tb))
 
     def state_from_joints(
@@ -189,12 +194,12 @@ class SnakeModel:
         T_inv = self.mats.heading_from_joints
         theta = T_inv @ np.append(np.asarray(phi, float), heading)
         thd = T_inv @ np.append(np.asarray(phid, float), heading_rate)
-        return np.concatenate([theta, p, thd, pd]).astype(float)
+        return self.layout.assemble(theta, p, thd, pd)
 
     def kinetic_energy(self, x: Array) -> float:
         """Rigid-body kinetic energy of the links (no added mass): sum m v^2 / 2 + J thd^2 / 2."""
         Xd, Yd = self.link_velocities(x)
-        thd = x[self.n + 2 : 2 * self.n + 2]
+        thd = x[self.layout.theta_dot]
         p = self.params
         return float(0.5 * p.m * (Xd @ Xd + Yd @ Yd) + 0.5 * p.J * (thd @ thd))
 
@@ -231,8 +236,9 @@ def closed_form_accelerations(model: SnakeModel, x: Array, u: Array) -> tuple[Ar
     S, C = np.diag(np.sin(theta)), np.diag(np.cos(theta))
     Vx_a, Vy_a = p.current[0] * I, p.current[1] * I
     thd2 = thd**2
-    Xd = l * K.T @ S @ thd + x[2 * n + 2]
-    Yd = -l * K.T @ C @ thd + x[2 * n + 3]
+    _, _, _, pd = model.split(x)
+    Xd = l * K.T @ S @ thd + pd[0]
+    Yd = -l * K.T @ C @ thd + pd[1]
     dX, dY = Xd - p.current[0], Yd - p.current[1]
     # Linear drag, eq. (6).
     fI = -np.block([[p.c_t * C @ C + p.c_n * S @ S, (p.c_t - p.c_n) * S @ C],
@@ -293,7 +299,7 @@ def fluid_power(model: SnakeModel, x: Array, thdd: Array, pdd: Array) -> float:
     """Power of all fluid forces and torques on the links (negative: the fluid takes energy)."""
     fx, fy, tau = fluid_forces(model, x, thdd, pdd)
     Xd, Yd = model.link_velocities(x)
-    return float(fx @ Xd + fy @ Yd + tau @ x[model.n + 2 : 2 * model.n + 2])
+    return float(fx @ Xd + fy @ Yd + tau @ x[model.layout.theta_dot])
 
 
 def newton_euler_link_balance(model: SnakeModel, x: Array, u: Array, thdd: Array, pdd: Array) -> Array:

@@ -209,3 +209,17 @@ def params_from_mapping(
     except TypeError as exc:
         raise ParameterError(f"bad geometry keys: {exc}") from None
     return params_from_geometry(n_links, geometry, current=cur, name=name)
+
+
+def float_list(value, name: str) -> list[float] | float:
+    """A parameter that may be a number or a list of numbers, as floats (a scalar stays a scalar)."""
+    scalar = isinstance(value, int | float) and not isinstance(value, bool)
+    if scalar:
+        value = [value]
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or a list of numbers, got {value!r}") from None
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name} must be finite, got {out}")
+    return out[0] if scalar else out

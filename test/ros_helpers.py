@@ -13,7 +13,7 @@ from pathlib import Path
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from snake_sim.launcher import NODES, derived_overrides
+from snake_energy.launcher import NODES, derived_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ROOT / "config" / "swim.yaml"

@@ -20,9 +20,9 @@ SWIM_DISTANCE = 1.5  # m: more than one gait cycle (5.1 s), so P_avg exists
 def swim_bag(tmp_path_factory):
     bag = tmp_path_factory.mktemp("bags") / "swim"
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_sim.launcher", "--distance", str(SWIM_DISTANCE), "--bag", str(bag),
-                        "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", str(SWIM_DISTANCE),
+                        "--bag", str(bag), "--json", "--domain-id", str(domain)],
+                       env=env_for(domain), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return bag, json.loads(r.stdout.strip().splitlines()[-1])
 

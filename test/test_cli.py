@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-CLI = [sys.executable, "-m", "snake_sim.cli"]
+CLI = [sys.executable, "-m", "snake_energy.swim_cli"]
 
 
 def _run(*args):

@@ -16,7 +16,7 @@ from snake_energy.metrics import (
     whole_run_window,
     window_average,
 )
-from snake_sim.swim import SwimOptions, swim
+from snake_energy.swim import SwimOptions, swim
 
 
 def test_joint_power_and_trapezoid():

@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 from conftest import make
 
-from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged, closed_loop_fastest_rate, run_sampled
-from snake_sim.swim import SwimOptions, initial_state, swim
+from snake_energy.swim import SwimOptions, initial_state, swim
+from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged, closed_loop_fastest_rate
+from snake_sim.session import run_sampled
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from snake_control.gait import Gait
-from snake_sim.ros_common import joint_names, stamp_ns, to_stamp
+from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
 
 N = 10
 
@@ -54,6 +54,7 @@ def test_pause_and_reset_services():
         stamps.append(stamp_ns(m.header.stamp))
         states.append(m)
 
+    phi0 = Gait.from_degrees(N, 20, 70, 20).reference(0.0)[0]
     with listener(domain) as (node, ex):
         node.create_subscription(JointState, "/joint_states", on_state, DEEP)
         with nodes(domain, {"simulator": [], "controller": []}):
@@ -68,8 +69,9 @@ def test_pause_and_reset_services():
             before = len(states)
             answer = call(node, ex, Trigger, "/simulator/reset", Trigger.Request())
             assert answer.success and "reset" in answer.message
-            assert spin_until(ex, lambda: len(states) > before + 10, timeout=30)
-    phi0 = Gait.from_degrees(N, 20, 70, 20).reference(0.0)[0]
+            # Lockstep keeps running while the request travels: wait for the reset state itself.
+            assert spin_until(ex, lambda: any(np.allclose(m.position, phi0, atol=1e-12) for m in states[before:]),
+                              timeout=30)
     after = states[before:]
     first = next(m for m in after if np.allclose(m.position, phi0, atol=1e-12))  # back at the start pose
     assert stamp_ns(first.header.stamp) >= held  # while sim time keeps running

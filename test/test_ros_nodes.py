@@ -12,11 +12,12 @@ from std_msgs.msg import Float64
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
-from snake_sim.fixed_step import FixedStepIntegrator, run_sampled
+from snake_energy.swim import SwimOptions, initial_state, swim
+from snake_sim.fixed_step import FixedStepIntegrator
 from snake_sim.model import SnakeModel
 from snake_sim.params import load_preset
-from snake_sim.ros_common import joint_names, stamp_ns, to_stamp
-from snake_sim.swim import SwimOptions, initial_state, swim
+from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
+from snake_sim.session import run_sampled
 
 N = 10
 

@@ -7,6 +7,7 @@ import pytest
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
+from snake_energy.fast_swim import fast_swim
 from snake_energy.study.analysis import delta_max, monotone, properties, typical_delta_max, unimodal
 from snake_energy.study.grid import (
     DELTAS,
@@ -18,10 +19,9 @@ from snake_energy.study.grid import (
     variant_cases,
 )
 from snake_energy.study.runner import run_case, run_cases
-from snake_sim.fast_swim import fast_swim
+from snake_energy.swim import SwimOptions, swim
 from snake_sim.model import SnakeModel
 from snake_sim.params import load_preset
-from snake_sim.swim import SwimOptions, swim
 
 KEYS = ("v_bar", "p_avg", "v_bar_whole_run", "p_avg_whole_run", "energy", "cot", "time_to_distance", "distance")
 

@@ -5,8 +5,8 @@ import pytest
 from conftest import make
 from scipy.integrate import solve_ivp
 
+from snake_energy.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs, initial_state, swim
 from snake_sim.model import fluid_power
-from snake_sim.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs, initial_state, swim
 
 
 def test_work_energy_identity_over_40_s_with_all_fluid_forces():

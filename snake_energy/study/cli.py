@@ -14,6 +14,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from snake_sim import defaults
+
 from .grid import FIGURES, GridError, study_cases, variant_cases
 from .report import figure, write_csv, write_report
 from .runner import dask_executor, run_cases, warm_up
@@ -39,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output directory (default out/study_NAME)")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--scheduler", default=None, help="run on a Dask cluster, e.g. tcp://host:8786")
-    parser.add_argument("--preset", default="paper", help="robot preset (default paper, l = 0.07 m)")
+    parser.add_argument("--preset", default=defaults.PRESET, help="robot preset (default %(default)s)")
     parser.add_argument("--grid", type=Path, default=None, help="YAML grid for the custom study")
     parser.add_argument("--variants", dest="variants", action="store_true", default=None,
                         help="also rerun the delta sweeps under each reading of the paper (default for all)")
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         cases = study_cases(args.name, args.grid)
     except GridError as exc:
         parser.error(str(exc))
-    if args.preset != "paper":
+    if args.preset != defaults.PRESET:
         cases = [replace(c, preset=args.preset) for c in cases]
     with_variants = args.name == "all" if args.variants is None else args.variants
     if with_variants:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import yaml
 
+from snake_sim import defaults
+
 NS = (5, 10, 20)
 DELTAS = tuple(range(0, 95, 5))
 GAITS = {"lateral_undulation": "lateral", "eel_like": "eel"}
@@ -29,9 +31,9 @@ class Case:
     omega: float  # deg/s
     delta: float  # deg
     gamma: float = 0.0
-    distance: float = 4.0
-    preset: str = "paper"
-    feedforward: str = "acceleration"
+    distance: float = defaults.DISTANCE
+    preset: str = defaults.PRESET
+    feedforward: str = defaults.FEEDFORWARD
     initial_rates: str = "gait"
     variant: str = "baseline"
 
@@ -84,9 +86,11 @@ def custom_cases(path: Path) -> list[Case]:
     unknown = set(spec) - fields
     if unknown:
         raise GridError(f"{path}: unknown keys {sorted(unknown)}; allowed: {sorted(fields)}")
-    base = {"n": [10], "gait": ["lateral_undulation"], "alpha": [20.0], "omega": [70.0], "delta": [20.0]}
+    base = {"n": [defaults.N_LINKS], "gait": [defaults.GAIT], "alpha": [defaults.ALPHA_DEG],
+            "omega": [defaults.OMEGA_DEG_S], "delta": [defaults.DELTA_DEG]}
     axes = {k: (v if isinstance(v, list) else [v]) for k, v in {**base, **spec}.items()}
-    cases = [Case("custom", 10, "lateral_undulation", 20.0, 70.0, 20.0)]
+    cases = [Case("custom", defaults.N_LINKS, defaults.GAIT, defaults.ALPHA_DEG, defaults.OMEGA_DEG_S,
+                  defaults.DELTA_DEG)]
     for key, values in axes.items():
         if not values:
             raise GridError(f"{path}: {key} has no values")

@@ -17,9 +17,9 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
     from snake_control.controller import GaitController
     from snake_control.gait import Gait
     from snake_control.pd import JointPD
+    from snake_energy.swim import SwimError, SwimOptions, swim
     from snake_sim.model import SnakeModel
     from snake_sim.params import load_preset
-    from snake_sim.swim import SwimError, SwimOptions, swim
 
     model = SnakeModel(load_preset(case.preset, n=case.n))
     controller = GaitController(Gait.from_degrees(case.n, case.alpha, case.omega, case.delta, case.gamma, case.gait),
@@ -30,7 +30,7 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
     row = case.as_dict()
     try:
         if engine == "fast":
-            from snake_sim.fast_swim import fast_swim
+            from snake_energy.fast_swim import fast_swim
 
             metrics = fast_swim(model, controller, options).metrics
         else:
@@ -48,7 +48,7 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the fast path once before workers start."""
-    from snake_sim import fast_swim  # noqa: F401
+    from snake_energy import fast_swim  # noqa: F401
 
     run_case(Case("warm-up", 5, "lateral_undulation", 20.0, 90.0, 30.0, distance=0.05))
 

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from snake_sim import ros_common as rc
+from snake_sim import ros_interface as ros
 
 from . import msgdefs
 from .errors import BagError
@@ -58,7 +58,7 @@ class PlayerNode(Node):
             qos.depth = max(qos.depth, WRITER_DEPTH)
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
                                                                          topic.name, qos)
-        self.pub_clock = self.create_publisher(Clock, rc.TOPIC_CLOCK, rc.QOS_CLOCK)
+        self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
 
 
 def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
@@ -80,7 +80,7 @@ def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
             if delay > 0:
                 time.sleep(delay)
             if clock_step is not None and (last_clock is None or m.log_time - last_clock >= clock_step):
-                node.pub_clock.publish(Clock(clock=rc.to_stamp(m.log_time)))
+                node.pub_clock.publish(Clock(clock=ros.to_stamp(m.log_time)))
                 last_clock = m.log_time
             node.publishers_by_topic[m.topic].publish(m.data)
             played += 1
@@ -92,7 +92,7 @@ def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rc.ensure_localhost_discovery()
+    ros.ensure_localhost_discovery()
     try:
         topics, _ = read_bag(args.bag, set(args.topics) if args.topics else None)
         for t in topics.values():
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.topics:
         topics = {k: v for k, v in topics.items() if k in args.topics}
-    stop = rc.stop_on_signals()
+    stop = ros.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = PlayerNode(topics)
     try:

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from snake_sim import ros_common as rc
+from snake_sim import ros_interface as ros
 
 from . import msgdefs
 from .errors import BagError
@@ -125,7 +125,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rc.ensure_localhost_discovery()
+    ros.ensure_localhost_discovery()
     try:
         writer = BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
                            max_file_duration_ns=int(args.max_bag_duration * 1e9),
@@ -133,10 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, OSError) as exc:
         print(f"recorder: {exc}", file=sys.stderr)
         return 2
-    stop = rc.stop_on_signals()
+    stop = ros.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
-    executor = rc.make_executor("single")  # nothing received may stay queued
+    executor = ros.make_executor("single")  # nothing received may stay queued
     executor.add_node(node)
     try:
         while stop["signal"] is None and rclpy.ok():

@@ -5,13 +5,14 @@ Imports rclpy message types only; the physics stays in the ROS-free modules.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import stamps
 
 TOPIC_JOINT_STATES = "/joint_states"
 TOPIC_JOINT_COMMAND = "/joint_command"
@@ -52,8 +53,8 @@ def stamp_ns(stamp: Time) -> int:
 
 
 def stamp_seconds(stamp: Time) -> float:
-    """Seconds from a stamp, computed as snake_sim.fixed_step.stamp_seconds does (bit-identical)."""
-    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
+    """Seconds of a message stamp (:func:`snake_sim.stamps.stamp_seconds`)."""
+    return stamps.stamp_seconds(stamp_ns(stamp))
 
 
 class MessageRejected(ValueError):
@@ -82,20 +83,6 @@ def joint_arrays(msg, names: list[str], fields: Sequence[str]) -> list[np.ndarra
     """The named JointState arrays, checked: names must equal ``names``, each array full and finite."""
     check_names(msg.name, names)
     return [checked_array(f, getattr(msg, f), len(names)) for f in fields]
-
-
-def float_list(value, name: str) -> list[float] | float:
-    """A ROS parameter that may be a scalar or an array of numbers (a scalar stays a scalar)."""
-    scalar = isinstance(value, int | float) and not isinstance(value, bool)
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        value = [value]
-    try:
-        out = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or a list of numbers, got {value!r}") from None
-    if not all(math.isfinite(v) for v in out):
-        raise ValueError(f"{name} must be finite, got {out}")
-    return out[0] if scalar else out
 
 
 def ensure_localhost_discovery() -> None:

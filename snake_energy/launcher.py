@@ -22,6 +22,8 @@ from pathlib import Path
 
 import yaml
 
+from snake_sim import defaults
+
 NODES = {
     "simulator": "snake_sim.simulator_node",
     "controller": "snake_control.controller_node",
@@ -57,10 +59,10 @@ def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]
     from snake_control.gait import Gait
 
     c = node_parameters(params_file, "controller")
-    n = int(c.get("n", 10))
-    gait = Gait(n=n, alpha=c.get("alpha", math.radians(20)), omega=c.get("omega", math.radians(70)),
-                delta=c.get("delta", math.radians(20)), gamma=c.get("gamma", 0.0),
-                shape=c.get("gait", "lateral_undulation"))
+    n = int(c.get("n", defaults.N_LINKS))
+    gait = Gait(n=n, alpha=c.get("alpha", defaults.ALPHA), omega=c.get("omega", defaults.OMEGA),
+                delta=c.get("delta", defaults.DELTA), gamma=c.get("gamma", defaults.GAMMA),
+                shape=c.get("gait", defaults.GAIT))
     phi0, phid0, _ = gait.reference(0.0)
     fmt = lambda v: "[" + ",".join(repr(float(a)) for a in v) + "]"  # noqa: E731
     return {
@@ -146,7 +148,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
 
-    from . import ros_common as rc
+    from snake_sim import ros_interface as ros
 
     latest: dict[str, float] = {}
     errors: list[str] = []
@@ -155,17 +157,17 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
     node = rclpy.create_node("swim_launcher", context=context)
     try:
         for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
-            node.create_subscription(Float64, f"{rc.ENERGY_PREFIX}/{name}",
-                                     lambda m, k=name: latest.__setitem__(k, m.data), rc.QOS_STREAM)
-        node.create_subscription(Clock, rc.TOPIC_CLOCK, lambda m: latest.__setitem__(
-            "sim_time", m.clock.sec + m.clock.nanosec * 1e-9), rc.QOS_CLOCK)
+            node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}",
+                                     lambda m, k=name: latest.__setitem__(k, m.data), ros.QOS_STREAM)
+        node.create_subscription(Clock, ros.TOPIC_CLOCK, lambda m: latest.__setitem__(
+            "sim_time", m.clock.sec + m.clock.nanosec * 1e-9), ros.QOS_CLOCK)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
                 if st.level == DiagnosticStatus.ERROR and st.message not in errors:
                     errors.append(f"{st.name}: {st.message}")
 
-        node.create_subscription(DiagnosticArray, rc.TOPIC_DIAGNOSTICS, on_diag, 10)
+        node.create_subscription(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, on_diag, 10)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         release(node, executor, procs, recording)
@@ -220,7 +222,7 @@ def format_summary(s: dict, distance: float) -> str:
 
 
 def default_params_file() -> Path:
-    from .params import config_dir
+    from snake_sim.params import config_dir
 
     return config_dir() / "swim.yaml"
 
@@ -229,7 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="swim", description="Run simulator, controller and energy monitor "
                                      "as separate ROS 2 processes until the robot has swum --distance.")
     parser.add_argument("--params-file", type=Path, default=None, help="ROS params file (default config/swim.yaml)")
-    parser.add_argument("--distance", type=float, default=4.0, help="m (default 4)")
+    parser.add_argument("--distance", type=float, default=defaults.DISTANCE, help=f"m (default {defaults.DISTANCE:g})")
     parser.add_argument("--time-limit", type=float, default=600.0, help="wall-clock seconds (default 600)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or random)")
     parser.add_argument("--json", action="store_true", help="summary as one JSON object on the last line")
@@ -263,8 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if bag.exists():
             parser.error(f"bag directory exists: {bag}")
         gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
-        custom = {"gait_period": gait_period, "n": str(common.get("n", 10)),
-                  "preset": str(common.get("preset", "paper")), "params_file": str(params_file),
+        custom = {"gait_period": gait_period, "n": str(common.get("n", defaults.N_LINKS)),
+                  "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),
                   "distance": repr(args.distance)}
 
     procs: dict[str, subprocess.Popen] = {}
@@ -309,7 +311,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         print(format_summary(summary, args.distance))
         if bag is not None:
-            from snake_energy.analyze import format_summary as format_analysis
+            from .analyze import format_summary as format_analysis
 
             print(f"bag: {bag}")
             analysis = summary["analysis"]
@@ -356,7 +358,7 @@ def stop_all(procs: dict[str, subprocess.Popen], bag: Path | None = None) -> Non
 
 
 def analyze_bag(bag: Path) -> dict:
-    from snake_energy.analyze import AnalysisError, analyze, plot
+    from .analyze import AnalysisError, analyze, plot
 
     try:
         summary, data = analyze(bag, None, None, None)

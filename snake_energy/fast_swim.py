@@ -1,6 +1,6 @@
 """Compiled (numba) continuous-time swim: the closed-loop right-hand side and a stiff integrator.
 
-The fast path of the study. The reference is :func:`snake_sim.swim.swim` (scipy Radau on the numpy
+The fast path of the study. The reference is :func:`snake_energy.swim.swim` (scipy Radau on the numpy
 model); tests hold the two together. Everything that runs per step is compiled:
 
 - the closed loop f(t, y), y = [x (2n+4), E, s]: eq. (19) gait, eq. (20) PD, Newton-Euler dynamics
@@ -22,10 +22,10 @@ import numpy as np
 from numba import njit
 
 from snake_control.controller import GaitController
-from snake_energy.metrics import SwimMetrics, swim_metrics
+from snake_sim import fast
+from snake_sim.model import SnakeModel
 
-from . import fast
-from .model import SnakeModel
+from .metrics import SwimMetrics, swim_metrics
 from .swim import SwimError, SwimOptions, initial_state
 
 FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
@@ -36,9 +36,10 @@ GAMMA = 2.0 - math.sqrt(2.0)
 @njit(cache=True)
 def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D):  # pragma: no cover
     n = K.shape[0]
-    x = y[: 2 * n + 4]
+    _, rates, velocity, size = fast.state_offsets(n)
+    x = y[:size]
     phi = D @ x[:n]
-    phid = D @ x[n + 2 : 2 * n + 2]
+    phid = D @ x[rates:velocity]
     ph = omega * t + offsets
     sn = np.sin(ph)
     ref = amp * sn + gamma  # eq. (19)
@@ -49,11 +50,11 @@ def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal
     elif ff_mode == 1:
         u += refd
     z = fast.accelerations(x, u, scal, K, Kt, V, D)
-    out[: n + 2] = x[n + 2 : 2 * n + 4]
-    out[n + 2 : 2 * n + 4] = z
+    out[:rates] = x[rates:size]
+    out[rates:size] = z
     heading = x[:n].mean()
-    out[2 * n + 4] = u @ phid  # eq. (22)
-    out[2 * n + 5] = x[2 * n + 2] * math.cos(heading) + x[2 * n + 3] * math.sin(heading)  # eq. (3)
+    out[size] = u @ phid  # eq. (22): E follows the state
+    out[size + 1] = x[velocity] * math.cos(heading) + x[velocity + 1] * math.sin(heading)  # eq. (3): s
 
 
 @njit(cache=True)
@@ -123,7 +124,8 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     0 = t_max, -1 = step size underflow, -2 = too many steps, -3 = non-finite state."""
     n = K.shape[0]
     size = y0.shape[0]
-    nx = 2 * n + 4  # states that feed back (E and s are pure quadratures)
+    pos, _, _, nx = fast.state_offsets(n)  # nx states feed back; E and s (at nx, nx + 1) are quadratures
+    energy, forward = nx, nx + 1
     g = 2.0 - math.sqrt(2.0)
     d = 0.5 * g
     a_z = 1.0 / (g * (2.0 - g))
@@ -143,9 +145,9 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     f = np.empty(size)
     closed_loop_rhs(t, y, f, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
     nfev = 1
-    p0x, p0y = y0[n], y0[n + 1]
+    p0x, p0y = y0[pos], y0[pos + 1]
     count = 0
-    ts[0], Es[0], ss[0], fEs[0], fss[0] = t, y[2 * n + 4], y[2 * n + 5], f[2 * n + 4], f[2 * n + 5]
+    ts[0], Es[0], ss[0], fEs[0], fss[0] = t, y[energy], y[forward], f[energy], f[forward]
     J = np.zeros((size, size))
     fj = np.empty(size)
     yj = np.empty(size)
@@ -245,14 +247,14 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             continue
         steps += 1
         t_new = t + h
-        reached = math.hypot(y1[n] - p0x, y1[n + 1] - p0y) >= distance
+        reached = math.hypot(y1[pos] - p0x, y1[pos + 1] - p0y) >= distance
         t_end, y_end = t_new, y1
         if reached:
             lo, hi = t, t_new
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
                 ym = _hermite(t, h, y, y1, f, f1, mid)
-                if math.hypot(ym[n] - p0x, ym[n + 1] - p0y) >= distance:
+                if math.hypot(ym[pos] - p0x, ym[pos + 1] - p0y) >= distance:
                     hi = mid
                 else:
                     lo = mid
@@ -265,8 +267,8 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             ts2[:count], Es2[:count], ss2[:count], fEs2[:count], fss2[:count] = (
                 ts[:count], Es[:count], ss[:count], fEs[:count], fss[:count])
             ts, Es, ss, fEs, fss = ts2, Es2, ss2, fEs2, fss2
-        ts[count], Es[count], ss[count] = t_new, y1[2 * n + 4], y1[2 * n + 5]
-        fEs[count], fss[count] = f1[2 * n + 4], f1[2 * n + 5]
+        ts[count], Es[count], ss[count] = t_new, y1[energy], y1[forward]
+        fEs[count], fss[count] = f1[energy], f1[forward]
         if reached:
             return 1, t_end, y_end, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
         t, y = t_new, y1
@@ -303,7 +305,7 @@ def _cumulative(ts, values, slopes, t_end, y_end):
 
 def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None,
               max_steps: int = 5_000_000) -> FastSwimResult:
-    """Same swim and metrics as :func:`snake_sim.swim.swim`, compiled."""
+    """Same swim and metrics as :func:`snake_energy.swim.swim`, compiled."""
     opt = options or SwimOptions()
     n = model.n
     if controller.gait.n != n:
@@ -321,14 +323,15 @@ def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOption
     if status < 0:
         why = {-1: "step size underflow", -2: f"more than {max_steps} steps", -3: "non-finite state"}[status]
         raise SwimError(f"fast integration failed at t = {t_end:.4g} s: {why}")
-    p0 = x0[n : n + 2]
+    lay = model.layout
+    x_end = np.asarray(y_end[: lay.size])
     metrics = swim_metrics(
-        energy_at=_cumulative(ts, Es, fEs, t_end, y_end[2 * n + 4]),
-        forward_distance_at=_cumulative(ts, ss, fss, t_end, y_end[2 * n + 5]),
+        energy_at=_cumulative(ts, Es, fEs, t_end, y_end[lay.energy]),
+        forward_distance_at=_cumulative(ts, ss, fss, t_end, y_end[lay.distance]),
         end_time=float(t_end), reached=status == 1,
-        distance=float(math.hypot(y_end[n] - p0[0], y_end[n + 1] - p0[1])), period=gait.period,
-        total_mass=model.params.total_mass, heading_change=float(np.mean(y_end[:n]) - np.mean(x0[:n])),
+        distance=float(math.hypot(*(x_end[lay.position] - x0[lay.position]))), period=gait.period,
+        total_mass=model.params.total_mass, heading_change=model.heading(x_end) - model.heading(x0),
         steady_cycles=opt.steady_cycles)
-    return FastSwimResult(metrics=metrics, x_final=np.asarray(y_end[: 2 * n + 4]), steps=int(steps), nfev=int(nfev),
+    return FastSwimResult(metrics=metrics, x_final=x_end, steps=int(steps), nfev=int(nfev),
                           stats=dict(zip(("jacobians", "factorizations", "newton_failures", "rejected"),
                                          stats.tolist(), strict=True)))

@@ -12,9 +12,10 @@ from collections.abc import Sequence
 from snake_control.controller import GaitController
 from snake_control.gait import GAIT_SHAPES, Gait, GaitError
 from snake_control.pd import FEEDFORWARDS, ControllerError, JointPD
+from snake_sim import defaults
+from snake_sim.model import SnakeModel
+from snake_sim.params import ParameterError, load_preset, preset_names
 
-from .model import SnakeModel
-from .params import ParameterError, load_preset, preset_names
 from .swim import SwimError, SwimOptions, swim
 
 
@@ -28,19 +29,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="snake-swim", description="Swim the underwater snake robot (Kelasidi et al.) until it has "
                 "travelled --distance, and report forward velocity, average power and cost of transportation. "
                 "Angles in degrees, omega in deg/s, as in the paper.")
-    p.add_argument("--n", type=int, default=10, help="number of links (default 10)")
-    p.add_argument("--gait", choices=GAIT_SHAPES, default="lateral_undulation")
-    p.add_argument("--alpha", type=float, default=20.0, help="amplitude, deg (default 20)")
-    p.add_argument("--omega", type=float, default=70.0, help="frequency, deg/s (default 70)")
-    p.add_argument("--delta", type=float, default=20.0, help="phase shift between joints, deg (default 20)")
-    p.add_argument("--gamma", type=float, default=0.0, help="joint offset, deg (default 0)")
-    p.add_argument("--distance", type=float, default=4.0, help="distance to swim, m (default 4)")
-    p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=(0.0, 0.0),
+    p.add_argument("--n", type=int, default=defaults.N_LINKS, help="number of links (default %(default)s)")
+    p.add_argument("--gait", choices=GAIT_SHAPES, default=defaults.GAIT)
+    p.add_argument("--alpha", type=float, default=defaults.ALPHA_DEG, help="amplitude, deg (default %(default)g)")
+    p.add_argument("--omega", type=float, default=defaults.OMEGA_DEG_S, help="frequency, deg/s (default %(default)g)")
+    p.add_argument("--delta", type=float, default=defaults.DELTA_DEG,
+                   help="phase shift between joints, deg (default %(default)g)")
+    p.add_argument("--gamma", type=float, default=defaults.GAMMA_DEG, help="joint offset, deg (default %(default)g)")
+    p.add_argument("--distance", type=float, default=defaults.DISTANCE, help="m to swim (default %(default)g)")
+    p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=defaults.CURRENT,
                    help="constant ocean current, m/s (default 0 0)")
-    p.add_argument("--preset", default="paper", help="robot preset in config/robots (default paper, l = 0.07 m)")
-    p.add_argument("--kp", type=float, default=200.0)
-    p.add_argument("--kd", type=float, default=5.0)
-    p.add_argument("--feedforward", choices=FEEDFORWARDS, default="acceleration",
+    p.add_argument("--preset", default=defaults.PRESET, help="robot preset in config/robots (default %(default)s)")
+    p.add_argument("--kp", type=float, default=defaults.KP)
+    p.add_argument("--kd", type=float, default=defaults.KD)
+    p.add_argument("--feedforward", choices=FEEDFORWARDS, default=defaults.FEEDFORWARD,
                    help="eq. 20 feedforward: phidd* (default), the printed phid*, or none")
     p.add_argument("--initial-rates", choices=("gait", "zero"), default="gait")
     p.add_argument("--t-max", type=float, default=400.0, help="time cap, s (default 400)")

@@ -16,9 +16,10 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from snake_control.controller import GaitController
-from snake_energy.metrics import SwimMetrics, swim_metrics
+from snake_sim import defaults
+from snake_sim.model import SnakeModel, closed_form_accelerations
 
-from .model import SnakeModel, closed_form_accelerations
+from .metrics import SwimMetrics, swim_metrics
 
 Array = NDArray[np.float64]
 Dynamics = Literal["newton_euler", "closed_form"]
@@ -30,7 +31,7 @@ class SwimError(RuntimeError):
 
 @dataclass(frozen=True)
 class SwimOptions:
-    distance: float = 4.0  # m; stop when |p - p(0)| reaches it
+    distance: float = defaults.DISTANCE  # m; stop when |p - p(0)| reaches it
     t_max: float = 400.0  # s; time cap
     method: str = "Radau"
     rtol: float = 1e-4  # the paper's tolerances
@@ -55,6 +56,8 @@ class SwimOptions:
 
 @dataclass
 class SwimResult:
+    """A swim: its metrics and its trajectory at the solver's steps (``t``, ``y``)."""
+
     metrics: SwimMetrics
     t: Array  # solver steps
     y: Array  # (2n+6, len(t)): state, energy, forward distance
@@ -64,18 +67,43 @@ class SwimResult:
     controller: GaitController
 
     @property
+    def x(self) -> Array:
+        """States (len(t), 2n+4), eq. (18); ``self.model.layout`` names their parts."""
+        return self.y[: self.model.layout.size].T
+
+    @property
     def x_final(self) -> Array:
-        return self.y[: 2 * self.model.n + 4, -1]
+        return self.y[: self.model.layout.size, -1]
+
+    @property
+    def position(self) -> Array:
+        """CM positions (len(t), 2), m."""
+        return self.x[:, self.model.layout.position]
+
+    @property
+    def joint_angles(self) -> Array:
+        """phi (len(t), n-1), rad."""
+        return self.x[:, self.model.layout.theta] @ self.model.mats.D.T
+
+    @property
+    def heading(self) -> Array:
+        """Mean link angle theta_bar (len(t),), rad, eq. (1)."""
+        return self.x[:, self.model.layout.theta].mean(axis=1)
+
+    @property
+    def energy(self) -> Array:
+        """Joint work from t = 0 (len(t),), J, eq. (22) integrated."""
+        return self.y[self.model.layout.energy]
 
 
 def closed_loop_rhs(model: SnakeModel, controller: GaitController, dynamics: Dynamics = "newton_euler"):
     """f(t, y) for y = [x (2n+4), E, s]: eq. (18) under eq. (20), dE/dt = u . phid (eq. 22), ds/dt = v_t (eq. 3)."""
-    n = model.n
+    lay = model.layout
     D = model.mats.D
 
     def rhs(t: float, y: Array) -> Array:
-        x = y[: 2 * n + 4]
-        theta, thd, pd = x[:n], x[n + 2 : 2 * n + 2], x[2 * n + 2 :]
+        x = y[: lay.size]
+        theta, _, thd, pd = lay.split(x)
         phid = D @ thd
         u = controller.torque(t, D @ theta, phid)
         if dynamics == "newton_euler":
@@ -83,12 +111,12 @@ def closed_loop_rhs(model: SnakeModel, controller: GaitController, dynamics: Dyn
         else:
             thdd, pdd = closed_form_accelerations(model, x, u)
         heading = theta.mean()
-        out = np.empty(2 * n + 6)
-        out[: n + 2] = x[n + 2 :]
-        out[n + 2 : 2 * n + 2] = thdd
-        out[2 * n + 2 : 2 * n + 4] = pdd
-        out[2 * n + 4] = u @ phid
-        out[2 * n + 5] = pd[0] * math.cos(heading) + pd[1] * math.sin(heading)
+        out = np.empty(lay.size + 2)
+        out[lay.coordinates] = x[lay.rates]
+        out[lay.theta_dot] = thdd
+        out[lay.velocity] = pdd
+        out[lay.energy] = u @ phid  # eq. (22)
+        out[lay.distance] = pd[0] * math.cos(heading) + pd[1] * math.sin(heading)  # eq. (3)
         return out
 
     return rhs
@@ -122,21 +150,24 @@ def initial_state(model: SnakeModel, controller: GaitController, rates: str = "g
 def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None) -> SwimResult:
     """Swim until |p - p(0)| = distance or t_max, and compute the metrics."""
     opt = options or SwimOptions()
-    n = model.n
+    n, lay = model.n, model.layout
     if controller.gait.n != n:
         raise ValueError(f"gait is for n = {controller.gait.n} but the robot has n = {n}")
     x0 = initial_state(model, controller, opt.initial_rates)
     y0 = np.concatenate([x0, [0.0, 0.0]])
-    p0 = x0[n : n + 2].copy()
+    p0 = x0[lay.position].copy()
+
+    def moved(y: Array) -> float:
+        return math.hypot(*(y[lay.position] - p0))
 
     def reached(t: float, y: Array) -> float:
-        return math.hypot(y[n] - p0[0], y[n + 1] - p0[1]) - opt.distance
+        return moved(y) - opt.distance
 
     reached.terminal = True  # type: ignore[attr-defined]
     reached.direction = 1.0  # type: ignore[attr-defined]
 
     rhs = closed_loop_rhs(model, controller, opt.dynamics)
-    jac = closed_loop_jacobian(rhs, 2 * n + 4) if opt.method in ("Radau", "BDF") else None
+    jac = closed_loop_jacobian(rhs, lay.size) if opt.method in ("Radau", "BDF") else None
     sol = solve_ivp(rhs, (0.0, opt.t_max), y0, method=opt.method, rtol=opt.rtol, atol=opt.atol, events=reached,
                     dense_output=True, jac=jac)
     if sol.status < 0:
@@ -149,15 +180,15 @@ def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | N
     dense = sol.sol
 
     def energy_at(t: float) -> float:
-        return float(y_end[2 * n + 4]) if t >= t_end else float(dense(t)[2 * n + 4])
+        return float(y_end[lay.energy]) if t >= t_end else float(dense(t)[lay.energy])
 
     def forward_at(t: float) -> float:
-        return float(y_end[2 * n + 5]) if t >= t_end else float(dense(t)[2 * n + 5])
+        return float(y_end[lay.distance]) if t >= t_end else float(dense(t)[lay.distance])
 
     metrics = swim_metrics(
         energy_at=energy_at, forward_distance_at=forward_at, end_time=t_end, reached=hit,
-        distance=float(math.hypot(y_end[n] - p0[0], y_end[n + 1] - p0[1])), period=controller.gait.period,
-        total_mass=model.params.total_mass, heading_change=float(np.mean(y_end[:n]) - np.mean(x0[:n])),
+        distance=moved(y_end), period=controller.gait.period, total_mass=model.params.total_mass,
+        heading_change=model.heading(y_end[: lay.size]) - model.heading(x0),
         steady_cycles=opt.steady_cycles,
     )
     t_out, y_out = sol.t, sol.y

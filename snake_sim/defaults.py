@@ -1,0 +1,33 @@
+"""One place for every default that more than one component uses: the paper's robot, gait, gains,
+control period and swim (Section IV of the paper). The nodes, the command-line tools and the
+launcher read these; ``config/swim.yaml`` is the user's file and a test keeps it equal to them.
+
+Angles are given in the paper's units (degrees, degrees per second) and in SI (rad, rad/s): ROS
+parameters are SI, the command-line tools take the paper's units.
+"""
+
+from __future__ import annotations
+
+import math
+
+PRESET = "paper"  # config/robots/paper.yaml: l = 0.07 m
+N_LINKS = 10
+CURRENT = (0.0, 0.0)  # m/s, inertial frame
+
+GAIT = "lateral_undulation"
+ALPHA_DEG = 20.0
+OMEGA_DEG_S = 70.0
+DELTA_DEG = 20.0
+GAMMA_DEG = 0.0
+ALPHA = math.radians(ALPHA_DEG)
+OMEGA = math.radians(OMEGA_DEG_S)
+DELTA = math.radians(DELTA_DEG)
+GAMMA = math.radians(GAMMA_DEG)
+GAIT_PERIOD = 2.0 * math.pi / OMEGA  # s
+
+KP = 200.0  # N m / rad, eq. (20)
+KD = 5.0  # N m s / rad
+FEEDFORWARD = "acceleration"  # the authors' intended law (docs/model.md)
+
+CONTROL_PERIOD = 0.001  # s
+DISTANCE = 4.0  # m: the study's swims and the main command swim this far

@@ -1,0 +1,352 @@
+"""The one stepping loop: a ROS-free simulation session that every way of running the robot goes through.
+
+In the spirit of dm_control's ``Environment.step``: the session owns the state, the step counter
+and its stamps, the command in force, the history of recent states that late real-time commands
+are anchored at, the stop condition, pause and reset, and the counters and timing statistics.
+:func:`run_sampled`, the simulator node and the fidelity benchmark all step
+through :meth:`SimulationSession.step`. The node only turns messages into calls and events into
+messages; tests drive the session directly, with a fake clock for real time.
+
+Timing modes:
+
+- ``lockstep``: the state stamped t_k is answered by the command stamped t_k, which advances the
+  session one period (:meth:`offer`); any other stamp is stale.
+- ``realtime``: :meth:`tick` advances as many periods as the clock says are due, under the newest
+  command held; a command answers a state already passed, so it is anchored at that state
+  (:class:`~snake_sim.servo.CommandAnchor`). More than ``MAX_CATCH_UP`` periods behind, the rest are
+  dropped and simulated time slips.
+
+The session tells its owner what happened through a listener called with a :class:`Event`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .fixed_step import FixedStepIntegrator, SimulationDiverged, StepResult
+from .model import SnakeModel
+from .servo import CommandAnchor, JointCommand
+from .stamps import stamp_seconds
+
+Array = NDArray[np.float64]
+MODES = ("lockstep", "realtime")
+HISTORY_PERIODS = 2000  # states kept to anchor late real-time commands (2 s at 1 ms)
+MAX_CATCH_UP = 10  # periods one real-time tick may advance before it drops the rest
+RESEND_AFTER = 0.2  # s: lockstep resends the state a command has not answered (a late controller)
+
+
+class Event(enum.Enum):
+    STEPPED = "stepped"  # one period advanced: publish the new state
+    RESEND = "resend"  # publish the current state again (someone may have missed it)
+    REACHED = "reached"  # the stop distance was reached: the session paused itself
+    FAILED = "failed"  # the integration diverged: the session stopped (``failed`` says why)
+
+
+@dataclass
+class Counters:
+    steps: int = 0
+    stale: int = 0  # commands answering no state this session can use
+    timeouts: int = 0  # lockstep watchdog periods without a command
+    late_ticks: int = 0  # real-time ticks that had to catch up more than one period
+    dropped_periods: int = 0  # periods given up on because the simulator was too far behind
+    max_lateness: float = 0.0
+    lateness_sum: float = 0.0
+    lateness_count: int = 0
+
+    @property
+    def mean_lateness(self) -> float:
+        return self.lateness_sum / self.lateness_count if self.lateness_count else 0.0
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    level: str  # "ok" | "warn" | "error"
+    message: str
+    values: dict[str, str] = field(default_factory=dict)
+
+
+class SimulationSession:
+    """A robot advanced one control period at a time under joint commands."""
+
+    def __init__(
+        self, model: SnakeModel, integrator: FixedStepIntegrator, x0: Array, dt_ns: int, mode: str = "lockstep",
+        kp: Array | None = None, kd: Array | None = None, stop_distance: float = 0.0, start_paused: bool = False,
+        command_timeout: float = 1.0, listener: Callable[[Event], None] | None = None,
+        clock: Callable[[], float] = time.monotonic, history_periods: int = HISTORY_PERIODS,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if isinstance(dt_ns, bool) or not isinstance(dt_ns, int) or dt_ns <= 0:
+            raise ValueError(f"control period must be a positive whole number of nanoseconds, got {dt_ns!r}")
+        x0 = np.array(x0, dtype=float)
+        if x0.shape != (model.layout.size,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"initial state must be {model.layout.size} finite values")
+        self.model, self.integrator, self.mode = model, integrator, mode
+        self.dt_ns = dt_ns
+        self.dt = dt_ns * 1e-9
+        self.x0 = x0
+        self.stop_distance = float(stop_distance)
+        self.command_timeout = float(command_timeout)
+        self.listener = listener or (lambda _event: None)
+        self.clock = clock
+        self.history_periods = history_periods
+        joints = model.n - 1
+        self.kp = np.full(joints, 1.0) if kp is None else np.asarray(kp, float)
+        self.kd = np.full(joints, 1.0) if kd is None else np.asarray(kd, float)
+        self.zero_command = JointCommand.pure_torque(np.zeros(joints))
+        self.k = 0
+        self.counters = Counters()
+        self.physics_seconds = 0.0
+        self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
+        self.wall_start = self.waiting_since = self._last_diagnosis = clock()
+        self._diagnosed_steps = self._diagnosed_dropped = 0
+        self._restart()
+
+    def _restart(self) -> None:
+        self.x = self.x0.copy()
+        self.effort = np.zeros(self.model.n - 1)  # torque in force just before the current stamp
+        self.last_step: StepResult | None = None
+        self.failed: str | None = None
+        self.reached = False
+        self.held: JointCommand | None = None  # lockstep: answers the current stamp; real time: in force
+        self.held_answers: int | None = None  # real time: the stamp of the state ``held`` answers
+        self.history: OrderedDict[int, tuple[Array, Array]] = OrderedDict()
+        self._remember()
+
+    # --- where the session is ---------------------------------------------------------------------
+    @property
+    def stamp_ns(self) -> int:
+        return self.k * self.dt_ns
+
+    @property
+    def t(self) -> float:
+        return stamp_seconds(self.stamp_ns)
+
+    def joints(self) -> tuple[Array, Array]:
+        """(phi, phid) of the current state."""
+        return self.model.joints(self.x)
+
+    def distance(self) -> float:
+        """How far the CM has moved from the initial state."""
+        pos = self.model.layout.position
+        return math.hypot(*(self.x[pos] - self.x0[pos]))
+
+    def _remember(self) -> None:
+        if self.mode == "realtime":
+            self.history[self.stamp_ns] = self.joints()
+            while len(self.history) > self.history_periods:
+                self.history.popitem(last=False)
+
+    # --- stepping ---------------------------------------------------------------------------------
+    def step(self, command: JointCommand, answers: int | None = None) -> Event:
+        """Advance one control period under ``command``; ``answers`` is the stamp of the (older) state it
+        was computed from. Returns and reports STEPPED, REACHED or FAILED."""
+        anchor = None
+        if answers is not None and answers != self.stamp_ns:
+            phi, phid = self.history[answers]
+            anchor = CommandAnchor(age=(self.stamp_ns - answers) * 1e-9, phi=phi, phid=phid)
+        start = time.perf_counter()
+        try:
+            result = self.integrator.step(self.x, self.dt, command, anchor)
+        except SimulationDiverged as exc:
+            self.failed = str(exc)
+            return self._report(Event.FAILED)
+        self.physics_seconds += time.perf_counter() - start
+        self.x, self.effort, self.last_step = result.x, result.effort, result
+        self.k += 1
+        self.counters.steps += 1
+        self.waiting_since = self.clock()
+        self._remember()
+        if self.stop_distance > 0 and self.distance() >= self.stop_distance:
+            self.reached = self.paused = True
+            return self._report(Event.REACHED)
+        return self._report(Event.STEPPED)
+
+    def _report(self, event: Event) -> Event:
+        self.listener(event)
+        return event
+
+    def offer(self, command: JointCommand, stamp_ns: int) -> bool:
+        """A joint command answering the state stamped ``stamp_ns``; False if it was counted as stale.
+
+        Lockstep: the answer to the current state advances the session (or waits while paused).
+        Real time: the newest answer to a remembered state is held until a newer one arrives."""
+        if self.mode == "realtime":
+            if stamp_ns not in self.history:
+                self.counters.stale += 1  # answers no state we remember: cannot anchor it
+                return False
+            if self.held_answers is None or stamp_ns > self.held_answers:
+                self.held, self.held_answers = command, stamp_ns
+            return True
+        if stamp_ns != self.stamp_ns:
+            self.counters.stale += 1  # an answer to a state already advanced past (e.g. a resend)
+            return False
+        if self.paused or self.failed:
+            self.held = command
+        else:
+            self.step(command)
+        return True
+
+    def hold_torque(self, effort: Array) -> None:
+        """A pure torque command (ros2_control's effort interface), in force until the next command."""
+        self.held, self.held_answers = JointCommand.pure_torque(effort), None
+
+    def tick(self) -> int:
+        """Real time: advance the periods now due (at most MAX_CATCH_UP); returns how many were advanced."""
+        if self.paused or self.failed:
+            return 0
+        elapsed = self.clock() - self.wall_start
+        behind = int(elapsed / self.dt) - self.k
+        if behind <= 0:
+            return 0
+        c = self.counters
+        lateness = elapsed - (self.k + 1) * self.dt
+        c.max_lateness = max(c.max_lateness, lateness)
+        c.lateness_sum += max(lateness, 0.0)
+        c.lateness_count += 1
+        if behind > 1:
+            c.late_ticks += 1
+        command = self.held or self.zero_command
+        advanced = 0
+        for _ in range(min(behind, MAX_CATCH_UP)):
+            if self.held_answers is not None and self.held_answers not in self.history:
+                break  # a reset dropped the state it answers
+            if self.step(command, self.held_answers) is Event.FAILED:
+                return advanced
+            advanced += 1
+        if behind > MAX_CATCH_UP:
+            c.dropped_periods += behind - MAX_CATCH_UP
+            self.wall_start += (behind - MAX_CATCH_UP) * self.dt  # simulated time slips
+        return advanced
+
+    def watchdog(self) -> float | None:
+        """Lockstep: seconds waited for a command when over the timeout (counted), else None; resends
+        the state a command has not answered after RESEND_AFTER."""
+        if self.paused or self.failed:
+            return None
+        waited = self.clock() - self.waiting_since
+        timed_out = waited > self.command_timeout
+        if timed_out:
+            self.counters.timeouts += 1
+        if waited > RESEND_AFTER:
+            self.waiting_since = self.clock()
+            self._report(Event.RESEND)
+        return waited if timed_out else None
+
+    # --- control ----------------------------------------------------------------------------------
+    def set_gains(self, kp: Array, kd: Array) -> None:
+        """The servo gains that joint commands from the controller carry; all must be finite and > 0."""
+        kp, kd = np.asarray(kp, float), np.asarray(kd, float)
+        joints = self.model.n - 1
+        if kp.shape != (joints,) or kd.shape != (joints,):
+            raise ValueError(f"gains need {joints} kp and {joints} kd values")
+        if not (np.all(np.isfinite(kp)) and np.all(np.isfinite(kd)) and np.all(kp > 0) and np.all(kd > 0)):
+            raise ValueError("gains must all be finite and > 0")
+        self.kp, self.kd = kp.copy(), kd.copy()
+
+    def reset(self) -> None:
+        """Back to the initial state; time keeps running (stamps stay monotonic)."""
+        self._restart()
+        self.waiting_since = self.clock()
+        self._report(Event.RESEND)
+
+    def set_paused(self, paused: bool) -> None:
+        self.paused = bool(paused)
+        if self.paused:
+            return
+        if self.mode == "realtime":
+            self.wall_start = self.clock() - self.k * self.dt  # simulated time resumes where it stopped
+            return
+        self.waiting_since = self.clock()
+        self._report(Event.RESEND)  # whoever joined during the pause sees the current state
+        if self.held is not None and not self.failed:
+            command, self.held = self.held, None
+            self.step(command)
+
+    # --- reporting --------------------------------------------------------------------------------
+    def diagnose(self) -> Diagnosis:
+        """Health and the statistics since the previous call (step rate, real-time factor)."""
+        now = self.clock()
+        c = self.counters
+        rate = (c.steps - self._diagnosed_steps) / max(now - self._last_diagnosis, 1e-9)
+        dropped_now = c.dropped_periods - self._diagnosed_dropped
+        self._last_diagnosis, self._diagnosed_steps, self._diagnosed_dropped = now, c.steps, c.dropped_periods
+        if self.failed:
+            level, message = "error", f"stopped: {self.failed}"
+        elif c.timeouts and self.mode == "lockstep" and now - self.waiting_since > self.command_timeout:
+            level, message = "warn", "waiting for a joint command"
+        elif self.mode == "realtime" and not self.paused and (dropped_now or rate * self.dt < 0.9):
+            level, message = "warn", "falling behind real time"
+        else:
+            level = "ok"
+            message = "reached stop_distance" if self.reached else "paused" if self.paused else "running"
+        integrator = self.integrator
+        values = {
+            "mode": self.mode, "command_mode": integrator.mode, "integrator": integrator.integrator,
+            "sim_time": f"{self.k * self.dt:.6f}", "steps": str(c.steps), "step_rate_hz": f"{rate:.1f}",
+            "real_time_factor": f"{rate * self.dt:.3f}", "stale_commands": str(c.stale),
+            "command_timeouts": str(c.timeouts), "physics_seconds": f"{self.physics_seconds:.3f}",
+            "wall_seconds": f"{now - self.wall_start:.3f}",
+            "numerical_health": "diverged" if self.failed else "ok", "reached": str(self.reached).lower(),
+        }
+        if self.mode == "realtime":
+            values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),
+                          max_lateness_s=f"{c.max_lateness:.6f}", mean_lateness_s=f"{c.mean_lateness:.6f}")
+        return Diagnosis(level, message, values)
+
+
+class CommandSource(Protocol):
+    """Anything that answers a state with a joint command (snake_control.GaitController does)."""
+
+    def command(self, t: float, phi: Array, phid: Array) -> JointCommand: ...
+
+
+@dataclass
+class SampledRun:
+    """A lockstep run without ROS: what the simulator would publish at each stamp t_k = k dt."""
+
+    t: Array  # (K+1,)
+    x: Array  # (K+1, 2n+4)
+    phi: Array  # (K+1, n-1)
+    phid: Array
+    effort: Array  # torque in force at t_k (left limit; zero at t_0)
+    command_effort: Array  # (K, n-1) u_k sent for each period
+    work: Array  # (K,) exact joint work per period
+
+
+def run_sampled(
+    model: SnakeModel, controller: CommandSource, x0: Array, dt: float, duration: float,
+    integrator: FixedStepIntegrator,
+) -> SampledRun:
+    """Lockstep without ROS: the controller answers each state t_k, the session advances on that answer;
+    raises SimulationDiverged."""
+    dt_ns = int(round(dt * 1e9))
+    if dt_ns <= 0:
+        raise ValueError(f"control period must be >= 1 ns, got {dt}")
+    steps = int(round(duration / dt))
+    session = SimulationSession(model, integrator, x0, dt_ns)
+    joints = model.n - 1
+    xs = np.empty((steps + 1, model.layout.size))
+    efforts = np.zeros((steps + 1, joints))
+    command_effort = np.empty((steps, joints))
+    work = np.empty(steps)
+    ts = np.array([stamp_seconds(k * dt_ns) for k in range(steps + 1)])
+    xs[0] = session.x
+    for k in range(steps):
+        command = controller.command(session.t, *session.joints())
+        if session.step(command) is Event.FAILED:
+            raise SimulationDiverged(session.failed)
+        xs[k + 1], efforts[k + 1] = session.x, session.effort
+        command_effort[k], work[k] = command.effort, session.last_step.work
+    D = model.mats.D
+    return SampledRun(t=ts, x=xs, phi=xs[:, model.layout.theta] @ D.T, phid=xs[:, model.layout.theta_dot] @ D.T,
+                      effort=efforts, command_effort=command_effort, work=work)

@@ -1,0 +1,199 @@
+"""The ROS-free stepping session: lockstep gating, real-time scheduling on a fake clock, late commands
+anchored at the state they answer, stop at distance, pause and reset."""
+
+import numpy as np
+import pytest
+from conftest import make
+
+from snake_energy.swim import initial_state
+from snake_sim.fixed_step import FixedStepIntegrator
+from snake_sim.servo import CommandAnchor, JointCommand
+from snake_sim.session import MAX_CATCH_UP, Event, SimulationSession, run_sampled
+from snake_sim.simulator_config import SimulatorConfig
+
+DT_NS = 1_000_000
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.fixture(scope="module")
+def robot():
+    model, ctrl = make(5)
+    return model, ctrl, initial_state(model, ctrl)
+
+
+def session_for(robot, **kwargs):
+    model, _, x0 = robot
+    events: list[Event] = []
+    clock = FakeClock()
+    s = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, listener=events.append, clock=clock,
+                          kp=np.full(model.n - 1, 200.0), kd=np.full(model.n - 1, 5.0), **kwargs)
+    return s, events, clock
+
+
+def answer(robot, session) -> JointCommand:
+    return robot[1].command(session.t, *session.joints())
+
+
+def test_lockstep_advances_only_on_the_answer_to_the_current_stamp(robot):
+    s, events, _ = session_for(robot)
+    cmd = answer(robot, s)
+    assert not s.offer(cmd, DT_NS)  # an answer to a state not published yet
+    assert s.k == 0 and s.counters.stale == 1
+    assert s.offer(cmd, 0)
+    assert s.k == 1 and events == [Event.STEPPED]
+    assert not s.offer(cmd, 0)  # the same answer again (a resend's reply): stale, no step
+    assert s.k == 1 and s.counters.stale == 2
+
+
+def test_lockstep_holds_a_command_while_paused_and_applies_it_on_release(robot):
+    s, events, _ = session_for(robot, start_paused=True)
+    assert s.offer(answer(robot, s), 0)
+    assert s.k == 0 and s.held is not None
+    s.set_paused(False)
+    assert events == [Event.RESEND, Event.STEPPED] and s.k == 1 and s.held is None
+
+
+def test_run_sampled_is_the_session_stepped_by_a_controller(robot):
+    model, ctrl, x0 = robot
+    run = run_sampled(model, ctrl, x0, 1e-3, 0.01, FixedStepIntegrator(model))
+    s, _, _ = session_for(robot)
+    for _ in range(10):
+        s.offer(answer(robot, s), s.stamp_ns)
+    np.testing.assert_array_equal(run.x[-1], s.x)
+    np.testing.assert_array_equal(run.effort[-1], s.effort)
+
+
+def test_watchdog_counts_timeouts_and_resends_the_unanswered_state(robot):
+    s, events, clock = session_for(robot, command_timeout=1.0)
+    clock.now += 0.1
+    assert s.watchdog() is None and events == []
+    clock.now += 0.15
+    assert s.watchdog() is None and events == [Event.RESEND]
+    clock.now += 1.5
+    assert s.watchdog() == pytest.approx(1.5) and s.counters.timeouts == 1
+    assert s.diagnose().level == "ok"  # the resend restarted the wait
+    clock.now += 1.2
+    s.counters.timeouts = 1
+    s.waiting_since = clock.now - 1.2
+    assert s.diagnose().level == "warn"
+
+
+def test_realtime_tick_advances_what_is_due_and_counts_late_ticks(robot):
+    s, _, clock = session_for(robot, mode="realtime")
+    assert s.tick() == 0
+    clock.now += 0.0005
+    assert s.tick() == 0
+    clock.now += 0.0006  # 1.1 periods elapsed
+    assert s.tick() == 1 and s.counters.late_ticks == 0
+    clock.now += 0.003  # 4.1 periods: three due at once
+    assert s.tick() == 3 and s.k == 4 and s.counters.late_ticks == 1
+    assert s.counters.max_lateness == pytest.approx(0.0021, abs=1e-9)  # period 2 was due at 2 ms
+
+
+def test_realtime_drops_what_it_cannot_catch_up_and_lets_sim_time_slip(robot):
+    s, _, clock = session_for(robot, mode="realtime")
+    clock.now += 0.0255  # 25 periods due
+    assert s.tick() == MAX_CATCH_UP
+    assert s.counters.dropped_periods == 25 - MAX_CATCH_UP
+    clock.now += 0.0
+    assert s.tick() == 0  # the dropped periods are not owed any more
+    d = s.diagnose()
+    assert d.level == "warn" and d.values["dropped_periods"] == str(25 - MAX_CATCH_UP)
+
+
+def test_a_late_realtime_command_is_anchored_at_the_state_it_answers(robot):
+    model, ctrl, x0 = robot
+    s, _, clock = session_for(robot, mode="realtime")
+    cmd0 = answer(robot, s)  # computed from the state at t = 0
+    phi0, phid0 = s.joints()
+    clock.now += 0.0021
+    s.tick()  # two periods under the zero command before cmd0 arrives
+    assert s.k == 2
+    assert s.offer(cmd0, 0)
+    x_before = s.x.copy()
+    clock.now += 0.001
+    assert s.tick() == 1
+    expected = FixedStepIntegrator(model).step(x_before, 1e-3, cmd0, CommandAnchor(age=2e-3, phi=phi0, phid=phid0))
+    np.testing.assert_array_equal(s.x, expected.x)
+    assert not s.offer(cmd0, 123)  # answers no remembered state
+    assert s.counters.stale == 1
+    newer = answer(robot, s)
+    assert s.offer(newer, s.stamp_ns) and s.held_answers == s.stamp_ns
+    assert s.offer(cmd0, 0) and s.held_answers != 0  # an older answer never replaces a newer one
+
+
+def test_realtime_history_is_bounded(robot):
+    model, _, x0 = robot
+    s = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, mode="realtime", history_periods=5,
+                          clock=FakeClock())
+    for _ in range(20):
+        s.step(s.zero_command)
+    assert list(s.history) == [k * DT_NS for k in range(16, 21)]
+
+
+def test_stop_at_distance_pauses_and_reports_reached(robot):
+    model, ctrl, x0 = robot
+    s, events, _ = session_for(robot, stop_distance=1e-4)
+    while not s.paused:
+        s.offer(answer(robot, s), s.stamp_ns)
+    assert events[-1] is Event.REACHED and s.reached and s.distance() >= 1e-4
+    assert s.diagnose().message == "reached stop_distance"
+    k = s.k
+    s.offer(answer(robot, s), s.stamp_ns)
+    assert s.k == k  # held, not stepped
+
+
+def test_reset_returns_to_the_initial_state_and_keeps_time(robot):
+    s, events, _ = session_for(robot, mode="realtime")
+    for _ in range(3):
+        s.step(answer(robot, s))
+    s.offer(answer(robot, s), s.stamp_ns)
+    s.reset()
+    np.testing.assert_array_equal(s.x, s.x0)
+    assert s.k == 3 and s.held is None and list(s.history) == [3 * DT_NS] and events[-1] is Event.RESEND
+
+
+def test_divergence_stops_the_session_with_a_reason(robot):
+    model, _, x0 = robot
+    events = []
+    s = SimulationSession(model, FixedStepIntegrator(model, mode="effort"), x0, DT_NS, listener=events.append)
+    wild = JointCommand.pure_torque(np.full(model.n - 1, 50.0))
+    for _ in range(200):
+        if s.step(wild) is Event.FAILED:
+            break
+    assert s.failed and "diverged" in s.failed and events[-1] is Event.FAILED
+    assert s.diagnose().level == "error" and s.offer(wild, s.stamp_ns) and s.k == len(events) - 1
+
+
+def test_gains_are_validated(robot):
+    s, _, _ = session_for(robot)
+    with pytest.raises(ValueError, match="> 0"):
+        s.set_gains(np.zeros(4), np.ones(4))
+    with pytest.raises(ValueError, match="4 kp"):
+        s.set_gains(np.ones(3), np.ones(3))
+    s.set_gains(np.full(4, 2.0), np.full(4, 3.0))
+    assert s.kp.tolist() == [2.0] * 4
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (dict(mode="warp"), "mode must be one of"), (dict(control_period=-1e-3), "control_period"),
+    (dict(n=1), "invalid robot parameters"), (dict(initial_pose=[0.0, 1.0]), "initial_pose"),
+    (dict(initial_joint_positions=[0.1]), "initial_joint_positions must be 9"),
+    (dict(default_kd=0.0), "default_kp and default_kd"), (dict(current=[float("nan"), 0.0]), "finite"),
+])
+def test_simulator_config_refuses_impossible_values(change, message):
+    with pytest.raises(ValueError, match=message):
+        SimulatorConfig(**change).session()
+
+
+def test_simulator_config_builds_the_default_session():
+    s = SimulatorConfig(initial_pose=(1.0, 2.0, 0.5)).session()
+    assert s.mode == "lockstep" and s.dt_ns == 1_000_000 and s.model.n == 10
+    assert s.model.heading(s.x) == pytest.approx(0.5) and s.x[s.model.layout.position].tolist() == [1.0, 2.0]
