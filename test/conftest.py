@@ -1,6 +1,12 @@
-"""Shared fixtures. Every process that may touch ROS gets LOCALHOST discovery and its own domain."""
+"""Shared fixtures. Every process that may touch ROS gets LOCALHOST discovery and its own domain.
+
+Two tiers: ``pytest -m "not slow"`` is the unit tier (seconds); every test that starts a process or
+a ROS context is marked ``@pytest.mark.slow``, and the guard below fails one that is not.
+"""
 
 import os
+import subprocess
+import sys
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
@@ -25,3 +31,17 @@ def make(n: int = 10, alpha: float = 20.0, omega: float = 70.0, delta: float = 2
 @pytest.fixture
 def paper10():
     return make(10)
+
+
+@pytest.fixture(autouse=True)
+def unit_tests_start_no_process(request, monkeypatch):
+    """A test outside the slow tier that starts a process or a ROS context fails and says why."""
+    if request.node.get_closest_marker("slow"):
+        return
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError(f"{request.node.nodeid} starts a process or a ROS context: mark it @pytest.mark.slow")
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
+    if "rclpy" in sys.modules:
+        monkeypatch.setattr(sys.modules["rclpy"], "init", refuse)

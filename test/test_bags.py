@@ -41,6 +41,7 @@ def ns(msg):
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+@pytest.mark.slow
 def test_recorded_swim_is_a_complete_rosbag2_bag(swim_bag):
     bag, summary = swim_bag
     assert summary["bag"] == str(bag) and summary["reached"]
@@ -109,6 +110,7 @@ def test_schemas_contain_every_dependent_type():
         assert deps <= included, name
 
 
+@pytest.mark.slow
 def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
     bag, summary = swim_bag
     r = subprocess.run([sys.executable, "-m", "snake_energy.analyze", str(bag), "--out", str(tmp_path), "--csv",
@@ -123,6 +125,7 @@ def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
     assert (tmp_path / "joint_states.csv").read_text().count("\n") > 1000
 
 
+@pytest.mark.slow
 def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
     bag, _ = swim_bag
     live = {t.rsplit("/", 1)[1]: v[-1][1].data for t, v in read_all(bag).items() if t.startswith("/snake/energy/")}
@@ -174,6 +177,7 @@ def _counter_values(bag):
     return [m.data for _, m in read_all(bag)["/counter"]]
 
 
+@pytest.mark.slow
 def test_sigterm_finishes_the_bag(tmp_path):
     domain = fresh_domain()
     bag = tmp_path / "term"
@@ -186,6 +190,7 @@ def test_sigterm_finishes_the_bag(tmp_path):
     assert _counter_values(bag) == [float(i) for i in range(2000)]  # nothing received is lost
 
 
+@pytest.mark.slow
 def test_sigkill_then_recover_keeps_all_but_the_last_chunk(tmp_path):
     domain = fresh_domain()
     bag = tmp_path / "killed"
@@ -235,6 +240,7 @@ def _counter_values_topic(bag, topic):
     return [m.data for _, m in read_all(bag)[topic]]
 
 
+@pytest.mark.slow
 def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
     bag, _ = swim_bag
     text = tmp_path / "notes.txt"
@@ -254,6 +260,7 @@ def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
         assert "Traceback" not in r.stderr and r.stderr.strip(), (tool, path, r.stderr)
 
 
+@pytest.mark.slow
 def test_unknown_message_type_is_refused_by_the_player(tmp_path):
     from snake_sim.bag.writer import BagWriter
 

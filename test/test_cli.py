@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 CLI = [sys.executable, "-m", "snake_energy.swim_cli"]
 
 

@@ -6,8 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from ros_helpers import ROOT, env_for, fresh_domain, listener, spin_until
 from sensor_msgs.msg import JointState
+
+pytestmark = pytest.mark.slow  # every test here starts processes
 
 EXECUTABLES = ("simulator", "controller", "energy_monitor", "swim")
 

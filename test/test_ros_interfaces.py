@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -13,6 +14,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from snake_control.gait import Gait
 from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
+
+pytestmark = pytest.mark.slow  # every test here starts processes
 
 N = 10
 

@@ -19,6 +19,8 @@ from snake_sim.params import load_preset
 from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
 from snake_sim.session import run_sampled
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 N = 10
 
 

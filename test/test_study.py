@@ -147,6 +147,7 @@ def test_runner_keeps_order_and_reports_failures():
     assert not row["reached"] and math.isnan(row["time_to_distance"]) and row["end_time"] == pytest.approx(2.0)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_runs_the_same_rows():
     from distributed import Client, LocalCluster
 

@@ -22,8 +22,9 @@ from snake_sim import ros_interface as ros
 
 from . import msgdefs
 from .errors import BagError
-from .qos import qos_from_dict
-from .reader import read_bag
+from .qos import QosProfile
+from .reader import BagReader
+from .ros_qos import profile_to_qos
 
 DRAIN_SECONDS = 1.0  # after the last message: reliable delivery needs the process alive
 WRITER_DEPTH = 2000
@@ -53,7 +54,7 @@ class PlayerNode(Node):
         super().__init__("player")
         self.publishers_by_topic = {}
         for topic in topics.values():
-            qos = qos_from_dict(topic.offered_qos_profiles[0]) if topic.offered_qos_profiles else qos_from_dict({})
+            qos = profile_to_qos(topic.offered_qos_profiles[0] if topic.offered_qos_profiles else QosProfile())
             # A reliable keep-last writer overwrites what a lagging reader has not received: keep 1 s or more.
             qos.depth = max(qos.depth, WRITER_DEPTH)
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
@@ -61,10 +62,10 @@ class PlayerNode(Node):
         self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
 
 
-def play(node: PlayerNode, args: argparse.Namespace, stop: dict) -> int:
+def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict) -> int:
     played = 0
     while True:
-        _, messages = read_bag(args.bag, set(args.topics) if args.topics else None)
+        messages = bag.messages(topics=node.publishers_by_topic)
         t0_log = wall0 = None
         last_clock = None
         clock_step = None if args.clock is None else int(1e9 / args.clock)
@@ -94,14 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     ros.ensure_localhost_discovery()
     try:
-        topics, _ = read_bag(args.bag, set(args.topics) if args.topics else None)
+        bag = BagReader(args.bag).open()
+        topics = {k: v for k, v in bag.topics.items() if not args.topics or k in args.topics}
         for t in topics.values():
             msgdefs.message_class(t.type)
     except BagError as exc:
         print(f"player: {exc}", file=sys.stderr)
         return 2
-    if args.topics:
-        topics = {k: v for k, v in topics.items() if k in args.topics}
     stop = ros.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = PlayerNode(topics)
@@ -116,12 +116,13 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.05)
         if args.wait_for_subscriber:
             time.sleep(0.5)  # let matching settle on the subscriber's side too
-        played = play(node, args, stop)
+        played = play(node, bag, args, stop)
         print(f"player: published {played} messages from {args.bag}", file=sys.stderr)
     except BagError as exc:
         print(f"player: {exc}", file=sys.stderr)
         return 2
     finally:
+        bag.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

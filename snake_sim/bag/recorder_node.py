@@ -26,7 +26,7 @@ from snake_sim import ros_interface as ros
 
 from . import msgdefs
 from .errors import BagError
-from .qos import qos_to_dict
+from .ros_qos import qos_to_profile
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
 
@@ -77,7 +77,7 @@ class RecorderNode(Node):
             try:
                 msg_class = msgdefs.message_class(type_name)
                 type_hash = str(infos[0].topic_type_hash)
-                self.writer.add_topic(topic, type_name, [qos_to_dict(i.qos_profile) for i in infos],
+                self.writer.add_topic(topic, type_name, [qos_to_profile(i.qos_profile) for i in infos],
                                       type_hash if type_hash.startswith("RIHS") else None)
             except BagError as exc:
                 self.get_logger().warn(f"{topic}: {exc}; not recorded", once=True)

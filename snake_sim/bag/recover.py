@@ -17,10 +17,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from .errors import BagError, CorruptBagError, NotABagError
+from .metadata import MCAP_MAGIC
 from .qos import load_qos_list
 from .writer import BagWriter
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass

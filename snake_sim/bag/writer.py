@@ -13,17 +13,14 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from . import msgdefs
 from .errors import BagError
-from .qos import QosDict, dump_qos_list
+from .metadata import BagMetadata, FileInformation, TopicInformation, TopicMetadata, write_metadata
+from .qos import QosProfile, dump_qos_list
 
-STORAGE = "mcap"
-VERSION = 9
-ROS_DISTRO = "jazzy"
 DEFAULT_CHUNK_SIZE = 64 * 1024
 
 
@@ -31,7 +28,7 @@ DEFAULT_CHUNK_SIZE = 64 * 1024
 class TopicInfo:
     name: str
     type: str  # pkg/msg/Type
-    offered_qos_profiles: list[QosDict]
+    offered_qos_profiles: list[QosProfile]
     type_description_hash: str
     serialization_format: str = "cdr"
     message_count: int = 0
@@ -53,42 +50,26 @@ class FileInfo:
 
 @dataclass
 class BagInfo:
-    """What metadata.yaml says, built as messages are written."""
+    """The bag's metadata, built up as messages are written."""
 
     topics: dict[str, TopicInfo] = field(default_factory=dict)
     files: list[FileInfo] = field(default_factory=list)
     custom_data: dict[str, str] = field(default_factory=dict)
 
-    def as_dict(self) -> dict:
+    def metadata(self) -> BagMetadata:
         starts = [f.starting_time for f in self.files if f.starting_time is not None]
         ends = [f.end_time for f in self.files if f.end_time is not None]
         start, end = (min(starts), max(ends)) if starts else (0, 0)
-        return {
-            "version": VERSION,
-            "storage_identifier": STORAGE,
-            "duration": {"nanoseconds": end - start},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": sum(f.message_count for f in self.files),
-            "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": t.serialization_format,
-                                    "offered_qos_profiles": t.offered_qos_profiles,
-                                    "type_description_hash": t.type_description_hash},
-                 "message_count": t.message_count}
+        return BagMetadata(
+            duration_ns=end - start, starting_time_ns=start, message_count=sum(f.message_count for f in self.files),
+            topics_with_message_count=[
+                TopicInformation(TopicMetadata(t.name, t.type, t.serialization_format, list(t.offered_qos_profiles),
+                                               t.type_description_hash), t.message_count)
                 for t in self.topics.values()],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [f.path for f in self.files],
-            "files": [{"path": f.path,
-                       "starting_time": {"nanoseconds_since_epoch": f.starting_time or 0},
-                       "duration": {"nanoseconds": (f.end_time or 0) - (f.starting_time or 0)},
-                       "message_count": f.message_count} for f in self.files],
-            "custom_data": dict(self.custom_data),
-            "ros_distro": ROS_DISTRO,
-        }
-
-    def yaml_text(self) -> str:
-        return yaml.safe_dump({"rosbag2_bagfile_information": self.as_dict()}, default_flow_style=False,
-                              sort_keys=False)
+            relative_file_paths=[f.path for f in self.files],
+            files=[FileInformation(f.path, f.starting_time or 0, (f.end_time or 0) - (f.starting_time or 0),
+                                   f.message_count) for f in self.files],
+            custom_data=dict(self.custom_data))
 
 
 class _UnbufferedFile:
@@ -116,14 +97,6 @@ class _UnbufferedFile:
 
     def close(self) -> None:
         os.close(self._fd)
-
-
-def write_metadata(bag_dir: Path, info: BagInfo) -> Path:
-    path = bag_dir / "metadata.yaml"
-    tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text(info.yaml_text())
-    os.replace(tmp, path)
-    return path
 
 
 class BagWriter:
@@ -165,8 +138,7 @@ class BagWriter:
     def _close_file(self) -> None:
         if self._mcap is None:
             return
-        self._mcap.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(
-            self.info.as_dict(), default_flow_style=False, sort_keys=False)})
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": self.info.metadata().yaml_text(outer_key=False)})
         self._mcap.finish()
         self._stream.close()
         self._mcap = self._stream = None
@@ -181,7 +153,7 @@ class BagWriter:
                       "topic_type_hash": topic.type_description_hash})
 
     # --- public -----------------------------------------------------------------------------------
-    def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[QosDict],
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[QosProfile],
                   type_hash: str | None = None, definition: bytes | None = None) -> None:
         if name in self.info.topics:
             return
@@ -213,7 +185,7 @@ class BagWriter:
     def close(self) -> Path:
         """Finish the MCAP file and write metadata.yaml; returns the bag directory."""
         self._close_file()
-        write_metadata(self.dir, self.info)
+        write_metadata(self.dir, self.info.metadata())
         return self.dir
 
     def __enter__(self) -> BagWriter:

@@ -1,0 +1,122 @@
+"""The ROS-free bag core: typed metadata, plain QoS, the writer and the reader, on bags made here."""
+
+import struct
+
+import pytest
+import yaml
+
+from snake_sim.bag.errors import BagError, CorruptBagError, NotABagError
+from snake_sim.bag.metadata import BagMetadata, read_metadata
+from snake_sim.bag.qos import QosDuration, QosProfile, dump_qos_list, load_qos_list
+from snake_sim.bag.reader import BagReader
+from snake_sim.bag.writer import BagWriter
+
+FLOAT64 = "std_msgs/msg/Float64"
+RELIABLE = QosProfile(depth=10, deadline=QosDuration(1, 5))
+
+
+def cdr_float64(value: float) -> bytes:
+    return b"\x00\x01\x00\x00" + struct.pack("<d", value)
+
+
+@pytest.fixture
+def two_topic_bag(tmp_path):
+    bag = tmp_path / "two"
+    with BagWriter(bag, chunk_size=1024, custom_data={"gait_period": "5.14"}) as writer:
+        writer.add_topic("/a", FLOAT64, [RELIABLE])
+        writer.add_topic("/b", FLOAT64, [QosProfile(reliability="best_effort")])
+        for i in range(100):
+            writer.write("/a", 1000 + 10 * i, cdr_float64(i))
+            if i % 2 == 0:
+                writer.write("/b", 1005 + 10 * i, cdr_float64(-i))
+    return bag
+
+
+def test_reader_lists_topics_with_their_qos_and_counts(two_topic_bag):
+    with BagReader(two_topic_bag) as bag:
+        assert set(bag.topics) == {"/a", "/b"}
+        a = bag.topics["/a"]
+        assert a.type == FLOAT64 and a.message_count == 100 and a.offered_qos_profiles == [RELIABLE]
+        assert a.type_description_hash.startswith("RIHS01_")
+        assert bag.topics["/b"].offered_qos_profiles[0].reliability == "best_effort"
+        assert bag.metadata.custom_data == {"gait_period": "5.14"} and bag.metadata.message_count == 150
+
+
+def test_messages_filter_by_topic_and_log_time(two_topic_bag):
+    with BagReader(two_topic_bag) as bag:
+        everything = list(bag.messages())
+        assert len(everything) == 150
+        assert [m.log_time for m in everything] == sorted(m.log_time for m in everything)
+        only_b = list(bag.messages(topics=["/b"]))
+        assert [struct.unpack("<d", m.data[4:])[0] for m in only_b] == [-float(i) for i in range(0, 100, 2)]
+        window = list(bag.messages(topics={"/a"}, start=1100, stop=1200))
+        assert [m.log_time for m in window] == list(range(1100, 1200, 10))  # start inclusive, stop exclusive
+
+
+def test_a_bare_mcap_file_is_a_bag_without_metadata(two_topic_bag):
+    with BagReader(two_topic_bag / "two_0.mcap") as bag:
+        assert bag.metadata is None and bag.topics["/a"].message_count == 100
+
+
+def test_reader_errors_are_the_bag_errors(tmp_path, two_topic_bag):
+    with pytest.raises(NotABagError, match="does not exist"):
+        BagReader(tmp_path / "missing").open()
+    (tmp_path / "text.mcap").write_text("hello")
+    with pytest.raises(NotABagError, match="not an MCAP file"):
+        BagReader(tmp_path / "text.mcap").open()
+    with pytest.raises(NotABagError, match="no metadata.yaml"):
+        BagReader(tmp_path).open()
+    with pytest.raises(BagError, match="not open"):
+        next(BagReader(two_topic_bag).messages())
+    data = (two_topic_bag / "two_0.mcap").read_bytes()
+    (two_topic_bag / "two_0.mcap").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CorruptBagError, match="recover"):
+        BagReader(two_topic_bag).open()
+
+
+def test_metadata_round_trips_and_matches_what_the_writer_wrote(two_topic_bag):
+    meta = read_metadata(two_topic_bag)
+    raw = yaml.safe_load((two_topic_bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta.to_dict() == raw
+    assert BagMetadata.from_dict(raw) == meta
+    assert meta.version == 9 and meta.ros_distro == "jazzy" and meta.relative_file_paths == ["two_0.mcap"]
+    assert meta.duration_ns == 1990 - 1000 and meta.starting_time_ns == 1000
+    assert meta.topics["/a"].message_count == 100 and meta.files[0].message_count == 150
+
+
+def test_old_metadata_versions_are_read():
+    old = {"version": 4, "storage_identifier": "sqlite3", "duration": {"nanoseconds": 7},
+           "starting_time": {"nanoseconds_since_epoch": 3}, "message_count": 2,
+           "topics_with_message_count": [{"topic_metadata": {
+               "name": "/x", "type": FLOAT64, "serialization_format": "cdr",
+               "offered_qos_profiles": "- history: 1\n  depth: 5\n  reliability: 2\n  durability: 1\n"},
+               "message_count": 2}],
+           "compression_format": "", "compression_mode": "", "relative_file_paths": ["x_0.db3"]}
+    meta = BagMetadata.from_dict(old)
+    qos = meta.topics["/x"].topic_metadata.offered_qos_profiles[0]
+    assert (qos.history, qos.depth, qos.reliability, qos.durability) == ("keep_last", 5, "best_effort",
+                                                                        "transient_local")
+    assert meta.files == [] and meta.custom_data == {} and meta.topics["/x"].topic_metadata.type_description_hash == ""
+    with pytest.raises(ValueError, match="version"):
+        BagMetadata.from_dict({"topics": []})
+
+
+def test_qos_profiles_are_plain_data_in_rosbag2_form():
+    text = dump_qos_list([RELIABLE])
+    assert yaml.safe_load(text) == [{
+        "history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile",
+        "deadline": {"sec": 1, "nsec": 5}, "lifespan": {"sec": 0, "nsec": 0}, "liveliness": "automatic",
+        "liveliness_lease_duration": {"sec": 0, "nsec": 0}, "avoid_ros_namespace_conventions": False}]
+    assert load_qos_list(text) == [RELIABLE]
+    assert load_qos_list("") == [] and load_qos_list(": not yaml [") == [] and load_qos_list("3") == []
+    assert QosDuration.from_nanoseconds(2_000_000_003) == QosDuration(2, 3)
+
+
+def test_ros_qos_conversion_round_trips():
+    from snake_sim.bag.ros_qos import profile_to_qos, qos_to_profile
+
+    profile = QosProfile(depth=7, reliability="best_effort", durability="transient_local",
+                         deadline=QosDuration(0, 500))
+    qos = profile_to_qos(profile)
+    assert qos_to_profile(qos) == profile
+    assert profile_to_qos(QosProfile(history="unknown", depth=0)).depth == 100

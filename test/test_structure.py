@@ -1,0 +1,96 @@
+"""The project's structure as tests: one direction of dependencies, ROS-free cores, defaults in one place."""
+
+import ast
+import subprocess
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+import yaml
+
+from snake_sim import defaults
+from snake_sim.simulator_config import SimulatorConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("snake_sim", "snake_control", "snake_energy")
+LAYER = {"snake_sim": 0, "snake_control": 1, "snake_energy": 2}  # docs/architecture.md
+
+
+def imported_packages(path: Path) -> set[str]:
+    """The project packages a module imports anywhere (also inside functions)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        out.update(name.split(".")[0] for name in names if name.split(".")[0] in PACKAGES)
+    return out
+
+
+def package_graph() -> dict[str, dict[str, list[str]]]:
+    """package -> imported package -> the modules that import it."""
+    graph: dict[str, dict[str, list[str]]] = {p: {} for p in PACKAGES}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for other in imported_packages(path) - {package}:
+                graph[package].setdefault(other, []).append(str(path.relative_to(ROOT)))
+    return graph
+
+
+def test_the_three_packages_import_each_other_in_one_direction_only():
+    graph = package_graph()
+
+    def reaches(start: str, goal: str, seen: frozenset = frozenset()) -> bool:
+        return any(nxt == goal or (nxt not in seen and reaches(nxt, goal, seen | {nxt})) for nxt in graph[start])
+
+    cycles = [p for p in PACKAGES if reaches(p, p)]
+    assert not cycles, f"import cycle through {cycles}: {graph}"
+    upward = {(a, b): mods for a, deps in graph.items() for b, mods in deps.items() if LAYER[b] > LAYER[a]}
+    assert not upward, f"a lower layer imports a higher one: {upward}"
+
+
+def test_the_cycle_check_finds_a_cycle(tmp_path, monkeypatch):
+    for package, imports in (("snake_sim", "snake_control.gait"), ("snake_control", "snake_sim.model"),
+                             ("snake_energy", "snake_sim.model")):
+        (tmp_path / package).mkdir()
+        (tmp_path / package / "m.py").write_text(f"import {imports}\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    graph = package_graph()
+    assert graph["snake_sim"] == {"snake_control": ["snake_sim/m.py"]}
+    assert "snake_sim" in graph["snake_control"]
+
+
+def run_isolated(code: str) -> str:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+@pytest.mark.slow
+def test_the_ros_free_cores_do_not_load_rclpy():
+    modules = ["snake_sim.session", "snake_sim.simulator_config", "snake_sim.fixed_step", "snake_sim.fast",
+               "snake_sim.bag.reader", "snake_sim.bag.writer", "snake_sim.bag.recover", "snake_sim.bag.msgdefs",
+               "snake_sim.bag.metadata", "snake_control.controller", "snake_energy.monitor", "snake_energy.swim",
+               "snake_energy.fast_swim", "snake_energy.analyze", "snake_sim", "snake_control", "snake_energy"]
+    code = f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\nprint('rclpy' in sys.modules)"
+    assert run_isolated(code) == "False"
+
+
+def test_swim_yaml_agrees_with_the_defaults():
+    data = yaml.safe_load((ROOT / "config" / "swim.yaml").read_text())
+    common = data["/**"]["ros__parameters"]
+    assert common == {"preset": defaults.PRESET, "n": defaults.N_LINKS}
+    controller = data["controller"]["ros__parameters"]
+    expected = {"gait": defaults.GAIT, "alpha": defaults.ALPHA, "omega": defaults.OMEGA, "delta": defaults.DELTA,
+                "gamma": defaults.GAMMA, "kp": defaults.KP, "kd": defaults.KD, "feedforward": defaults.FEEDFORWARD}
+    assert controller.keys() == expected.keys()
+    for key, value in expected.items():
+        assert controller[key] == (value if isinstance(value, str) else pytest.approx(value, rel=1e-15)), key
+    simulator = data["simulator"]["ros__parameters"]
+    config_defaults = {f.name: f.default for f in fields(SimulatorConfig)}
+    for key, value in simulator.items():
+        expected_value = config_defaults[key]
+        assert value == (list(expected_value) if isinstance(expected_value, tuple) else expected_value), key
