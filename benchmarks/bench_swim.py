@@ -39,7 +39,8 @@ def main() -> None:
         ref = solve_ivp(closed_loop_rhs(model, ctrl, "closed_form"), (0.0, duration), y0, method="Radau",
                         rtol=1e-4, atol=1e-4)
     t_ref = time.perf_counter() - t0
-    diff = abs(engine.y[2 * n + 4, -1] - ref.y[2 * n + 4, -1]) / abs(ref.y[2 * n + 4, -1])
+    energy = model.layout.energy
+    diff = abs(engine.y[energy, -1] - ref.y[energy, -1]) / abs(ref.y[energy, -1])
     print(f"40 s swim, n = {n}, lateral undulation, Radau rtol = atol = 1e-4")
     print(f"  engine    (Newton-Euler, cached matrices): {t_engine:7.3f} s  ({engine.nfev} rhs calls)")
     print(f"  reference (closed form, plain numpy):      {t_ref:7.3f} s  ({ref.nfev} rhs calls)")

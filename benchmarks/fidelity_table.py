@@ -75,8 +75,8 @@ def main() -> None:
             print(f"{head}  unstable: {str(exc)[:70]}")
             continue
         got = cycle_metrics(model, run, period, cycle, dt, model.params.total_mass)
-        e = lambda t: ref.sol(t)[2 * n + 4]  # noqa: E731
-        s = lambda t: ref.sol(t)[2 * n + 5]  # noqa: E731
+        e = lambda t: ref.sol(t)[model.layout.energy]  # noqa: E731
+        s = lambda t: ref.sol(t)[model.layout.distance]  # noqa: E731
         span = got["t1"] - got["t0"]
         p_ref = (e(got["t1"]) - e(got["t0"])) / span
         v_ref = (s(got["t1"]) - s(got["t0"])) / span

@@ -96,7 +96,7 @@ class ControllerNode(Node):
             self.rejected += 1
             self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
             return
-        t = ros.stamp_seconds(msg.header.stamp)
+        t = ros.time_seconds(msg.header.stamp)
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset)
         out = JointState()

@@ -21,6 +21,7 @@ import numpy as np
 from snake_sim import defaults
 from snake_sim.stamps import stamp_seconds
 
+from .json_output import json_safe
 from .monitor import EnergyBook
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
@@ -272,8 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     summary["plots"] = [str(p) for p in plots]
     if args.json:
-        print(json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                          for k, v in summary.items()}))
+        print(json.dumps(json_safe(summary)))
     else:
         print(format_summary(summary))
         if plots:

@@ -24,6 +24,8 @@ import yaml
 
 from snake_sim import defaults
 
+from .json_output import json_safe
+
 NODES = {
     "simulator": "snake_sim.simulator_node",
     "controller": "snake_control.controller_node",
@@ -306,8 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary["bag"] = str(bag)
         summary["analysis"] = analyze_bag(bag)
     if args.json:
-        finite = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
-        print(json.dumps(finite))
+        print(json.dumps(json_safe(summary)))
     else:
         print(format_summary(summary, args.distance))
         if bag is not None:
@@ -367,7 +368,7 @@ def analyze_bag(bag: Path) -> dict:
         summary["plots"] = [str(p) for p in plot(data, out)]
     except AnalysisError as exc:
         return {"error": str(exc)}
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
+    return json_safe(summary)
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ class EnergyMonitorNode(Node):
         except ros.MessageRejected as exc:
             self._reject("joint state", exc)
             return
-        if not self.book.add_joint_sample(ros.stamp_seconds(msg.header.stamp), u, phid):
+        if not self.book.add_joint_sample(ros.time_seconds(msg.header.stamp), u, phid):
             return
         self.samples += 1
         if self.samples % self.decimation == 0:
@@ -79,7 +79,7 @@ class EnergyMonitorNode(Node):
         except ros.MessageRejected as exc:
             self._reject("joint command", exc)
             return
-        self.book.add_command(ros.stamp_seconds(msg.header.stamp), u)
+        self.book.add_command(ros.time_seconds(msg.header.stamp), u)
         self._publish_new_results()
 
     def _publish_new_results(self) -> None:
@@ -100,7 +100,7 @@ class EnergyMonitorNode(Node):
             self._reject("odometry", ValueError("NaN or inf"))
             return
         before = len(self.book.forward_integral.completed)
-        if self.book.add_pose_sample(ros.stamp_seconds(msg.header.stamp), pos.x, pos.y, v):
+        if self.book.add_pose_sample(ros.time_seconds(msg.header.stamp), pos.x, pos.y, v):
             self.pub_distance.publish(Float64(data=self.book.distance))
             if len(self.book.forward_integral.completed) > before:
                 self.pub_v_bar.publish(Float64(data=self.book.v_bar))

@@ -8,7 +8,7 @@ integrated as two extra states, and the run stops when the CM has moved ``distan
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -16,8 +16,11 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from snake_control.controller import GaitController
+from snake_control.gait import Gait
+from snake_control.pd import JointPD
 from snake_sim import defaults
 from snake_sim.model import SnakeModel, closed_form_accelerations
+from snake_sim.params import load_preset
 
 from .metrics import SwimMetrics, swim_metrics
 
@@ -197,3 +200,21 @@ def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | N
         y_out = np.column_stack([sol.y, y_end])
     return SwimResult(metrics=metrics, t=t_out, y=y_out, sol=dense if opt.dense_output else None,
                       nfev=int(sol.nfev), model=model, controller=controller)
+
+
+def simulate_swim(
+    n: int = defaults.N_LINKS, gait: str = defaults.GAIT, alpha: float = defaults.ALPHA_DEG,
+    omega: float = defaults.OMEGA_DEG_S, delta: float = defaults.DELTA_DEG, gamma: float = defaults.GAMMA_DEG,
+    distance: float = defaults.DISTANCE, preset: str = defaults.PRESET,
+    current: tuple[float, float] = defaults.CURRENT, kp: float = defaults.KP, kd: float = defaults.KD,
+    feedforward: str = defaults.FEEDFORWARD, options: SwimOptions | None = None,
+) -> SwimResult:
+    """One swim in the paper's units: a robot preset with n links in a current (m/s), the eq. (19) gait
+    with alpha, delta, gamma in degrees and omega in degrees per second, the eq. (20) gains; swims
+    until the CM has moved ``distance`` m (or ``options.t_max``). Returns the metrics (v_bar, P_avg,
+    energy, COT, time to distance) and the trajectory as arrays (``x``, ``position``, ``joint_angles``,
+    ``heading``, ``energy`` at the times ``t``). ``options`` sets the solver (its distance is replaced)."""
+    model = SnakeModel(load_preset(preset, n=n, current=tuple(current)))
+    controller = GaitController(Gait.from_degrees(n, alpha, omega, delta, gamma, shape=gait),
+                                JointPD.create(n - 1, kp, kd, feedforward))
+    return swim(model, controller, replace(options or SwimOptions(), distance=distance))

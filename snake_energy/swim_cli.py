@@ -9,14 +9,13 @@ import sys
 import time
 from collections.abc import Sequence
 
-from snake_control.controller import GaitController
-from snake_control.gait import GAIT_SHAPES, Gait, GaitError
-from snake_control.pd import FEEDFORWARDS, ControllerError, JointPD
+from snake_control.gait import GAIT_SHAPES, GaitError
+from snake_control.pd import FEEDFORWARDS, ControllerError
 from snake_sim import defaults
-from snake_sim.model import SnakeModel
-from snake_sim.params import ParameterError, load_preset, preset_names
+from snake_sim.params import ParameterError, preset_names
 
-from .swim import SwimError, SwimOptions, swim
+from .json_output import json_safe
+from .swim import SwimError, SwimOptions, simulate_swim
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,14 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> dict:
-    params = load_preset(args.preset, n=args.n, current=tuple(args.current))
-    gait = Gait.from_degrees(args.n, args.alpha, args.omega, args.delta, args.gamma, shape=args.gait)
-    pd = JointPD.create(args.n - 1, args.kp, args.kd, args.feedforward)
     opts = SwimOptions(distance=args.distance, t_max=args.t_max, method=args.method, rtol=args.rtol,
                        atol=args.atol, steady_cycles=args.steady_cycles, initial_rates=args.initial_rates)
     start = time.perf_counter()
-    result = swim(SnakeModel(params), GaitController(gait, pd), opts)
+    result = simulate_swim(n=args.n, gait=args.gait, alpha=args.alpha, omega=args.omega, delta=args.delta,
+                           gamma=args.gamma, distance=args.distance, preset=args.preset,
+                           current=tuple(args.current), kp=args.kp, kd=args.kd, feedforward=args.feedforward,
+                           options=opts)
     wall = time.perf_counter() - start
+    params = result.model.params
     m = result.metrics
     return {
         "v_bar": m.v_bar, "p_avg": m.p_avg, "energy": m.energy, "cot": m.cot,
@@ -78,16 +78,6 @@ def run(args: argparse.Namespace) -> dict:
             "rtol": args.rtol, "atol": args.atol, "t_max": args.t_max, "robot": params.to_dict(),
         },
     }
-
-
-def _json_safe(obj):
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    return obj
 
 
 def format_summary(s: dict) -> str:
@@ -124,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"snake-swim: {exc}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(_json_safe(summary)))
+        print(json.dumps(json_safe(summary)))
     else:
         print(format_summary(summary))
     return 0

@@ -16,8 +16,8 @@ from numba import njit
 from . import servo, state
 from .model import SnakeModel
 
-state_offsets = njit(inline="always")(state.offsets)
-impedance_torque = njit(inline="always")(servo.impedance_torque)
+state_offsets = njit(cache=True)(state.offsets)
+impedance_torque = njit(cache=True)(servo.impedance_torque)
 
 
 def constants(model: SnakeModel) -> tuple:

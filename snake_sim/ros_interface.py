@@ -52,8 +52,8 @@ def stamp_ns(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def stamp_seconds(stamp: Time) -> float:
-    """Seconds of a message stamp (:func:`snake_sim.stamps.stamp_seconds`)."""
+def time_seconds(stamp: Time) -> float:
+    """Seconds of a message stamp, as :func:`snake_sim.stamps.stamp_seconds` computes them."""
     return stamps.stamp_seconds(stamp_ns(stamp))
 
 

@@ -8,12 +8,11 @@ on it and its events into messages.
 
 from __future__ import annotations
 
-import math
 from dataclasses import fields
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion
+from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -21,20 +20,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
-from snake_sim import ros_interface as ros
-
+from . import ros_interface as ros
+from .body_messages import body_messages
 from .servo import JointCommand
 from .session import Event
 from .simulator_config import SimulatorConfig
 
 DIAGNOSTIC_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
-HEAD_COLOUR, BODY_COLOUR = (0.9, 0.5, 0.1, 1.0), (0.2, 0.5, 0.9, 1.0)
-
-
-def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
 
 
 class SimulatorNode(Node):
@@ -157,33 +151,9 @@ class SimulatorNode(Node):
             self.publish_body(stamp)
 
     def publish_body(self, stamp) -> None:
-        """Pose, odometry, link poses and link markers of the current state, in the odom frame."""
-        model, x = self.model, self.session.x
-        theta, p, thd, pd = model.split(x)
-        heading = model.heading(x)
-        pose = Pose(orientation=yaw_quaternion(heading))
-        pose.position.x, pose.position.y = float(p[0]), float(p[1])
-        ps = PoseStamped(pose=pose)
-        ps.header.stamp, ps.header.frame_id = stamp, "odom"
-        self.pub_pose.publish(ps)
-        od = Odometry(child_frame_id="base_link")
-        od.header.stamp, od.header.frame_id = stamp, "odom"
-        od.pose.pose = pose
-        od.twist.twist.linear.x = model.forward_velocity(x)
-        od.twist.twist.linear.y = float(-pd[0] * math.sin(heading) + pd[1] * math.cos(heading))
-        od.twist.twist.angular.z = float(np.mean(thd))
-        self.pub_odom.publish(od)
-        links, markers = PoseArray(), MarkerArray()
-        links.header.stamp, links.header.frame_id = stamp, "odom"
-        for i, (X, Y) in enumerate(zip(*model.link_positions(x), strict=True)):
-            lp = Pose(orientation=yaw_quaternion(float(theta[i])))
-            lp.position.x, lp.position.y = float(X), float(Y)
-            links.poses.append(lp)
-            mk = Marker(ns="links", id=i, type=Marker.CUBE, action=Marker.ADD, pose=lp)
-            mk.header.stamp, mk.header.frame_id = stamp, "odom"
-            mk.scale.x, mk.scale.y, mk.scale.z = 2 * model.params.l * 0.95, 0.06, 0.06
-            mk.color.r, mk.color.g, mk.color.b, mk.color.a = HEAD_COLOUR if i == model.n - 1 else BODY_COLOUR
-            markers.markers.append(mk)
+        pose, odom, links, markers = body_messages(self.model, self.session.x, stamp)
+        self.pub_pose.publish(pose)
+        self.pub_odom.publish(odom)
         self.pub_links.publish(links)
         self.pub_markers.publish(markers)
 

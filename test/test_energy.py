@@ -59,16 +59,16 @@ def test_swim_metrics_on_synthetic_periodic_power():
 def test_in_ode_energy_agrees_with_trapezoid_on_sampled_data():
     model, ctrl = make(5, omega=90, delta=30)
     r = swim(model, ctrl, SwimOptions(distance=100.0, t_max=8.0, rtol=1e-8, atol=1e-8, dense_output=True))
-    n = model.n
+    lay = model.layout
     t = np.linspace(0.0, 8.0, 32001)
     Y = r.sol(t)
     D = model.mats.D
-    phi, phid = D @ Y[:n], D @ Y[n + 2 : 2 * n + 2]
+    phi, phid = D @ Y[lay.theta], D @ Y[lay.theta_dot]
     u = np.array([ctrl.torque(tk, phi[:, k], phid[:, k]) for k, tk in enumerate(t)])
     e_trap = energy_from_samples(t, u, phid.T)
-    assert e_trap == pytest.approx(Y[2 * n + 4, -1], rel=1e-5)
+    assert e_trap == pytest.approx(Y[lay.energy, -1], rel=1e-5)
     p_trap = window_average(sampled_cumulative(t, cumulative_trapezoid(t, joint_power(u, phid.T))), (4.0, 8.0))
-    assert p_trap == pytest.approx((r.sol(8.0)[2 * n + 4] - r.sol(4.0)[2 * n + 4]) / 4.0, rel=1e-5)
+    assert p_trap == pytest.approx((r.sol(8.0)[lay.energy] - r.sol(4.0)[lay.energy]) / 4.0, rel=1e-5)
 
 
 def _jumping_torque(steps: int = 400, dt: float = 0.01):

@@ -12,9 +12,9 @@ def test_closed_form_equals_newton_euler(n, current):
     rng = np.random.default_rng(n)
     model = SnakeModel(load_preset("paper", n=n, current=current))
     for _ in range(5):
-        x = rng.normal(size=2 * n + 4)
-        x[: n] *= 0.8
-        x[n + 2 :] *= 1.5
+        x = rng.normal(size=model.layout.size)
+        x[model.layout.theta] *= 0.8
+        x[model.layout.rates] *= 1.5
         u = rng.normal(size=n - 1)
         z_ne = np.concatenate(model.accelerations(x, u))
         z_cf = np.concatenate(closed_form_accelerations(model, x, u))
@@ -34,27 +34,27 @@ def test_constant_matrices_shapes_and_identities():
 def test_kinematics_links_connect_and_cm_is_mean():
     rng = np.random.default_rng(3)
     model = SnakeModel(load_preset("paper", n=7))
-    n, half = 7, model.params.l
-    x = rng.normal(size=2 * n + 4)
+    half = model.params.l
+    x = rng.normal(size=model.layout.size)
     X, Y = model.link_positions(x)
-    theta = x[:n]
+    theta, p, _, _ = model.split(x)
     # Front end of link i equals back end of link i+1.
     np.testing.assert_allclose(X[:-1] + half * np.cos(theta[:-1]), X[1:] - half * np.cos(theta[1:]), atol=1e-13)
     np.testing.assert_allclose(Y[:-1] + half * np.sin(theta[:-1]), Y[1:] - half * np.sin(theta[1:]), atol=1e-13)
-    assert X.mean() == pytest.approx(x[n]) and Y.mean() == pytest.approx(x[n + 1])
+    assert X.mean() == pytest.approx(p[0]) and Y.mean() == pytest.approx(p[1])
     np.testing.assert_allclose(model.joint_angles(theta), theta[:-1] - theta[1:])
 
 
 def test_link_velocities_match_finite_differences():
     rng = np.random.default_rng(4)
     model = SnakeModel(load_preset("paper", n=5))
-    n = 5
-    x = rng.normal(size=2 * n + 4)
+    lay = model.layout
+    x = rng.normal(size=lay.size)
     h = 1e-6
-    qd = x[n + 2 :]
+    qd = x[lay.rates]
     xp, xm = x.copy(), x.copy()
-    xp[: n + 2] += h * qd
-    xm[: n + 2] -= h * qd
+    xp[lay.coordinates] += h * qd
+    xm[lay.coordinates] -= h * qd
     Xp, Yp = model.link_positions(xp)
     Xm, Ym = model.link_positions(xm)
     Xd, Yd = model.link_velocities(x)

@@ -9,40 +9,43 @@ from snake_energy.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs
 from snake_sim.model import fluid_power
 
 
+@pytest.mark.slow  # tens of seconds of integration
 def test_work_energy_identity_over_40_s_with_all_fluid_forces():
     # d/dt (rigid-body kinetic energy) = joint power + fluid power (constraint forces do no work).
     model, ctrl = make(5, omega=90, delta=30, current=(0.05, -0.03))
-    n = model.n
+    lay = model.layout
     base = closed_loop_rhs(model, ctrl)
 
     def rhs(t, y):
         dy = base(t, y[:-1])
-        return np.append(dy, fluid_power(model, y[: 2 * n + 4], dy[n + 2 : 2 * n + 2], dy[2 * n + 2 : 2 * n + 4]))
+        return np.append(dy, fluid_power(model, y[: lay.size], dy[lay.theta_dot], dy[lay.velocity]))
 
     x0 = initial_state(model, ctrl)
     sol = solve_ivp(rhs, (0.0, 40.0), np.concatenate([x0, [0.0, 0.0, 0.0]]), method="Radau", rtol=1e-10, atol=1e-10,
-                    jac=closed_loop_jacobian(rhs, 2 * n + 4))
+                    jac=closed_loop_jacobian(rhs, lay.size))
     assert sol.success
     y = sol.y[:, -1]
-    dke = model.kinetic_energy(y[: 2 * n + 4]) - model.kinetic_energy(x0)
-    joint_work, fluid_work = y[2 * n + 4], y[2 * n + 6]
+    dke = model.kinetic_energy(y[: lay.size]) - model.kinetic_energy(x0)
+    joint_work, fluid_work = y[lay.energy], y[lay.distance + 1]  # fluid work follows E and s
     scale = abs(joint_work) + abs(fluid_work)
     assert joint_work > 1.0 and fluid_work < -1.0
     assert abs(dke - (joint_work + fluid_work)) <= 1e-6 * scale
 
 
+@pytest.mark.slow  # tens of seconds of integration
 def test_mirrored_gait_gives_mirrored_trajectory():
     model, ctrl = make(5, omega=90, delta=30)
     mirror = make(5, alpha=-20.0, omega=90, delta=30)[1]
     opts = SwimOptions(distance=100.0, t_max=10.0, rtol=1e-9, atol=1e-9, dense_output=True)
     a, b = swim(model, ctrl, opts), swim(model, mirror, opts)
-    n = model.n
+    lay = model.layout
     for t in (2.0, 6.0, 10.0):
         ya, yb = a.sol(t), b.sol(t)
-        np.testing.assert_allclose(yb[:n], -ya[:n], atol=1e-7)  # link angles
-        assert yb[n] == pytest.approx(ya[n], abs=1e-7) and yb[n + 1] == pytest.approx(-ya[n + 1], abs=1e-7)
-        assert yb[2 * n + 4] == pytest.approx(ya[2 * n + 4], rel=1e-6)  # same energy
-    assert abs(a.sol(10.0)[n + 1]) > 1e-4  # the mirror is not trivial
+        np.testing.assert_allclose(yb[lay.theta], -ya[lay.theta], atol=1e-7)  # link angles
+        (pxa, pya), (pxb, pyb) = ya[lay.position], yb[lay.position]
+        assert pxb == pytest.approx(pxa, abs=1e-7) and pyb == pytest.approx(-pya, abs=1e-7)
+        assert yb[lay.energy] == pytest.approx(ya[lay.energy], rel=1e-6)  # same energy
+    assert abs(a.sol(10.0)[lay.position][1]) > 1e-4  # the mirror is not trivial
 
 
 def test_paper_case_metrics_are_physical_and_reproducible():
