@@ -82,7 +82,7 @@ def main() -> None:
     print(f"lockstep, n = 10, 1 ms control period, executor {args.executor}: {rate:.0f} steps/s "
           f"(real-time factor {rate / 1000:.2f}; target >= 1000, aim 2000)")
     print(f"wall time per step: {per_step_us:.0f} us, of which")
-    print(f"  simulator physics (compiled RK4 period): {1e6 * (phys1 - phys0) / steps:6.0f} us")
+    print(f"  simulator physics (compiled period):      {1e6 * (phys1 - phys0) / steps:6.0f} us")
     for name, a, b in zip(("simulator", "controller", "energy_monitor"), cpu0, cpu1, strict=True):
         print(f"  {name + ' CPU':28s}           {1e6 * (b - a) / steps:6.0f} us")
     print(f"  JointState (de)serialization: {1e6 * ser:.1f} / {1e6 * de:.1f} us each; "

@@ -24,7 +24,7 @@ from snake_control.gait import Gait  # noqa: E402
 from snake_control.pd import JointPD  # noqa: E402
 from snake_energy.monitor import EnergyBook  # noqa: E402
 from snake_energy.swim import SwimOptions, initial_state, swim  # noqa: E402
-from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged  # noqa: E402
+from snake_sim.fixed_step import INTEGRATORS, FixedStepIntegrator, SimulationDiverged  # noqa: E402
 from snake_sim.model import SnakeModel  # noqa: E402
 from snake_sim.params import load_preset  # noqa: E402
 from snake_sim.session import run_sampled  # noqa: E402
@@ -48,6 +48,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 5.0], help="ms")
     parser.add_argument("--effort-periods", type=float, nargs="+", default=[0.05, 0.1, 0.25], help="ms")
+    parser.add_argument("--integrators", nargs="+", default=["rosenbrock", "rk4"], choices=INTEGRATORS)
     args = parser.parse_args()
     n = 10
     model = SnakeModel(load_preset("paper", n=n))
@@ -58,17 +59,18 @@ def main() -> None:
     x0 = initial_state(model, controller)
     print(f"n = {n}, lateral undulation 20 deg / 70 deg/s / 20 deg; cycle {cycle} "
           f"(4 m reached at {ref.metrics.time_to_distance:.2f} s); errors relative to the continuous model")
-    print(f"{'mode':10s} {'dt [ms]':>8s} {'|lambda| dt':>11s} {'substeps':>8s} {'v_bar err':>10s} "
-          f"{'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s}")
+    print(f"{'integrator':10s} {'mode':10s} {'dt [ms]':>8s} {'|lambda| dt':>11s} {'substeps':>8s} "
+          f"{'v_bar err':>10s} {'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s}")
     effort_periods = sorted(set(args.effort_periods + args.periods))
-    jobs = [("impedance", p) for p in args.periods] + [("effort", p) for p in effort_periods]
-    for mode, dt_ms in jobs:
+    jobs = [(name, "impedance", p) for name in args.integrators for p in args.periods]
+    jobs += [(name, "effort", p) for name in args.integrators for p in effort_periods]
+    for name, mode, dt_ms in jobs:
         dt = dt_ms * 1e-3
-        integrator = FixedStepIntegrator(model, mode=mode)
+        integrator = FixedStepIntegrator(model, integrator=name, mode=mode)
         kd = controller.pd.kd
         ratio = integrator.effort_mode_stability(x0, dt, kd)
         substeps = integrator.substep_count(x0, dt, kd)
-        head = f"{mode:10s} {dt_ms:8.2f} {ratio:11.2f} {substeps:8d}"
+        head = f"{name:10s} {mode:10s} {dt_ms:8.2f} {ratio:11.2f} {substeps:8d}"
         try:
             run = run_sampled(model, controller, x0, dt, cycle * period + 2 * dt, integrator)
         except SimulationDiverged as exc:

@@ -9,8 +9,8 @@ simulator:
   ros__parameters:
     mode: lockstep            # lockstep | realtime
     command_mode: impedance   # impedance | effort
-    integrator: rk4           # rk4 | stable_pd
-    substeps: 0               # 0 = chosen from the closed-loop stiffness
+    integrator: rosenbrock    # rosenbrock (W-method, 3 substeps per ms) | rk4 | stable_pd
+    substeps: 0               # 0 = automatic (rk4: from the closed-loop stiffness)
     control_period: 0.001     # s
     publish_decimation: 20    # pose/odom/links/markers every 20 periods
     command_timeout: 1.0      # s

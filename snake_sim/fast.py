@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from . import servo, state
+from .fixed_step import ROSENBROCK_GAMMA
 from .model import SnakeModel
 
 state_offsets = njit(cache=True)(state.offsets)
@@ -31,6 +32,17 @@ def constants(model: SnakeModel) -> tuple:
 
 @njit(cache=True, fastmath=False)
 def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
+    """[thdd; pdd] for state x and joint torques u (eq. 18)."""
+    n = K.shape[0]
+    M = np.empty((n + 2, n + 2))
+    h = np.empty(n + 2)
+    mass_matrix_and_forces(x, u, scal, K, Kt, V, D, M, h)
+    return np.linalg.solve(M, h)
+
+
+@njit(cache=True, fastmath=False)
+def mass_matrix_and_forces(x, u, scal, K, Kt, V, D, M, h):  # pragma: no cover - compiled
+    """Fill M and h with M [thdd; pdd] = h, the joint torques D^T u included (SnakeModel.mass_matrix_and_bias)."""
     n = K.shape[0]
     l, m, J, ct, cn, mu, lam1, lam2, lam3, vcx, vcy = (  # noqa: E741 - the paper's symbols
         scal[0], scal[1], scal[2], scal[3], scal[4], scal[5], scal[6], scal[7], scal[8], scal[9], scal[10])
@@ -74,8 +86,6 @@ def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
     NtN = Nt @ N
     Nts = Nt @ s
     Ntc = Nt @ c
-    M = np.empty((n + 2, n + 2))
-    h = np.empty(n + 2)
     ml2 = m * l * l
     for i in range(n):
         for j in range(n):
@@ -93,7 +103,6 @@ def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
              + l * (s * Kfx - c * Kfy) + Dtu)
     h[n] = fox.sum() + mu * (s @ a_n0)
     h[n + 1] = foy.sum() - mu * (c @ a_n0)
-    return np.linalg.solve(M, h)
 
 
 @njit(cache=True)
@@ -112,9 +121,20 @@ def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, imped
 
 
 @njit(cache=True)
+def fastest_joint_rate(x, D):  # pragma: no cover
+    """max |phid| of state x, or inf if x is not finite: the health check, without a trip to Python."""
+    n = D.shape[1]
+    if not np.all(np.isfinite(x)):
+        return np.inf
+    _, rates, rates_end, _ = state_offsets(n)
+    return np.max(np.abs(D @ x[rates:rates_end])) if n > 1 else 0.0
+
+
+@njit(cache=True)
 def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
                scal, K, Kt, V, D):  # pragma: no cover
-    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work).
+    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work,
+    fastest joint rate at the end).
 
     The impedance correction is anchored at the command's own state (phi_k, phid_k), tau0 seconds
     before this period starts (0 in lockstep)."""
@@ -141,4 +161,71 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0
             break
     _, u_end = _derivative(x, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
                            scal, K, Kt, V, D, k1)
-    return x, u_end, work
+    return x, u_end, work, fastest_joint_rate(x, D)
+
+
+@njit(cache=True)
+def _servo_torque(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D):  # pragma: no cover
+    n = D.shape[1]
+    _, rates, rates_end, _ = state_offsets(n)
+    phid = D @ x[rates:rates_end]
+    if impedance:
+        return impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k), phid
+    return effort.copy(), phid
+
+
+@njit(cache=True)
+def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
+                      scal, K, Kt, V, D):  # pragma: no cover
+    """One control period of the ROS2 W-method with ``steps`` substeps; returns (x, u at the end, joint work,
+    fastest joint rate at the end).
+
+    Two stages, linearly implicit in the servo's stiff part J = d[qd; qdd]/d[q; qd; tau] with
+    qdd = M^-1 (... - D^T Kp D phi - D^T Kd D phid + D^T Kp phid* tau): the (2n+4)-system
+    (I - gamma h J) k = r reduces to one (n+2)-system with A = M + gamma h D^T Kd D + (gamma h)^2 D^T Kp D.
+    L-stable for the servo's fast mode, second order for the rest (Verwer et al. 1999). The joint
+    work is the trapezoid over the two stage points."""
+    n = K.shape[0]
+    _, rates, _, size = state_offsets(n)
+    m = n + 2
+    h = dt / steps
+    gh = ROSENBROCK_GAMMA * h
+    Bp = np.zeros((m, m))  # D^T Kp D, D^T Kd D and D^T Kp phid* in generalized coordinates
+    Bd = np.zeros((m, m))
+    btau = np.zeros(m)
+    if impedance:
+        Bp[:n, :n] = D.T @ (kp.reshape(-1, 1) * D)
+        Bd[:n, :n] = D.T @ (kd.reshape(-1, 1) * D)
+        btau[:n] = D.T @ (kp * velocity)
+    M0 = np.empty((m, m))
+    f0 = np.empty(m)
+    M1 = np.empty((m, m))
+    f1 = np.empty(m)
+    y = x.copy()
+    y1 = np.empty(size)
+    work = 0.0
+    for i in range(steps):
+        tau = tau0 + i * h
+        u0, phid0 = _servo_torque(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        mass_matrix_and_forces(y, u0, scal, K, Kt, V, D, M0, f0)
+        A = M0 + gh * Bd + (gh * gh) * Bp
+        v0 = y[rates:]
+        # Stage 1: r = f(y) (tau' = 1); with M r_v = f0 no solve with M is needed.
+        k1v = np.linalg.solve(A, f0 - gh * (Bp @ v0) + gh * btau)
+        k1q = v0 + gh * k1v
+        y1[:rates] = y[:rates] + h * k1q
+        y1[rates:] = v0 + h * k1v
+        u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        mass_matrix_and_forces(y1, u1, scal, K, Kt, V, D, M1, f1)
+        z1 = np.linalg.solve(M1, f1)
+        # Stage 2: r = f(y + h k1) - 2 k1 (tau' = 1 - 2).
+        rq = y1[rates:] - 2.0 * k1q
+        k2v = np.linalg.solve(A, M0 @ (z1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
+        k2q = rq + gh * k2v
+        y[:rates] += h * (1.5 * k1q + 0.5 * k2q)
+        y[rates:] += h * (1.5 * k1v + 0.5 * k2v)
+        work += 0.5 * h * (u0 @ phid0 + u1 @ phid1)
+        if not np.all(np.isfinite(y)):
+            break
+    u_end, _ = _servo_torque(y, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+    return y, u_end, work, fastest_joint_rate(y, D)

@@ -9,9 +9,19 @@ controller's torque u_k (eq. 20 at t_k) with its references and gains. Two comma
   is unstable for dt above about 0.12 ms (docs/model.md, stiffness); the integrator detects the
   divergence and raises :class:`SimulationDiverged` instead of returning garbage.
 
-Integrators: ``rk4`` (classic, substeps chosen from the closed loop's fastest mode unless given)
-and ``stable_pd`` (semi-implicit: the PD torque at the end of each substep is solved together with
-the accelerations, then a symplectic Euler update; stiffly stable, first order).
+Integrators:
+
+- ``rosenbrock`` (default): the two-stage ROS2 W-method, linearly implicit in the servo's stiff
+  part (the joint PD on the small link inertias, |lambda| about 16,000 1/s with the paper's gains),
+  so its substeps are set by accuracy, not stability: at most ``ROSENBROCK_MAX_SUBSTEP`` each, three
+  per 1 ms period, whatever the gains;
+- ``rk4`` (classic; substeps chosen from the closed loop's fastest mode unless given: 13 per 1 ms
+  with the paper's gains, and more as kd grows);
+- ``stable_pd`` (semi-implicit: the PD torque at the end of each substep is solved together with
+  the accelerations, then a symplectic Euler update; stiffly stable, first order).
+
+``engine="compiled"`` runs rosenbrock and rk4 in numba (:mod:`snake_sim.fast`); ``engine="numpy"``
+runs them here, the reference the compiled twins are tested against.
 """
 
 from __future__ import annotations
@@ -29,10 +39,12 @@ from .servo import CommandAnchor, JointCommand, impedance_torque
 
 Array = NDArray[np.float64]
 CommandMode = Literal["impedance", "effort"]
-IntegratorName = Literal["rk4", "stable_pd"]
+IntegratorName = Literal["rosenbrock", "rk4", "stable_pd"]
 COMMAND_MODES = ("impedance", "effort")
-INTEGRATORS = ("rk4", "stable_pd")
+INTEGRATORS = ("rosenbrock", "rk4", "stable_pd")
 RK4_STABILITY_LIMIT = 2.785  # |lambda h| on the real axis
+ROSENBROCK_MAX_SUBSTEP = 0.34e-3  # s: three substeps per 1 ms period keep v_bar and P_avg within 1e-4
+ROSENBROCK_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
 class SimulationDiverged(RuntimeError):
@@ -74,7 +86,7 @@ class FixedStepIntegrator:
     """Advance the robot over one control period under a held joint command."""
 
     def __init__(
-        self, model: SnakeModel, integrator: str = "rk4", mode: str = "impedance", substeps: int | str = "auto",
+        self, model: SnakeModel, integrator: str = "rosenbrock", mode: str = "impedance", substeps: int | str = "auto",
         max_substep: float | None = None, safety: float = 0.5, max_joint_rate: float = 100.0,
         engine: str = "compiled",
     ) -> None:
@@ -98,11 +110,11 @@ class FixedStepIntegrator:
         self._D = model.mats.D
         self._Dt = model.mats.D.T
         self.engine = engine
-        self._fast_constants = None
-        if engine == "compiled" and integrator == "rk4":
+        self._compiled_period = None
+        if engine == "compiled" and integrator in ("rk4", "rosenbrock"):
             from . import fast
 
-            self._fast = fast
+            self._compiled_period = fast.rk4_period if integrator == "rk4" else fast.rosenbrock_period
             self._fast_constants = fast.constants(model)
         self._cached_kd: Array | None = None
         self._cached_h: float = math.inf
@@ -117,6 +129,8 @@ class FixedStepIntegrator:
     def _auto_substep(self, x: Array, kd: Array) -> float:
         if self.integrator == "stable_pd":
             return 1e-4  # accuracy, not stability, sets it: first order
+        if self.integrator == "rosenbrock":
+            return ROSENBROCK_MAX_SUBSTEP  # accuracy sets it: L-stable for the servo's fast mode
         if self._cached_kd is None or not np.array_equal(kd, self._cached_kd):
             # Computed once per set of gains at the state in hand; safety covers configuration changes.
             rate = closed_loop_fastest_rate(self.model, x, kd) if self.mode == "impedance" else 0.0
@@ -145,17 +159,21 @@ class FixedStepIntegrator:
             tau0, (phi_k, phid_k) = 0.0, self.model.joints(x)
         else:
             tau0, phi_k, phid_k = float(anchor.age), np.asarray(anchor.phi, float), np.asarray(anchor.phid, float)
-        if self._fast_constants is not None:
-            xn, u_end, work = self._fast.rk4_period(
+        fastest = math.inf
+        if self._compiled_period is not None:
+            xn, u_end, work, fastest = self._compiled_period(
                 x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
                 np.asarray(command.velocity, float), np.asarray(command.kp, float), np.asarray(command.kd, float),
                 self.mode == "impedance", tau0, phi_k, phid_k, *self._fast_constants)
             out = StepResult(x=xn, effort=u_end, work=float(work))
         elif self.integrator == "rk4":
             out = self._rk4(x, h, steps, command, phi_k, phid_k, tau0)
+        elif self.integrator == "rosenbrock":
+            out = self._rosenbrock(x, h, steps, command, phi_k, phid_k, tau0)
         else:
             out = self._stable_pd(x, h, steps, command, phi_k, phid_k, tau0)
-        problem = health_problem(self.model, out.x, self.max_joint_rate)
+        # The compiled periods report their fastest joint rate; the full check only when that is in doubt.
+        problem = None if fastest <= self.max_joint_rate else health_problem(self.model, out.x, self.max_joint_rate)
         if problem is not None:
             hint = ""
             if self.mode == "effort":
@@ -190,6 +208,47 @@ class FixedStepIntegrator:
             if not np.all(np.isfinite(x)):
                 break
         return StepResult(x=x, effort=self._torque(tau0 + steps * h, x, cmd, phi_k, phid_k), work=work)
+
+    def _rosenbrock(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
+                    tau0: float = 0.0) -> StepResult:
+        """ROS2 W-method (Verwer, Spee, Blom, Hundsdorfer 1999), gamma = 1 + 1/sqrt(2):
+            (I - gamma h J) k1 = f(y),  (I - gamma h J) k2 = f(y + h k1) - 2 k1,  y+ = y + h (3 k1 + k2) / 2,
+        with J the servo's stiff part (fast.rosenbrock_period explains the reduced system)."""
+        model, n, lay = self.model, self.model.n, self.model.layout
+        D, Dt = self._D, self._Dt
+        m = n + 2
+        gh = ROSENBROCK_GAMMA * h
+        Bp, Bd, btau = np.zeros((m, m)), np.zeros((m, m)), np.zeros(m)
+        if self.mode == "impedance":
+            Bp[:n, :n] = Dt @ (cmd.kp[:, None] * D)
+            Bd[:n, :n] = Dt @ (cmd.kd[:, None] * D)
+            btau[:n] = Dt @ (cmd.kp * cmd.velocity)
+
+        def forces(y: Array, tau: float) -> tuple[Array, Array, float]:
+            u = self._torque(tau, y, cmd, phi_k, phid_k)
+            M, f = model.mass_matrix_and_bias(y)
+            f[:n] += Dt @ u
+            return M, f, float(u @ model.joints(y)[1])
+
+        y = np.array(x, float)
+        work = 0.0
+        for i in range(steps):
+            tau = tau0 + i * h
+            M0, f0, w0 = forces(y, tau)
+            A = M0 + gh * Bd + gh * gh * Bp
+            v0 = y[lay.rates]
+            k1v = np.linalg.solve(A, f0 - gh * (Bp @ v0) + gh * btau)
+            k1q = v0 + gh * k1v
+            y1 = np.concatenate([y[lay.coordinates] + h * k1q, v0 + h * k1v])
+            M1, f1, w1 = forces(y1, tau + h)
+            rq = y1[lay.rates] - 2.0 * k1q
+            k2v = np.linalg.solve(A, M0 @ (np.linalg.solve(M1, f1) - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
+            k2q = rq + gh * k2v
+            y = np.concatenate([y[lay.coordinates] + h * (1.5 * k1q + 0.5 * k2q), v0 + h * (1.5 * k1v + 0.5 * k2v)])
+            work += 0.5 * h * (w0 + w1)
+            if not np.all(np.isfinite(y)):
+                break
+        return StepResult(x=y, effort=self._torque(tau0 + steps * h, y, cmd, phi_k, phid_k), work=work)
 
     def _stable_pd(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
                    tau0: float = 0.0) -> StepResult:

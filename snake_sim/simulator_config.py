@@ -29,8 +29,8 @@ class SimulatorConfig:
     initial_pose: Sequence[float] = (0.0, 0.0, 0.0)  # x, y, heading
     initial_joint_positions: Sequence[float] = ()  # rad; empty: all zero
     initial_joint_velocities: Sequence[float] = ()  # rad/s; empty: all zero
-    integrator: str = "rk4"  # rk4 | stable_pd
-    substeps: int = 0  # 0: chosen from the closed loop's stiffness
+    integrator: str = "rosenbrock"  # rosenbrock | rk4 | stable_pd
+    substeps: int = 0  # 0: automatic (rosenbrock: 3 per ms; rk4: from the closed loop's stiffness)
     control_period: float = defaults.CONTROL_PERIOD  # s
     mode: str = "lockstep"  # lockstep | realtime
     command_mode: str = "impedance"  # impedance | effort

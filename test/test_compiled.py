@@ -44,9 +44,10 @@ def test_compiled_servo_law_is_the_numpy_one():
     np.testing.assert_array_equal(fast.impedance_torque(*args), impedance_torque(*args))
 
 
+@pytest.mark.parametrize("integrator", ["rk4", "rosenbrock"])
 @pytest.mark.parametrize("mode", ["impedance", "effort"])
 @pytest.mark.parametrize("anchored", [False, True])
-def test_compiled_rk4_period_equals_the_numpy_rk4(mode, anchored):
+def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored):
     model = SnakeModel(load_preset("paper", n=6, current=(0.05, 0.02)))
     rng = np.random.default_rng(11)
     x = random_state(model, rng)
@@ -57,7 +58,7 @@ def test_compiled_rk4_period_equals_the_numpy_rk4(mode, anchored):
     anchor = None
     if anchored:
         anchor = CommandAnchor(age=2e-3, phi=rng.normal(size=joints) * 0.3, phid=rng.normal(size=joints))
-    kwargs = dict(mode=mode, substeps=13 if mode == "impedance" else 2)
+    kwargs = dict(integrator=integrator, mode=mode, substeps=13 if mode == "impedance" else 2)
     dt = 1e-3 if mode == "impedance" else 5e-5
     compiled = FixedStepIntegrator(model, engine="compiled", **kwargs).step(x, dt, cmd, anchor)
     reference = FixedStepIntegrator(model, engine="numpy", **kwargs).step(x, dt, cmd, anchor)

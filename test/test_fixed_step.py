@@ -16,11 +16,11 @@ def reference():
 
 
 def _state_error(model, run, sol, k):
-    ref = sol(run.t[k])[: 2 * model.n + 4]
+    ref = sol(run.t[k])[: model.layout.size]
     return np.max(np.abs(run.x[k] - ref)) / np.max(np.abs(ref))
 
 
-@pytest.mark.parametrize("integrator", ["rk4", "stable_pd"])
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rk4", "stable_pd"])
 @pytest.mark.parametrize("dt,tol", [(1e-3, 5e-4), (5e-3, 3e-3)])
 def test_impedance_commands_reproduce_the_continuous_solution(reference, integrator, dt, tol):
     # Differences come from sampling the controller (feedforward held per period), O(dt).
@@ -28,17 +28,31 @@ def test_impedance_commands_reproduce_the_continuous_solution(reference, integra
     run = run_sampled(model, ctrl, x0, dt, 0.4, FixedStepIntegrator(model, integrator=integrator))
     assert _state_error(model, run, sol, -1) < tol
     # The joint work per period adds up to the continuous energy.
-    assert run.work.sum() == pytest.approx(sol(0.4)[2 * model.n + 4], rel=10 * tol)
+    assert run.work.sum() == pytest.approx(sol(0.4)[model.layout.energy], rel=10 * tol)
 
 
-def test_rk4_auto_substeps_solve_the_sampled_problem_exactly(reference):
+def test_auto_substeps_solve_the_sampled_problem(reference):
     model, ctrl, x0, _ = reference
-    fine = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, max_substep=1e-5))
-    auto = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model))
+    fine = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, integrator="rk4", max_substep=1e-5))
+    rk4 = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, integrator="rk4"))
+    rosenbrock = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model))
     stable = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, integrator="stable_pd"))
     scale = np.max(np.abs(fine.x[-1]))
-    assert np.max(np.abs(auto.x[-1] - fine.x[-1])) < 1e-9 * scale
+    assert np.max(np.abs(rk4.x[-1] - fine.x[-1])) < 1e-9 * scale
+    assert np.max(np.abs(rosenbrock.x[-1] - fine.x[-1])) < 1e-4 * scale  # second order at 1/3 ms
     assert np.max(np.abs(stable.x[-1] - fine.x[-1])) < 1e-3 * scale
+
+
+def test_rosenbrock_converges_at_second_order_and_ignores_the_gains_for_its_step(reference):
+    model, ctrl, x0, _ = reference
+    fine = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, integrator="rk4", max_substep=1e-5))
+    errs = []
+    for substeps in (2, 4, 8):
+        run = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, substeps=substeps))
+        errs.append(np.max(np.abs(run.x[-1] - fine.x[-1])))
+    assert errs[2] < errs[1] / 3 < errs[0] / 9  # about 4x per halving, at least 3x
+    stiff = FixedStepIntegrator(model)
+    assert stiff.substep_count(x0, 1e-3, ctrl.pd.kd * 1e6) == stiff.substep_count(x0, 1e-3, ctrl.pd.kd) == 3
 
 
 def test_stable_pd_converges_at_first_order(reference):
@@ -89,3 +103,20 @@ def test_lockstep_run_is_deterministic(reference):
 def test_bad_integrator_settings(reference, kwargs, message):
     with pytest.raises(ValueError, match=message):
         FixedStepIntegrator(reference[0], **kwargs)
+
+
+@pytest.mark.slow  # a 17 s continuous reference at 1e-10
+def test_default_engine_at_1ms_is_within_1e4_of_the_continuous_model_over_the_4m_cycle():
+    model, ctrl = make(10)
+    ref = swim(model, ctrl, SwimOptions(rtol=1e-10, atol=1e-10, dense_output=True))
+    period, dt = ctrl.gait.period, 1e-3
+    cycle = int(ref.metrics.time_to_distance // period)  # the gait cycle in which 4 m is reached
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), dt, cycle * period + 2 * dt, FixedStepIntegrator(model))
+    k0, k1 = round((cycle - 1) * period / dt), round(cycle * period / dt)
+    span = (k1 - k0) * dt
+    v = np.array([model.forward_velocity(x) for x in run.x[k0 : k1 + 1]])
+    v_bar, p_avg = np.sum(0.5 * (v[1:] + v[:-1])) * dt / span, run.work[k0:k1].sum() / span
+    lay = model.layout
+    v_ref = (ref.sol(k1 * dt)[lay.distance] - ref.sol(k0 * dt)[lay.distance]) / span
+    p_ref = (ref.sol(k1 * dt)[lay.energy] - ref.sol(k0 * dt)[lay.energy]) / span
+    assert v_bar == pytest.approx(v_ref, rel=1e-4) and p_avg == pytest.approx(p_ref, rel=1e-4)
