@@ -45,6 +45,7 @@ INTEGRATORS = ("rosenbrock", "rk4", "stable_pd")
 RK4_STABILITY_LIMIT = 2.785  # |lambda h| on the real axis
 ROSENBROCK_MAX_SUBSTEP = 0.34e-3  # s: three substeps per 1 ms period keep v_bar and P_avg within 1e-4
 ROSENBROCK_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+MAX_SUBSTEPS = 1000  # per period: more would stall the simulator (rk4 with very stiff gains)
 
 
 class SimulationDiverged(RuntimeError):
@@ -121,10 +122,15 @@ class FixedStepIntegrator:
 
     # --- substep choice ---------------------------------------------------------------------------
     def substep_count(self, x: Array, dt: float, kd: Array) -> int:
+        """Substeps for one period of dt under gains kd; ValueError if that would exceed MAX_SUBSTEPS."""
         if self.substeps != "auto":
             return int(self.substeps)
         h_max = self.max_substep if self.max_substep is not None else self._auto_substep(x, kd)
-        return max(1, math.ceil(dt / h_max - 1e-9))
+        steps = max(1, math.ceil(dt / h_max - 1e-9))
+        if steps > MAX_SUBSTEPS:
+            raise ValueError(f"{self.integrator} would need {steps} substeps per {dt * 1e3:g} ms period with these "
+                             f"gains (at most {MAX_SUBSTEPS}): lower kd, or use the rosenbrock integrator")
+        return steps
 
     def _auto_substep(self, x: Array, kd: Array) -> float:
         if self.integrator == "stable_pd":
@@ -160,18 +166,23 @@ class FixedStepIntegrator:
         else:
             tau0, phi_k, phid_k = float(anchor.age), np.asarray(anchor.phi, float), np.asarray(anchor.phid, float)
         fastest = math.inf
-        if self._compiled_period is not None:
-            xn, u_end, work, fastest = self._compiled_period(
-                x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
-                np.asarray(command.velocity, float), np.asarray(command.kp, float), np.asarray(command.kd, float),
-                self.mode == "impedance", tau0, phi_k, phid_k, *self._fast_constants)
-            out = StepResult(x=xn, effort=u_end, work=float(work))
-        elif self.integrator == "rk4":
-            out = self._rk4(x, h, steps, command, phi_k, phid_k, tau0)
-        elif self.integrator == "rosenbrock":
-            out = self._rosenbrock(x, h, steps, command, phi_k, phid_k, tau0)
-        else:
-            out = self._stable_pd(x, h, steps, command, phi_k, phid_k, tau0)
+        try:
+            if self._compiled_period is not None:
+                xn, u_end, work, fastest = self._compiled_period(
+                    x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
+                    np.asarray(command.velocity, float), np.asarray(command.kp, float),
+                    np.asarray(command.kd, float), self.mode == "impedance", tau0, phi_k, phid_k,
+                    *self._fast_constants)
+                out = StepResult(x=xn, effort=u_end, work=float(work))
+            elif self.integrator == "rk4":
+                out = self._rk4(x, h, steps, command, phi_k, phid_k, tau0)
+            elif self.integrator == "rosenbrock":
+                out = self._rosenbrock(x, h, steps, command, phi_k, phid_k, tau0)
+            else:
+                out = self._stable_pd(x, h, steps, command, phi_k, phid_k, tau0)
+        except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as exc:
+            # A state blown up inside the period (an extreme command): a failure of the run, not of the process.
+            raise SimulationDiverged(f"simulation diverged (numerical failure inside the period: {exc})") from None
         # The compiled periods report their fastest joint rate; the full check only when that is in doubt.
         problem = None if fastest <= self.max_joint_rate else health_problem(self.model, out.x, self.max_joint_rate)
         if problem is not None:

@@ -100,10 +100,10 @@ class SimulationSession:
         self.clock = clock
         self.history_periods = history_periods
         joints = model.n - 1
-        self.kp = np.full(joints, 1.0) if kp is None else np.asarray(kp, float)
-        self.kd = np.full(joints, 1.0) if kd is None else np.asarray(kd, float)
-        self.zero_command = JointCommand.pure_torque(np.zeros(joints))
         self.k = 0
+        self.x = x0.copy()
+        self.set_gains(np.full(joints, 1.0) if kp is None else kp, np.full(joints, 1.0) if kd is None else kd)
+        self.zero_command = JointCommand.pure_torque(np.zeros(joints))
         self.counters = Counters()
         self.physics_seconds = 0.0
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
@@ -251,6 +251,7 @@ class SimulationSession:
             raise ValueError(f"gains need {joints} kp and {joints} kd values")
         if not (np.all(np.isfinite(kp)) and np.all(np.isfinite(kd)) and np.all(kp > 0) and np.all(kd > 0)):
             raise ValueError("gains must all be finite and > 0")
+        self.integrator.substep_count(self.x, self.dt, kd)  # ValueError if the integrator cannot follow them
         self.kp, self.kd = kp.copy(), kd.copy()
 
     def reset(self) -> None:

@@ -197,3 +197,19 @@ def test_simulator_config_builds_the_default_session():
     s = SimulatorConfig(initial_pose=(1.0, 2.0, 0.5)).session()
     assert s.mode == "lockstep" and s.dt_ns == 1_000_000 and s.model.n == 10
     assert s.model.heading(s.x) == pytest.approx(0.5) and s.x[s.model.layout.position].tolist() == [1.0, 2.0]
+
+
+def test_gains_an_integrator_cannot_follow_are_refused_and_extreme_torques_fail_cleanly(robot):
+    model, _, x0 = robot
+    rk4 = SimulationSession(model, FixedStepIntegrator(model, integrator="rk4"), x0, DT_NS)
+    with pytest.raises(ValueError, match="substeps per 1 ms"):
+        rk4.set_gains(np.full(4, 200.0), np.full(4, 1e9))  # would be 2.5e9 RK4 substeps: a stalled simulator
+    assert rk4.kd.tolist() == [1.0] * 4  # the last valid gains stay
+    with pytest.raises(ValueError, match="substeps"):
+        SimulationSession(model, FixedStepIntegrator(model, integrator="rk4"), x0, DT_NS, kd=np.full(4, 1e9))
+    stiff = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, kd=np.full(4, 1e9))
+    assert stiff.step(stiff.zero_command) is Event.STEPPED  # rosenbrock: L-stable, 3 substeps whatever kd
+    for integrator in ("rk4", "rosenbrock"):
+        s = SimulationSession(model, FixedStepIntegrator(model, integrator=integrator), x0, DT_NS)
+        assert s.step(JointCommand.pure_torque(np.full(4, 1e6))) is Event.FAILED
+        assert "diverged" in s.failed
