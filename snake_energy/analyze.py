@@ -22,7 +22,7 @@ from snake_sim import defaults
 from snake_sim.stamps import stamp_seconds
 
 from .json_output import json_safe
-from .monitor import EnergyBook
+from .monitor import COMMAND_WAIT, EnergyBook
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
 STAMP_ORDER = {"/joint_states": 0, "/joint_command": 1, "/snake/odom": 2}
@@ -113,7 +113,11 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         robot = load_preset(preset or extra.get("preset", defaults.PRESET), n=n)
     except ParameterError as exc:
         raise AnalysisError(str(exc)) from None
-    book = EnergyBook(robot.total_mass, period)
+    try:  # the live monitor's wait for commands (-1: until each arrives), so that both give the same numbers
+        command_wait = int(extra.get("command_wait", COMMAND_WAIT))
+        book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait)
+    except ValueError as exc:
+        raise AnalysisError(f"bad custom_data command_wait: {exc}") from None
     series = {k: Series() for k in ("phi", "phi_ref", "power", "energy", "odom", "v")}
     monitor: dict[str, float] = {}
     links: list[tuple[float, np.ndarray]] = []

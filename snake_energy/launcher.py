@@ -23,6 +23,7 @@ from pathlib import Path
 import yaml
 
 from snake_sim import defaults
+from snake_sim.simulator_config import SimulatorConfig
 
 from .json_output import json_safe
 
@@ -37,6 +38,9 @@ RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gain
                          "/snake/odom", "/snake/pose", "/snake/links", "/snake/markers", "/clock",
                          "/snake/energy/power", "/snake/energy/energy", "/snake/energy/cot",
                          "/snake/energy/distance", "/snake/energy/p_avg", "/snake/energy/v_bar")
+
+
+MONITOR_CATCH_UP = 60.0  # s after the distance is reached that a lagging energy monitor may take to finish
 
 
 class LaunchError(RuntimeError):
@@ -71,8 +75,18 @@ def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]
         "simulator": [f"initial_joint_positions:={fmt(phi0)}", f"initial_joint_velocities:={fmt(phid0)}",
                       f"stop_distance:={distance!r}"],
         "controller": ["use_sim_time:=true"],
-        "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true"],
+        "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true",
+                           f"command_wait:={monitor_command_wait(params_file)}"],
     }
+
+
+def monitor_command_wait(params_file: Path) -> int:
+    """-1 (wait for every command: exact and independent of delivery timing) in lockstep; the bounded
+    wait in real time, where some states get no command of their own."""
+    from .monitor import COMMAND_WAIT
+
+    mode = node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode)
+    return -1 if mode == "lockstep" else COMMAND_WAIT
 
 
 def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str]:
@@ -154,13 +168,19 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
 
     latest: dict[str, float] = {}
     errors: list[str] = []
+    heard = {"energy": time.monotonic()}  # when the monitor last published
+
+    def on_energy(name: str, value: float) -> None:
+        latest[name] = value
+        heard["energy"] = time.monotonic()
+
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("swim_launcher", context=context)
     try:
         for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
             node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}",
-                                     lambda m, k=name: latest.__setitem__(k, m.data), ros.QOS_STREAM)
+                                     lambda m, k=name: on_energy(k, m.data), ros.QOS_STREAM)
         node.create_subscription(Clock, ros.TOPIC_CLOCK, lambda m: latest.__setitem__(
             "sim_time", m.clock.sec + m.clock.nanosec * 1e-9), ros.QOS_CLOCK)
 
@@ -187,7 +207,9 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
                 raise LaunchError("; ".join(errors))
             if reached_at is None and latest.get("distance", 0.0) >= distance - 1e-9:
                 reached_at = now
-            if reached_at is not None and now - reached_at > 0.5:  # let the last messages arrive
+            # The simulator has stopped; a monitor that lags the run still works through its queue and
+            # publishes as it goes: wait until it has been quiet for a second (at most MONITOR_CATCH_UP).
+            if reached_at is not None and (now - heard["energy"] > 1.0 or now - reached_at > MONITOR_CATCH_UP):
                 break
             if now - start > time_limit:
                 break
@@ -269,7 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
         custom = {"gait_period": gait_period, "n": str(common.get("n", defaults.N_LINKS)),
                   "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),
-                  "distance": repr(args.distance)}
+                  "distance": repr(args.distance), "command_wait": str(monitor_command_wait(params_file))}
 
     procs: dict[str, subprocess.Popen] = {}
     stopping = {"signal": None}

@@ -6,7 +6,11 @@ the torque just before t_k (the old command), the joint command stamped t_k carr
 just after. Each interval [t_k, t_k+1] is integrated from u_k phid_k to u(t_k+1-) phid_k+1 when the
 command is known (error ~1e-4 at 1 ms), otherwise from the joint states alone (error ~1e-3: the
 jump is smeared over the interval). Once commands have been seen, an interval waits up to
-COMMAND_WAIT further joint states for its command (results lag by at most that many samples).
+``command_wait`` further joint states for its command (results lag by at most that many samples), or,
+with ``command_wait=None``, until it arrives: right in lockstep, where every state after the first
+exists because the command answering the one before it was applied, and what makes the result
+independent of delivery order and timing. In real time some states get no command of their own, so
+a live monitor there needs the bounded wait.
 COT at a pose stamp uses the energy at that same stamp, whatever order the topics are delivered
 in. P_avg and v_bar are over the last complete gait cycle [(k-1) T, k T] counted from the first
 joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
@@ -25,9 +29,9 @@ from numpy.typing import ArrayLike
 
 from .metrics import GRAVITY, cost_of_transportation, joint_power
 
-# Joint states an interval may wait for the command answering its start. An executor serves ready
-# subscriptions in its own order, so a busy monitor can take several states before the commands
-# that arrived between them; waiting this long makes the result independent of that order.
+# Joint states an interval may wait for the command answering its start when commands may be missing
+# (real time). An executor serves ready subscriptions in its own order, so a busy monitor can take
+# several states before the commands that arrived between them.
 COMMAND_WAIT = 200
 
 
@@ -86,9 +90,13 @@ class CycleIntegral:
 class EnergyBook:
     """Energy, power, distance, COT and per-cycle P_avg / v_bar of one run."""
 
-    def __init__(self, total_mass: float, period: float, g: float = GRAVITY) -> None:
+    def __init__(self, total_mass: float, period: float, g: float = GRAVITY,
+                 command_wait: int | None = COMMAND_WAIT) -> None:
         if not (total_mass > 0 and period > 0 and math.isfinite(period)):
             raise ValueError(f"total mass and gait period must be > 0, got {total_mass}, {period}")
+        if command_wait is not None and command_wait < 0:
+            raise ValueError(f"command_wait must be >= 0 or None (until the command arrives), got {command_wait}")
+        self.command_wait = command_wait
         self.total_mass, self.period, self.g = total_mass, period, g
         self.energy_integral = CycleIntegral(period)
         self.forward_integral = CycleIntegral(period)
@@ -135,7 +143,8 @@ class EnergyBook:
                     self.forward_integral.origin = integral.origin  # cycles share one clock origin
             else:
                 u_k = self._commands.pop(integral.t_last, None)
-                if u_k is None and self._commands_seen and len(self._pending) <= COMMAND_WAIT:
+                waiting = self.command_wait is None or len(self._pending) <= self.command_wait
+                if u_k is None and self._commands_seen and waiting:
                     break  # the command answering t_last may still be on its way
                 start = None if u_k is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)

@@ -19,7 +19,7 @@ from snake_sim import defaults
 from snake_sim import ros_interface as ros
 from snake_sim.params import ParameterError, load_preset
 
-from .monitor import EnergyBook
+from .monitor import COMMAND_WAIT, EnergyBook
 
 
 class EnergyMonitorNode(Node):
@@ -30,13 +30,15 @@ class EnergyMonitorNode(Node):
         n = d("n", defaults.N_LINKS).value
         period = d("gait_period", defaults.GAIT_PERIOD).value
         self.decimation = int(d("publish_decimation", 10).value)
-        if self.decimation < 1:
-            raise ValueError("publish_decimation must be >= 1")
+        # Joint states an interval waits for its command; -1: until it arrives (lockstep: exact, order-free).
+        command_wait = int(d("command_wait", COMMAND_WAIT).value)
+        if self.decimation < 1 or command_wait < -1:
+            raise ValueError("publish_decimation must be >= 1 and command_wait >= -1")
         try:
             robot = load_preset(preset, n=n)
         except ParameterError as exc:
             raise ValueError(str(exc)) from None
-        self.book = EnergyBook(robot.total_mass, period)
+        self.book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait)
         self.n = robot.n
         self.names = ros.joint_names(self.n)
         self.samples = 0

@@ -133,8 +133,10 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
     domain = fresh_domain()
     latest: dict[str, float] = {}
     env = env_for(domain)
+    custom = meta["custom_data"]
     monitor = subprocess.Popen([sys.executable, "-m", "snake_energy.monitor_node", "--ros-args", "-p",
-                                f"gait_period:={meta['custom_data']['gait_period']}", "-p", "use_sim_time:=true"],
+                                f"gait_period:={custom['gait_period']}", "-p", "use_sim_time:=true",
+                                "-p", f"command_wait:={custom['command_wait']}"],
                                env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         with listener(domain) as (node, ex):

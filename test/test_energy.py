@@ -153,3 +153,23 @@ def test_energy_book_is_independent_of_delivery_order():
         results.append((book.energy, book.cot, book.p_avg, book.cot_sample[0]))
     assert all(r == results[0] for r in results[1:]), results
     assert results[0][3] == t[200]  # COT at the last pose, with the energy at that same stamp
+
+
+def test_lockstep_wait_makes_energy_independent_of_how_late_commands_arrive():
+    from snake_energy.monitor import COMMAND_WAIT, EnergyBook
+
+    t, a, before, exact = _jumping_torque()
+    late = COMMAND_WAIT + 50  # a monitor whose command subscription lags its joint states that far
+    unbounded, bounded = EnergyBook(1.0, 1.0, command_wait=None), EnergyBook(1.0, 1.0)
+    for book in (unbounded, bounded):
+        book.add_command(-1.0, [0.0])
+        for k in range(len(t)):
+            book.add_joint_sample(t[k], [before[k]], [1.0])
+            if k >= late:
+                book.add_command(t[k - late], [a[k - late]])
+        for k in range(len(t) - late, len(a)):
+            book.add_command(t[k], [a[k]])
+    assert unbounded.energy == pytest.approx(exact, rel=1e-12)  # every interval paired with its command
+    assert abs(bounded.energy - exact) > 1e-4 * exact  # the bounded wait fell back to the states alone
+    with pytest.raises(ValueError, match="command_wait"):
+        EnergyBook(1.0, 1.0, command_wait=-1)
