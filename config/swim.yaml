@@ -13,7 +13,8 @@ simulator:
     substeps: 0               # 0 = automatic (rk4: from the closed-loop stiffness)
     control_period: 0.001     # s
     publish_decimation: 20    # pose/odom/links/markers every 20 periods
-    command_timeout: 1.0      # s
+    command_timeout: 1.0      # s without a command: WARN
+    stall_error_after: 10.0   # s without a command: ERROR (stalled)
     current: [0.0, 0.0]       # m/s
     initial_pose: [0.0, 0.0, 0.0]
 

@@ -9,6 +9,7 @@ initial state and gait period derived from the controller's gait, a clean stop o
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import math
 import os
@@ -40,6 +41,8 @@ RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gain
                          "/snake/energy/distance", "/snake/energy/p_avg", "/snake/energy/v_bar")
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+MAX_DOMAIN_ID = 232  # the highest id whose Fast DDS ports fit below 65535 with the default port mapping
 MONITOR_CATCH_UP = 60.0  # s after the distance is reached that a lagging energy monitor may take to finish
 
 
@@ -94,6 +97,21 @@ def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str
     for o in overrides:
         cmd += ["-p", f"{node}:{o}"]  # node-scoped: a params file's node section beats a global -p in rcl
     return cmd
+
+
+def die_with_launcher(launcher_pid: int):
+    """A preexec function: the child gets SIGTERM when the launcher dies, however it dies (kill -9
+    included; Linux PR_SET_PDEATHSIG), so no node outlives the swim and the recorder still finishes
+    its bag. Where prctl is unavailable the child simply keeps running, as before."""
+    def preexec() -> None:
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):
+            return
+        if os.getppid() != launcher_pid:  # the launcher died before prctl took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
 
 
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
@@ -268,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--distance must be > 0")
     if not args.time_limit > 0:
         parser.error("--time-limit must be > 0")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        parser.error(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 with the default discovery ports), "
+                     f"got {args.domain_id}")
     params_file = (args.params_file or default_params_file()).resolve()
     if not params_file.is_file():
         parser.error(f"params file not found: {params_file}")
@@ -301,6 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)  # a closed terminal stops the swim cleanly, as Ctrl-C does
+    owned = die_with_launcher(os.getpid())
     if args.log_dir:
         args.log_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -309,12 +332,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             out = (args.log_dir / "recorder.log").open("w") if args.log_dir else subprocess.DEVNULL
             procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out,
                                                  stderr=subprocess.STDOUT if args.log_dir else subprocess.DEVNULL,
-                                                 start_new_session=True, env=os.environ.copy())
+                                                 start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
         for node in NODES:
             out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
             procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
                                            stderr=subprocess.STDOUT if args.log_dir else None,
-                                           start_new_session=True, env=os.environ.copy())
+                                           start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)

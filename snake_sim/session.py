@@ -80,7 +80,8 @@ class SimulationSession:
     def __init__(
         self, model: SnakeModel, integrator: FixedStepIntegrator, x0: Array, dt_ns: int, mode: str = "lockstep",
         kp: Array | None = None, kd: Array | None = None, stop_distance: float = 0.0, start_paused: bool = False,
-        command_timeout: float = 1.0, listener: Callable[[Event], None] | None = None,
+        command_timeout: float = 1.0, stall_error_after: float = 10.0,
+        listener: Callable[[Event], None] | None = None,
         clock: Callable[[], float] = time.monotonic, history_periods: int = HISTORY_PERIODS,
     ) -> None:
         if mode not in MODES:
@@ -95,7 +96,11 @@ class SimulationSession:
         self.dt = dt_ns * 1e-9
         self.x0 = x0
         self.stop_distance = float(stop_distance)
+        if not 0 < command_timeout <= stall_error_after:
+            raise ValueError(f"need 0 < command_timeout <= stall_error_after, got {command_timeout}, "
+                             f"{stall_error_after}")
         self.command_timeout = float(command_timeout)
+        self.stall_error_after = float(stall_error_after)
         self.listener = listener or (lambda _event: None)
         self.clock = clock
         self.history_periods = history_periods
@@ -107,7 +112,8 @@ class SimulationSession:
         self.counters = Counters()
         self.physics_seconds = 0.0
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
-        self.wall_start = self.waiting_since = self._last_diagnosis = clock()
+        # waiting_since: when the session last advanced (or was released or reset); resends do not move it.
+        self.wall_start = self.waiting_since = self._last_resend = self._last_diagnosis = clock()
         self._diagnosed_steps = self._diagnosed_dropped = 0
         self._restart()
 
@@ -230,15 +236,16 @@ class SimulationSession:
 
     def watchdog(self) -> float | None:
         """Lockstep: seconds waited for a command when over the timeout (counted), else None; resends
-        the state a command has not answered after RESEND_AFTER."""
+        the state a command has not answered every RESEND_AFTER (a controller that started late)."""
         if self.paused or self.failed:
             return None
-        waited = self.clock() - self.waiting_since
+        now = self.clock()
+        waited = now - self.waiting_since
         timed_out = waited > self.command_timeout
         if timed_out:
             self.counters.timeouts += 1
-        if waited > RESEND_AFTER:
-            self.waiting_since = self.clock()
+        if now - max(self.waiting_since, self._last_resend) > RESEND_AFTER:
+            self._last_resend = now
             self._report(Event.RESEND)
         return waited if timed_out else None
 
@@ -283,8 +290,11 @@ class SimulationSession:
         self._last_diagnosis, self._diagnosed_steps, self._diagnosed_dropped = now, c.steps, c.dropped_periods
         if self.failed:
             level, message = "error", f"stopped: {self.failed}"
-        elif c.timeouts and self.mode == "lockstep" and now - self.waiting_since > self.command_timeout:
-            level, message = "warn", "waiting for a joint command"
+        elif self.mode == "lockstep" and not self.paused and now - self.waiting_since > self.stall_error_after:
+            level, message = "error", (f"stalled: no joint command for {now - self.waiting_since:.1f} s "
+                                       "(is the controller running?)")
+        elif self.mode == "lockstep" and not self.paused and now - self.waiting_since > self.command_timeout:
+            level, message = "warn", f"waiting for a joint command for {now - self.waiting_since:.1f} s"
         elif self.mode == "realtime" and not self.paused and (dropped_now or rate * self.dt < 0.9):
             level, message = "warn", "falling behind real time"
         else:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from .fixed_step import COMMAND_MODES, INTEGRATORS, FixedStepIntegrator
 from .model import SnakeModel
 from .params import ParameterError, float_list, load_preset
 from .session import MODES, Event, SimulationSession
+
+# What may change while the simulator runs; the rest defines the robot, its state or its clock.
+RUNTIME_PARAMETERS = ("stop_distance", "command_timeout", "stall_error_after", "publish_decimation")
 
 
 @dataclass(frozen=True)
@@ -36,10 +39,29 @@ class SimulatorConfig:
     command_mode: str = "impedance"  # impedance | effort
     publish_decimation: int = 20  # pose, odometry, links and markers every this many periods
     command_timeout: float = 1.0  # s without a command before lockstep warns
+    stall_error_after: float = 10.0  # s without a command before lockstep reports an ERROR (stalled)
     default_kp: float = defaults.KP  # servo gains until /joint_command/gains says otherwise
     default_kd: float = defaults.KD
     stop_distance: float = 0.0  # m; 0: never stop
     start_paused: bool = False
+
+    def changed(self, changes: dict) -> SimulatorConfig:
+        """This configuration with runtime ``changes`` applied; ValueError naming the first one refused."""
+        ours = {f.name for f in fields(self)}
+        for name in changes:
+            if name in ours and name not in RUNTIME_PARAMETERS:
+                raise ValueError(f"{name} cannot change while the simulator runs (it defines the robot, its "
+                                 f"state or its clock): restart the simulator; at runtime only "
+                                 f"{', '.join(RUNTIME_PARAMETERS)} can change")
+        new = replace(self, **{k: v for k, v in changes.items() if k in ours})
+        if not (math.isfinite(new.stop_distance) and new.stop_distance >= 0):
+            raise ValueError(f"stop_distance must be >= 0 m, got {new.stop_distance}")
+        if not (math.isfinite(new.stall_error_after) and 0 < new.command_timeout <= new.stall_error_after):
+            raise ValueError(f"need 0 < command_timeout <= stall_error_after, got {new.command_timeout}, "
+                             f"{new.stall_error_after}")
+        if new.publish_decimation < 1:
+            raise ValueError(f"publish_decimation must be >= 1, got {new.publish_decimation}")
+        return new
 
     def session(self, listener: Callable[[Event], None] | None = None,
                 clock: Callable[[], float] = time.monotonic) -> SimulationSession:
@@ -75,7 +97,8 @@ class SimulatorConfig:
             model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,
             kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)),
             stop_distance=float(self.stop_distance), start_paused=bool(self.start_paused),
-            command_timeout=float(self.command_timeout), listener=listener, clock=clock)
+            command_timeout=float(self.command_timeout), stall_error_after=float(self.stall_error_after),
+            listener=listener, clock=clock)
 
 
 def finite_floats(value, name: str) -> list[float]:

@@ -14,6 +14,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -62,6 +63,7 @@ class SimulatorNode(Node):
         else:
             self.create_timer(min(0.1, self.config.command_timeout / 2), self.on_watchdog)
         self.create_timer(1.0, self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
         integrator = self.session.integrator
         self.get_logger().info(
             f"simulator: n = {self.model.n}, preset {self.model.params.name}, {self.session.mode}, "
@@ -121,9 +123,25 @@ class SimulatorNode(Node):
         response.message = "paused" if self.session.paused else "running"
         return response
 
+    def on_set_parameters(self, params) -> SetParametersResult:
+        try:
+            config = self.config.changed({p.name: p.value for p in params})
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.config = config
+        s = self.session
+        s.stop_distance, s.command_timeout, s.stall_error_after = (
+            config.stop_distance, config.command_timeout, config.stall_error_after)
+        return SetParametersResult(successful=True)
+
     def on_watchdog(self) -> None:
         waited = self.session.watchdog()
-        if waited is not None:
+        if waited is None:
+            return
+        if waited > self.session.stall_error_after:
+            self.get_logger().error(f"stalled: no command for t = {self.session.t:.4f} s after {waited:.1f} s",
+                                    throttle_duration_sec=5.0)
+        else:
             self.get_logger().warn(f"no command for t = {self.session.t:.4f} s after {waited:.1f} s; waiting "
                                    "(never advancing on a stale command)", throttle_duration_sec=5.0)
 

@@ -157,3 +157,21 @@ def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_garbag
     assert status["numerical_health"] == "diverged"
     assert all(np.all(np.isfinite(m.position)) and np.all(np.abs(m.velocity) <= 100.0) for m in states)
     assert len(states) <= count + 5  # nothing new after the stop (a resend at most)
+
+
+def test_simulator_refuses_parameters_that_cannot_change_at_runtime_and_applies_the_rest():
+    from rcl_interfaces.srv import GetParameters
+
+    domain = fresh_domain()
+    with listener(domain) as (node, ex):
+        with nodes(domain, {"simulator": ["start_paused:=true"]}):
+            assert spin_until(ex, lambda: node.count_publishers("/joint_states") > 0, timeout=60)
+            refused = call(node, ex, SetParameters, "/simulator/set_parameters",
+                           SetParameters.Request(parameters=[_double("control_period", -0.001)])).results[0]
+            assert not refused.successful and "cannot change while the simulator runs" in refused.reason
+            applied = call(node, ex, SetParameters, "/simulator/set_parameters",
+                           SetParameters.Request(parameters=[_double("stop_distance", 2.5)])).results[0]
+            assert applied.successful
+            values = call(node, ex, GetParameters, "/simulator/get_parameters",
+                          GetParameters.Request(names=["control_period", "stop_distance"])).values
+    assert [v.double_value for v in values] == [0.001, 2.5]

@@ -76,13 +76,30 @@ def test_watchdog_counts_timeouts_and_resends_the_unanswered_state(robot):
     assert s.watchdog() is None and events == []
     clock.now += 0.15
     assert s.watchdog() is None and events == [Event.RESEND]
+    clock.now += 0.1
+    assert s.watchdog() is None and events == [Event.RESEND]  # resends come every RESEND_AFTER
     clock.now += 1.5
-    assert s.watchdog() == pytest.approx(1.5) and s.counters.timeouts == 1
-    assert s.diagnose().level == "ok"  # the resend restarted the wait
-    clock.now += 1.2
-    s.counters.timeouts = 1
-    s.waiting_since = clock.now - 1.2
-    assert s.diagnose().level == "warn"
+    assert s.watchdog() == pytest.approx(1.85) and s.counters.timeouts == 1 and events[-1] is Event.RESEND
+
+
+def test_a_stalled_lockstep_run_warns_then_reports_an_error_until_commands_return(robot):
+    s, _, clock = session_for(robot, command_timeout=1.0, stall_error_after=5.0)
+    assert s.diagnose().level == "ok"
+    for _ in range(30):  # the resends every 0.2 s must not hide the stall
+        clock.now += 0.1
+        s.watchdog()
+    d = s.diagnose()
+    assert d.level == "warn" and "waiting for a joint command for 3.0 s" in d.message
+    clock.now += 2.5
+    s.watchdog()
+    d = s.diagnose()
+    assert d.level == "error" and d.message.startswith("stalled: no joint command for 5.5 s")
+    assert s.offer(answer(robot, s), s.stamp_ns) and s.diagnose().level == "ok"  # cleared by the next command
+    s.set_paused(True)
+    clock.now += 20.0
+    assert s.diagnose().level == "ok"  # paused: nobody is expected to answer
+    with pytest.raises(ValueError, match="command_timeout <= stall_error_after"):
+        session_for(robot, command_timeout=2.0, stall_error_after=1.0)
 
 
 def test_realtime_tick_advances_what_is_due_and_counts_late_ticks(robot):
@@ -213,3 +230,15 @@ def test_gains_an_integrator_cannot_follow_are_refused_and_extreme_torques_fail_
         s = SimulationSession(model, FixedStepIntegrator(model, integrator=integrator), x0, DT_NS)
         assert s.step(JointCommand.pure_torque(np.full(4, 1e6))) is Event.FAILED
         assert "diverged" in s.failed
+
+
+def test_only_runtime_parameters_change_while_the_simulator_runs():
+    config = SimulatorConfig()
+    assert config.changed({"stop_distance": 2.0, "use_sim_time": True}).stop_distance == 2.0
+    for change, message in (({"control_period": -0.001}, "control_period cannot change"),
+                            ({"n": 3}, "n cannot change"), ({"mode": "warp"}, "mode cannot change"),
+                            ({"stop_distance": -1.0}, "stop_distance must be"),
+                            ({"command_timeout": 20.0}, "command_timeout <= stall_error_after"),
+                            ({"publish_decimation": 0}, "publish_decimation")):
+        with pytest.raises(ValueError, match=message):
+            config.changed(change)

@@ -1,0 +1,133 @@
+"""Fault injection on live nodes (loopback, private domains, bounded in count and time): what a hostile
+or unlucky user can do must end in a logged rejection or a clean stop with an ERROR diagnostic,
+never a dead, hung or orphaned process."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from snake_sim.ros_interface import QOS_LATCHED, joint_names, to_stamp
+
+pytestmark = pytest.mark.slow  # every test here starts processes
+
+N = 10
+
+
+def simulator_level(diags) -> int | None:
+    for m in reversed(diags):
+        for st in m.status:
+            if st.name == "underwater_snake/simulator":
+                return st.level
+    return None
+
+
+def test_a_dead_controller_turns_lockstep_diagnostics_to_warn_then_error_and_a_new_one_clears_them():
+    domain = fresh_domain()
+    diags = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        with nodes(domain, {"simulator": ["command_timeout:=0.5", "stall_error_after:=2.5"]}):
+            with nodes(domain, {"controller": []}) as (controller,):
+                assert spin_until(ex, lambda: int(simulator_status(diags).get("steps", 0)) > 200, timeout=60)
+                os.killpg(controller.pid, signal.SIGKILL)
+                controller.wait(timeout=10)
+            assert spin_until(ex, lambda: simulator_level(diags) == DiagnosticStatus.WARN, timeout=10)
+            assert spin_until(ex, lambda: simulator_level(diags) == DiagnosticStatus.ERROR, timeout=10)
+            message = next(st.message for st in diags[-1].status if st.name == "underwater_snake/simulator")
+            assert message.startswith("stalled: no joint command")
+            with nodes(domain, {"controller": []}):
+                steps = int(simulator_status(diags)["steps"])
+                assert spin_until(ex, lambda: int(simulator_status(diags).get("steps", 0)) > steps + 100
+                                  and simulator_level(diags) == DiagnosticStatus.OK, timeout=30)
+
+
+def test_an_extreme_command_and_impossible_gains_under_rk4_do_not_kill_or_hang_the_simulator():
+    domain = fresh_domain()
+    diags, states = [], []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+        gains = node.create_publisher(Float64MultiArray, "/joint_command/gains", QOS_LATCHED)
+        commands = node.create_publisher(JointState, "/joint_command", DEEP)
+        with nodes(domain, {"simulator": ["integrator:=rk4"]}) as (sim,):
+            assert spin_until(ex, lambda: bool(states) and commands.get_subscription_count() > 0
+                              and gains.get_subscription_count() > 0, timeout=60)
+            spin_until(ex, lambda: False, timeout=0.5)
+            gains.publish(Float64MultiArray(data=[200.0] * (N - 1) + [1e9] * (N - 1)))  # 2.5e9 RK4 substeps
+            assert spin_until(ex, lambda: simulator_status(diags).get("rejected_commands") == "1", timeout=10)
+            big = JointState(name=joint_names(N), effort=[1e6] * (N - 1), position=[0.0] * (N - 1),
+                             velocity=[0.0] * (N - 1))
+            big.header.stamp = to_stamp(0)
+            commands.publish(big)
+            assert spin_until(ex, lambda: simulator_level(diags) == DiagnosticStatus.ERROR, timeout=20)
+            assert sim.poll() is None  # alive, stopped, still answering
+            status = simulator_status(diags)
+            assert status["numerical_health"] == "diverged"
+            t0 = time.monotonic()
+            os.killpg(sim.pid, signal.SIGINT)
+            sim.wait(timeout=10)
+            assert time.monotonic() - t0 < 5.0  # honours the signal
+    assert all(np.all(np.isfinite(m.position)) for m in states)
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent (now init) has not reaped it yet
+
+
+def test_killing_the_launcher_takes_its_nodes_with_it_and_leaves_a_finished_bag(tmp_path):
+    domain = fresh_domain()
+    bag = tmp_path / "killed"
+    launcher = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "50", "--bag", str(bag),
+                                 "--domain-id", str(domain), "--json"], env=env_for(domain),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and sum((f.stat().st_size for f in bag.glob("*.mcap")), 0) < 200_000:
+            time.sleep(0.2)  # swimming and recording
+        children = _children_of(launcher.pid)
+        assert len(children) == 4, children  # recorder, simulator, controller, energy monitor
+        launcher.send_signal(signal.SIGKILL)
+        launcher.wait(timeout=10)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(_alive(p) for p in children):
+            time.sleep(0.2)
+        assert not [p for p in children if _alive(p)], "orphans left running"
+    finally:
+        for p in _children_of(launcher.pid) + ([] if launcher.poll() is not None else [launcher.pid]):
+            os.kill(p, signal.SIGKILL)
+    assert (bag / "metadata.yaml").is_file()  # the recorder finished the bag on its SIGTERM
+
+
+@pytest.mark.parametrize("domain_id", ["-5", "300"])
+def test_a_domain_id_out_of_range_is_refused_in_one_line(domain_id):
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", "--domain-id", domain_id,
+                        "--params-file", str(PARAMS)], env=env_for(fresh_domain()), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "--domain-id" in r.stderr and "Traceback" not in r.stderr
