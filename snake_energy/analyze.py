@@ -85,6 +85,19 @@ def open_reader(bag: Path):
     return reader
 
 
+def verify(bag: Path) -> None:
+    """Every chunk's CRC, before any number is computed from the bag (rosbags does not check them)."""
+    from snake_sim.bag.errors import BagError
+    from snake_sim.bag.reader import BagReader
+
+    try:
+        with BagReader(bag) as checked:
+            for _ in checked.messages():
+                pass
+    except BagError as exc:
+        raise AnalysisError(str(exc)) from None
+
+
 def custom_data(bag: Path) -> dict:
     import yaml
 
@@ -104,6 +117,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
 
     reader = open_reader(bag)  # first: a path that is no bag is the error to report
     reader.close()
+    verify(bag)
     extra = custom_data(bag)
     period = gait_period or float(extra.get("gait_period", 0) or 0)
     if not period > 0:

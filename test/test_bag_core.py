@@ -120,3 +120,31 @@ def test_ros_qos_conversion_round_trips():
     qos = profile_to_qos(profile)
     assert qos_to_profile(qos) == profile
     assert profile_to_qos(QosProfile(history="unknown", depth=0)).depth == 100
+
+
+def test_recover_twice_keeps_every_original(two_topic_bag):
+    from snake_sim.bag.recover import recover
+
+    original = (two_topic_bag / "two_0.mcap").read_bytes()
+    recover(two_topic_bag)
+    first = (two_topic_bag / "two_0.mcap").read_bytes()
+    recover(two_topic_bag)
+    assert (two_topic_bag / "two_0.mcap.unfinished").read_bytes() == original
+    assert (two_topic_bag / "two_0.mcap.unfinished.1").read_bytes() == first
+    with BagReader(two_topic_bag) as bag:
+        assert bag.topics["/a"].message_count == 100
+
+
+def test_a_corrupted_byte_is_reported_never_returned_as_data(two_topic_bag):
+    path = two_topic_bag / "two_0.mcap"
+    data = bytearray(path.read_bytes())
+    with BagReader(two_topic_bag) as bag:
+        clean = list(bag.messages())
+    data[len(data) // 3] ^= 0xFF  # one byte inside a chunk in the middle of the file
+    path.write_bytes(bytes(data))
+    got = []
+    with pytest.raises(CorruptBagError, match="two_0.mcap is damaged"):
+        with BagReader(two_topic_bag) as bag:
+            for m in bag.messages():
+                got.append(m)
+    assert 0 < len(got) < len(clean) and got == clean[: len(got)]  # what precedes the damage, unchanged

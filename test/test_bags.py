@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -252,6 +253,18 @@ def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
     truncated.write_bytes(data[: len(data) // 2])
     empty_dir = tmp_path / "empty"
     empty_dir.mkdir()
+    damaged = tmp_path / "damaged"  # one flipped byte in the middle of the data
+    shutil.copytree(bag, damaged, ignore=shutil.ignore_patterns("analysis"))
+    (damaged / "swim_0.mcap").rename(damaged / "damaged_0.mcap")
+    meta = (damaged / "metadata.yaml").read_text().replace("swim_0.mcap", "damaged_0.mcap")
+    (damaged / "metadata.yaml").write_text(meta)
+    raw = bytearray((damaged / "damaged_0.mcap").read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    (damaged / "damaged_0.mcap").write_bytes(bytes(raw))
+    for tool, path in (("snake_energy.analyze", damaged), ("snake_sim.bag.player_node", damaged)):
+        r = subprocess.run([sys.executable, "-m", tool, str(path), *(["--rate", "100"] if "player" in tool else [])],
+                           capture_output=True, text=True, timeout=120, env=env_for(fresh_domain()))
+        assert r.returncode == 2 and "is damaged" in r.stderr and "Traceback" not in r.stderr, (tool, r.stderr)
     for tool, path in (("snake_energy.analyze", text), ("snake_energy.analyze", truncated),
                        ("snake_energy.analyze", empty_dir), ("snake_energy.analyze", tmp_path / "missing"),
                        ("snake_sim.bag.player_node", text), ("snake_sim.bag.player_node", truncated),

@@ -105,15 +105,19 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | None = None, start: int | None = None,
                  stop: int | None = None) -> Iterator[BagMessage]:
-        """Messages of ``topics`` (all if None) with start <= log_time < stop (ns; None: unbounded)."""
+        """Messages of ``topics`` (all if None) with start <= log_time < stop (ns; None: unbounded).
+
+        Every chunk's CRC is checked: a damaged chunk raises CorruptBagError naming the file, after
+        the messages of the chunks before it (never garbage)."""
         if not self._open:
             raise BagError("the bag is not open (use `with BagReader(path) as bag:` or open())")
         wanted = sorted(set(topics)) if topics is not None else None
         for f in self.files:
             with f.open("rb") as stream:
                 try:
-                    for _schema, channel, message in make_reader(stream).iter_messages(
+                    for _schema, channel, message in make_reader(stream, validate_crcs=True).iter_messages(
                             topics=wanted, starting_at=start, ending_before=stop, log_time_order=True):
                         yield BagMessage(channel.topic, message.log_time, message.data)
-                except (McapError, ValueError, EOFError, KeyError) as exc:
-                    raise CorruptBagError(f"{f}: {exc}") from None
+                except Exception as exc:  # noqa: BLE001 - mcap, zstd, lz4 and struct all raise their own types
+                    raise CorruptBagError(f"{f} is damaged ({type(exc).__name__}: {exc}); `recover` keeps "
+                                          "what precedes the damage") from None

@@ -2,7 +2,8 @@
 
 Reads each MCAP file of the bag record by record until the first unreadable one (in practice the
 chunk that was being written), then writes a new, finished file with every message read so far and
-a fresh metadata.yaml. The original file is kept next to it as ``<name>.mcap.unfinished``.
+a fresh metadata.yaml. The original file is kept next to it as ``<name>.mcap.unfinished`` (a later
+recovery keeps its own original as ``.unfinished.1``, ``.2``, ...: no run destroys the only copy).
 """
 
 from __future__ import annotations
@@ -58,6 +59,15 @@ def read_records(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], lis
         return schemas, channels, messages, custom, complete
 
 
+def kept_aside_name(path: Path) -> Path:
+    """``<name>.unfinished``, or the first free ``<name>.unfinished.N``."""
+    candidate, k = path.with_name(path.name + ".unfinished"), 0
+    while candidate.exists():
+        k += 1
+        candidate = path.with_name(f"{path.name}.unfinished.{k}")
+    return candidate
+
+
 def _bag_files(bag: Path) -> list[Path]:
     if bag.is_file():
         return [bag]
@@ -104,7 +114,7 @@ def recover(bag: Path | str) -> RecoveryReport:
                 writer.write(channel.topic, m.log_time, m.data, m.publish_time)
     writer.close()
     for path in files:
-        os.replace(path, path.with_name(path.name + ".unfinished"))
+        os.replace(path, kept_aside_name(path))
     for produced in sorted((tmp / bag.name).iterdir()):
         target = bag / produced.name
         os.replace(produced, target)
