@@ -90,6 +90,11 @@ class Gait:
         return 2.0 * math.pi / self.omega
 
     @property
+    def peak_joint_angle(self) -> float:
+        """max over joints and time of |phi*_i(t)| = |alpha g(i, n)| + |gamma| (rad)."""
+        return float(np.max(np.abs(self.amplitudes)) + abs(self.gamma)) if self.n > 1 else abs(self.gamma)
+
+    @property
     def amplitudes(self) -> Array:
         """alpha g(i, n), i = 1..n-1."""
         return self.alpha * self._g  # type: ignore[attr-defined]

@@ -309,6 +309,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         bag = (args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S")).resolve()
         if bag.exists():
             parser.error(f"bag directory exists: {bag}")
+        blocking = next((p for p in bag.parents if p.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            parser.error(f"cannot record to {bag}: {blocking} is a file, not a directory")
+        if blocking is not None and not os.access(blocking, os.W_OK):
+            parser.error(f"cannot record to {bag}: {blocking} is not writable")
         gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
         custom = {"gait_period": gait_period, "n": str(common.get("n", defaults.N_LINKS)),
                   "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),

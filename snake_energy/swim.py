@@ -203,18 +203,19 @@ def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | N
 
 
 def simulate_swim(
-    n: int = defaults.N_LINKS, gait: str = defaults.GAIT, alpha: float = defaults.ALPHA_DEG,
+    n: int | None = None, gait: str = defaults.GAIT, alpha: float = defaults.ALPHA_DEG,
     omega: float = defaults.OMEGA_DEG_S, delta: float = defaults.DELTA_DEG, gamma: float = defaults.GAMMA_DEG,
     distance: float = defaults.DISTANCE, preset: str = defaults.PRESET,
-    current: tuple[float, float] = defaults.CURRENT, kp: float = defaults.KP, kd: float = defaults.KD,
+    current: tuple[float, float] | None = None, kp: float = defaults.KP, kd: float = defaults.KD,
     feedforward: str = defaults.FEEDFORWARD, options: SwimOptions | None = None,
 ) -> SwimResult:
-    """One swim in the paper's units: a robot preset with n links in a current (m/s), the eq. (19) gait
+    """One swim in the paper's units: a robot preset (its own n and current unless given: n links, a
+    current in m/s), the eq. (19) gait
     with alpha, delta, gamma in degrees and omega in degrees per second, the eq. (20) gains; swims
     until the CM has moved ``distance`` m (or ``options.t_max``). Returns the metrics (v_bar, P_avg,
     energy, COT, time to distance) and the trajectory as arrays (``x``, ``position``, ``joint_angles``,
     ``heading``, ``energy`` at the times ``t``). ``options`` sets the solver (its distance is replaced)."""
-    model = SnakeModel(load_preset(preset, n=n, current=tuple(current)))
-    controller = GaitController(Gait.from_degrees(n, alpha, omega, delta, gamma, shape=gait),
-                                JointPD.create(n - 1, kp, kd, feedforward))
+    model = SnakeModel(load_preset(preset, n=n, current=None if current is None else tuple(current)))
+    controller = GaitController(Gait.from_degrees(model.n, alpha, omega, delta, gamma, shape=gait),
+                                JointPD.create(model.n - 1, kp, kd, feedforward))
     return swim(model, controller, replace(options or SwimOptions(), distance=distance))

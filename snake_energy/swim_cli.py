@@ -9,10 +9,10 @@ import sys
 import time
 from collections.abc import Sequence
 
-from snake_control.gait import GAIT_SHAPES, GaitError
+from snake_control.gait import GAIT_SHAPES, Gait, GaitError
 from snake_control.pd import FEEDFORWARDS, ControllerError
 from snake_sim import defaults
-from snake_sim.params import ParameterError, preset_names
+from snake_sim.params import ParameterError, load_preset, preset_names
 
 from .json_output import json_safe
 from .swim import SwimError, SwimOptions, simulate_swim
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="snake-swim", description="Swim the underwater snake robot (Kelasidi et al.) until it has "
                 "travelled --distance, and report forward velocity, average power and cost of transportation. "
                 "Angles in degrees, omega in deg/s, as in the paper.")
-    p.add_argument("--n", type=int, default=defaults.N_LINKS, help="number of links (default %(default)s)")
+    p.add_argument("--n", type=int, default=None, help=f"number of links (default: the preset's, {defaults.N_LINKS})")
     p.add_argument("--gait", choices=GAIT_SHAPES, default=defaults.GAIT)
     p.add_argument("--alpha", type=float, default=defaults.ALPHA_DEG, help="amplitude, deg (default %(default)g)")
     p.add_argument("--omega", type=float, default=defaults.OMEGA_DEG_S, help="frequency, deg/s (default %(default)g)")
@@ -36,8 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="phase shift between joints, deg (default %(default)g)")
     p.add_argument("--gamma", type=float, default=defaults.GAMMA_DEG, help="joint offset, deg (default %(default)g)")
     p.add_argument("--distance", type=float, default=defaults.DISTANCE, help="m to swim (default %(default)g)")
-    p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=defaults.CURRENT,
-                   help="constant ocean current, m/s (default 0 0)")
+    p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=None,
+                   help="constant ocean current, m/s (default: the preset's, 0 0)")
     p.add_argument("--preset", default=defaults.PRESET, help="robot preset in config/robots (default %(default)s)")
     p.add_argument("--kp", type=float, default=defaults.KP)
     p.add_argument("--kd", type=float, default=defaults.KD)
@@ -50,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="Radau", choices=("Radau", "BDF", "LSODA"))
     p.add_argument("--steady-cycles", type=int, default=2, help="cycles averaged for the steady-state figures")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    p.add_argument("--joint-limit", type=float, default=defaults.JOINT_LIMIT_DEG,
+                   help="deg; a gait whose reference exceeds it is refused (default %(default)g)")
+    p.add_argument("--allow-beyond-joint-limit", action="store_true",
+                   help="swim a gait whose reference exceeds --joint-limit anyway")
     return p
 
 
@@ -59,8 +63,8 @@ def run(args: argparse.Namespace) -> dict:
     start = time.perf_counter()
     result = simulate_swim(n=args.n, gait=args.gait, alpha=args.alpha, omega=args.omega, delta=args.delta,
                            gamma=args.gamma, distance=args.distance, preset=args.preset,
-                           current=tuple(args.current), kp=args.kp, kd=args.kd, feedforward=args.feedforward,
-                           options=opts)
+                           current=None if args.current is None else tuple(args.current), kp=args.kp,
+                           kd=args.kd, feedforward=args.feedforward, options=opts)
     wall = time.perf_counter() - start
     params = result.model.params
     m = result.metrics
@@ -71,9 +75,9 @@ def run(args: argparse.Namespace) -> dict:
         "v_bar_whole_run": m.v_bar_whole_run, "p_avg_whole_run": m.p_avg_whole_run,
         "steady_cycles": m.steady_cycles, "wall_time": wall,
         "parameters": {
-            "n": args.n, "gait": args.gait, "alpha_deg": args.alpha, "omega_deg_s": args.omega,
+            "n": params.n, "gait": args.gait, "alpha_deg": args.alpha, "omega_deg_s": args.omega,
             "delta_deg": args.delta, "gamma_deg": args.gamma, "distance": args.distance,
-            "current": list(args.current), "preset": args.preset, "kp": args.kp, "kd": args.kd,
+            "current": list(params.current), "preset": args.preset, "kp": args.kp, "kd": args.kd,
             "feedforward": args.feedforward, "initial_rates": args.initial_rates, "method": args.method,
             "rtol": args.rtol, "atol": args.atol, "t_max": args.t_max, "robot": params.to_dict(),
         },
@@ -107,6 +111,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--omega must be > 0 deg/s, got {args.omega}")
         if args.preset not in preset_names():
             parser.error(f"unknown preset {args.preset!r}; available: {', '.join(preset_names())}")
+        n = args.n if args.n is not None else load_preset(args.preset).n
+        if not 2 <= n <= defaults.MAX_LINKS:
+            parser.error(f"--n must be 2..{defaults.MAX_LINKS}, got {n}")
+        peak = math.degrees(Gait.from_degrees(n, args.alpha, args.omega, args.delta, args.gamma,
+                                              shape=args.gait).peak_joint_angle)
+        if peak > args.joint_limit and not args.allow_beyond_joint_limit:
+            parser.error(f"the gait reaches joint angles of {peak:.4g} deg, beyond the joint limit of "
+                         f"{args.joint_limit:g} deg (--joint-limit); --allow-beyond-joint-limit swims it anyway")
         summary = run(args)
     except (ParameterError, GaitError, ControllerError, ValueError) as exc:
         parser.error(str(exc))

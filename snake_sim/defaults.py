@@ -29,5 +29,8 @@ KP = 200.0  # N m / rad, eq. (20)
 KD = 5.0  # N m s / rad
 FEEDFORWARD = "acceleration"  # the authors' intended law (docs/model.md)
 
+JOINT_LIMIT_DEG = 90.0  # |phi_i| a joint can reach: beyond it neighbouring links fold onto each other
+MAX_LINKS = 100  # the closed loop's cost grows as n^3 per step; the study grids stop here too
+
 CONTROL_PERIOD = 0.001  # s
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far

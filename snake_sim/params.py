@@ -178,9 +178,16 @@ def load_preset(name: str, n: int | None = None, current: tuple[float, float] | 
     path = config_dir() / "robots" / f"{name}.yaml"
     if not path.is_file():
         raise ParameterError(f"unknown robot preset {name!r}; available: {', '.join(preset_names())}")
-    with path.open() as f:
-        data = yaml.safe_load(f) or {}
-    return params_from_mapping(data, n=n, current=current, name=name)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        at = f" at line {where.line + 1}" if where is not None else ""
+        raise ParameterError(f"{path} is not valid YAML{at}: {getattr(exc, 'problem', None) or exc}") from None
+    try:
+        return params_from_mapping(data, n=n, current=current, name=name)
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from None
 
 
 def params_from_mapping(
@@ -193,17 +200,27 @@ def params_from_mapping(
     if unknown:
         raise ParameterError(f"unknown robot keys: {sorted(unknown)}")
     n_links = n if n is not None else data.get("n", 10)
-    cur = current if current is not None else tuple(data.get("current", (0.0, 0.0)))
+    cur = current if current is not None else data.get("current", (0.0, 0.0))
+    if not isinstance(cur, list | tuple):
+        raise ParameterError(f"current must be a pair [V_x, V_y], got {cur!r}")
+    cur = tuple(cur)
     has_c, has_g = "coefficients" in data, "geometry" in data
     if has_c == has_g:
         raise ParameterError("robot description needs exactly one of 'coefficients' or 'geometry'")
+    section = data["coefficients" if has_c else "geometry"]
+    if not isinstance(section, Mapping):
+        raise ParameterError(f"'{'coefficients' if has_c else 'geometry'}' must be a mapping of names to numbers, "
+                             f"got {section!r}")
     if has_c:
-        coeffs = dict(data["coefficients"])
+        coeffs = dict(section)
         bad = set(coeffs) - set(_COEFFICIENT_KEYS)
         if bad:
             raise ParameterError(f"unknown coefficient keys: {sorted(bad)}")
+        missing = [k for k in _COEFFICIENT_KEYS if k != "J" and k not in coeffs]
+        if missing:
+            raise ParameterError(f"missing coefficients: {', '.join(missing)}")
         return RobotParams(n=n_links, current=cur, name=name, **coeffs)
-    geo = dict(data["geometry"])
+    geo = dict(section)
     try:
         geometry = Geometry(**geo)
     except TypeError as exc:

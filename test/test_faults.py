@@ -131,3 +131,10 @@ def test_a_domain_id_out_of_range_is_refused_in_one_line(domain_id):
                         "--params-file", str(PARAMS)], env=env_for(fresh_domain()), capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "--domain-id" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_bag_path_under_a_file_is_refused_in_one_line(tmp_path):
+    (tmp_path / "X").write_text("a file")
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--bag", str(tmp_path / "X" / "bag")],
+                       env=env_for(fresh_domain()), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "is a file, not a directory" in r.stderr and "Traceback" not in r.stderr

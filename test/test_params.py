@@ -1,4 +1,5 @@
 import math
+from pathlib import Path
 
 import pytest
 
@@ -66,3 +67,35 @@ def test_geometry_validation():
         Geometry(l=0.07, a=0.0)
     with pytest.raises(ParameterError, match="C_D must be >= 0"):
         Geometry(l=0.07, C_D=-1)
+
+
+def _robot_dir(tmp_path, monkeypatch, files: dict[str, str]):
+    import shutil
+
+    cfg = tmp_path / "config"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "config", cfg)
+    for name, text in files.items():
+        (cfg / "robots" / f"{name}.yaml").write_text(text)
+    monkeypatch.setenv("UNDERWATER_SNAKE_CONFIG", str(cfg))
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("coefficients: [1, 2\n", "is not valid YAML at line 2"),
+    ("coefficients:\n  l: 0.07\n", "missing coefficients: m, c_t"),
+    ("coefficients: 5\n", "'coefficients' must be a mapping"),
+    ("current: 3\ngeometry:\n  l: 0.07\n", "current must be a pair"),
+])
+def test_a_bad_robot_file_is_one_clear_parameter_error(tmp_path, monkeypatch, text, message):
+    _robot_dir(tmp_path, monkeypatch, {"bad": text})
+    with pytest.raises(ParameterError, match=message) as info:
+        load_preset("bad")
+    assert "bad.yaml" in str(info.value)
+
+
+def test_a_robot_files_own_n_and_current_are_used_unless_overridden(tmp_path, monkeypatch):
+    from snake_energy.swim import SwimOptions, simulate_swim
+
+    _robot_dir(tmp_path, monkeypatch, {"five": "n: 5\ncurrent: [0.1, 0.0]\ngeometry:\n  l: 0.07\n"})
+    result = simulate_swim(preset="five", distance=0.01, options=SwimOptions(t_max=2.0))
+    assert result.model.n == 5 and result.model.params.current == (0.1, 0.0)
+    assert simulate_swim(preset="five", n=4, current=(0.0, 0.0), distance=0.01).model.n == 4

@@ -89,6 +89,11 @@ def test_custom_grid(tmp_path):
     grid.write_text("omega: [-1]\n")
     with pytest.raises(GridError):
         custom_cases(grid)
+    for bad, message in (("alpha: abc\n", "alpha must be a finite number"), ("alpha: .nan\n", "alpha must be"),
+                         ("n: 4.5\n", "n must be an integer")):
+        grid.write_text(bad)
+        with pytest.raises(GridError, match=message):
+            custom_cases(grid)
 
 
 def _rows(study, gait, n, xs, key_x, fn, **fixed):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -101,8 +102,12 @@ def custom_cases(path: Path) -> list[Case]:
 
 
 def validate(c: Case) -> None:
-    if c.n not in range(2, 101):
-        raise GridError(f"n must be an integer in 2..100, got {c.n}")
+    for key in ("alpha", "omega", "delta", "gamma", "distance"):
+        value = getattr(c, key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise GridError(f"{key} must be a finite number, got {value!r}")
+    if isinstance(c.n, bool) or not isinstance(c.n, int) or c.n not in range(2, 101):
+        raise GridError(f"n must be an integer in 2..100, got {c.n!r}")
     if c.gait not in GAITS:
         raise GridError(f"gait must be one of {sorted(GAITS)}, got {c.gait!r}")
     if not c.omega > 0 or not c.distance > 0:
