@@ -42,6 +42,7 @@ RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gain
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+DISCOVERY_LISTEN = 1.5  # s of discovery before a domain counts as free (loopback discovery takes < 1 s)
 MAX_DOMAIN_ID = 232  # the highest id whose Fast DDS ports fit below 65535 with the default port mapping
 MONITOR_CATCH_UP = 60.0  # s after the distance is reached that a lagging energy monitor may take to finish
 
@@ -97,6 +98,50 @@ def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str
     for o in overrides:
         cmd += ["-p", f"{node}:{o}"]  # node-scoped: a params file's node section beats a global -p in rcl
     return cmd
+
+
+def foreign_nodes(domain: int, listen: float = DISCOVERY_LISTEN) -> list[str]:
+    """The nodes already on ``domain`` (after ``listen`` seconds of discovery on this machine)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("swim_domain_check", context=context)
+    names: set[str] = set()
+    try:
+        deadline = time.monotonic() + listen
+        while time.monotonic() < deadline:
+            names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
+                      if name != "swim_domain_check"}
+            time.sleep(0.1)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    return sorted(names)
+
+
+def choose_domain(requested: int | None, environment: str | None, attempts: int = 5) -> int:
+    """A domain no other node uses: two swims on one domain would answer each other's states and both
+    report the same wrong numbers. A domain the user chose (--domain-id or $ROS_DOMAIN_ID) is checked and
+    refused when busy; one chosen here is replaced by another free one."""
+    if requested is None and environment:
+        try:
+            requested = int(environment)
+        except ValueError:
+            raise LaunchError(f"ROS_DOMAIN_ID must be a whole number, got {environment!r}") from None
+        if not 0 <= requested <= MAX_DOMAIN_ID:
+            raise LaunchError(f"ROS_DOMAIN_ID must be 0-{MAX_DOMAIN_ID}, got {requested}")
+    if requested is not None:
+        busy = foreign_nodes(requested)
+        if busy:
+            raise LaunchError(f"ROS domain {requested} is in use by {', '.join(busy[:4])}"
+                              f"{' ...' if len(busy) > 4 else ''} (another swim?); choose another --domain-id")
+        return requested
+    for _ in range(attempts):
+        domain = random.randint(1, 100)
+        if not foreign_nodes(domain):
+            return domain
+    raise LaunchError(f"no free ROS domain found in {attempts} tries; give --domain-id")
 
 
 def die_with_launcher(launcher_pid: int):
@@ -294,10 +339,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"params file not found: {params_file}")
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if args.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    elif "ROS_DOMAIN_ID" not in os.environ:
-        os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
+    try:
+        os.environ["ROS_DOMAIN_ID"] = str(choose_domain(args.domain_id, os.environ.get("ROS_DOMAIN_ID")))
+    except LaunchError as exc:
+        parser.error(str(exc))
     try:
         overrides = derived_overrides(params_file, args.distance)
         common = node_parameters(params_file, "energy_monitor")

@@ -85,6 +85,31 @@ def joint_arrays(msg, names: list[str], fields: Sequence[str]) -> list[np.ndarra
     return [checked_array(f, getattr(msg, f), len(names)) for f in fields]
 
 
+def declare_fields(node, config_class) -> dict:
+    """Declare one ROS parameter per field of a config dataclass, with the field's default; the values
+    given (params file, -p) as a dict for the dataclass. Tuples become lists; an empty list, which has
+    no ROS type of its own, is declared as a double array."""
+    from dataclasses import fields
+
+    from rclpy.parameter import Parameter
+
+    values = {}
+    for f in fields(config_class):
+        default = list(f.default) if isinstance(f.default, tuple) else f.default
+        value = node.declare_parameter(f.name, Parameter.Type.DOUBLE_ARRAY if default == [] else default).value
+        values[f.name] = () if value is None else value
+    return values
+
+
+def domain_conflict(node) -> str | None:
+    """Why this ROS domain seems to hold more than one swim (their states and commands would mix), or None."""
+    if node.count_publishers(TOPIC_JOINT_STATES) > 1:
+        return "another node publishes /joint_states: a second simulator on this ROS domain?"
+    if node.count_publishers(TOPIC_JOINT_COMMAND) > 1:
+        return "several nodes publish /joint_command: two controllers on this ROS domain?"
+    return None
+
+
 def ensure_localhost_discovery() -> None:
     """Never multicast onto the network (see README); respect an explicit user choice."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

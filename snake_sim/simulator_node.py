@@ -8,15 +8,12 @@ on it and its events into messages.
 
 from __future__ import annotations
 
-from dataclasses import fields
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -35,13 +32,7 @@ DIAGNOSTIC_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "
 class SimulatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("simulator", **kwargs)
-        values = {}
-        for f in fields(SimulatorConfig):
-            default = list(f.default) if isinstance(f.default, tuple) else f.default
-            # An empty list has no ROS type of its own: declare it as a double array.
-            value = self.declare_parameter(f.name, Parameter.Type.DOUBLE_ARRAY if default == [] else default).value
-            values[f.name] = () if value is None else value
-        self.config = SimulatorConfig(**values)
+        self.config = SimulatorConfig(**ros.declare_fields(self, SimulatorConfig))
         self.session = self.config.session(listener=self.on_session_event)  # ValueError: exit 2
         self.model = self.session.model
         self.names = ros.joint_names(self.model.n)
@@ -178,8 +169,11 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
+        level, message = DIAGNOSTIC_LEVELS[d.level], d.message
+        if (crowd := ros.domain_conflict(self)) is not None:
+            level, message = DiagnosticStatus.ERROR, crowd
         st = DiagnosticStatus(name="underwater_snake/simulator", hardware_id="simulated_snake",
-                              level=DIAGNOSTIC_LEVELS[d.level], message=d.message,
+                              level=level, message=message,
                               values=[KeyValue(key=k, value=v) for k, v in values.items()])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = ros.to_stamp(self.session.stamp_ns)

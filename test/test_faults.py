@@ -138,3 +138,36 @@ def test_a_bag_path_under_a_file_is_refused_in_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--bag", str(tmp_path / "X" / "bag")],
                        env=env_for(fresh_domain()), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "is a file, not a directory" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(tmp_path):
+    domain = fresh_domain()
+    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "2", "--no-bag",
+                              "--domain-id", str(domain), "--json"], env=env_for(domain), stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        time.sleep(4.0)  # the first swim's nodes are up (a 2 m swim takes 10 s or more)
+        second = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "0.3", "--no-bag",
+                                 "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
+                                timeout=60)
+        assert second.returncode == 2 and f"ROS domain {domain} is in use by" in second.stderr
+        assert "Traceback" not in second.stderr
+        out, _ = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    assert first.returncode == 0 and '"reached": true' in out.splitlines()[-1]
+
+
+def test_two_simulators_on_one_domain_both_report_an_error():
+    domain = fresh_domain()
+    diags = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        with nodes(domain, {"simulator": ["start_paused:=true"]}), nodes(domain, {"simulator": ["start_paused:=true"]}):
+            def errors():
+                return [st.message for m in diags for st in m.status
+                        if st.name == "underwater_snake/simulator" and st.level == DiagnosticStatus.ERROR]
+
+            assert spin_until(ex, lambda: len(errors()) >= 2, timeout=60)
+    assert "a second simulator on this ROS domain" in errors()[0]
