@@ -190,7 +190,8 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         raise AnalysisError("/joint_states carries no velocity and effort: nothing to integrate")
     summary = {"v_bar": book.v_bar, "p_avg": book.p_avg, "energy": book.energy, "cot": book.cot,
                "distance": book.distance, "sim_time": series["phi"].t[-1] - series["phi"].t[0],
-               "gait_period": period, "cycles": len(book.energy_integral.completed)}
+               "gait_period": period, "cycles": len(book.energy_integral.completed),
+               "first_stamp": book.first_stamp}
     summary.update({f"monitor_{k}": monitor.get(k, math.nan) for k in ENERGY_TOPICS})
     return summary, {"series": series, "links": links}
 
@@ -260,8 +261,10 @@ def format_summary(s: dict) -> str:
         rel = abs(mine - theirs) / abs(theirs) if math.isfinite(theirs) and theirs else math.nan
         return f"  {label:24s} {mine:12.6g} {unit:5s} (energy monitor {theirs:.6g}, rel. diff {rel:.1e})"
 
+    late = s.get("first_stamp") or 0.0
     return "\n".join([f"bag analysis ({s['cycles']} gait cycles of {s['gait_period']:.4f} s, "
-                      f"{s['sim_time']:.3f} s of joint states)",
+                      f"{s['sim_time']:.3f} s of joint states"
+                      + (f"; recording started at t = {late:.3f} s: energy and COT count from there)" if late else ")"),
                       row("forward velocity v_bar", "v_bar", "m/s"), row("average power P_avg", "p_avg", "W"),
                       row("energy", "energy", "J"), row("cost of transportation", "cot", ""),
                       row("distance", "distance", "m")])

@@ -180,6 +180,11 @@ class EnergyBook:
         return ok
 
     @property
+    def first_stamp(self) -> float | None:
+        """Stamp of the first joint state counted: energy, P_avg cycles and COT start there."""
+        return self.energy_integral.origin
+
+    @property
     def energy(self) -> float:
         return self.energy_integral.total
 

@@ -112,9 +112,13 @@ class EnergyMonitorNode(Node):
         b = self.book
         st = DiagnosticStatus(name="underwater_snake/energy_monitor", level=DiagnosticStatus.OK,
                               message=f"{len(b.energy_integral.completed)} gait cycles")
+        if b.first_stamp:  # it joined a run already under way: say so, the numbers start there
+            st.level = DiagnosticStatus.WARN
+            st.message = f"joined late: energy, P_avg and COT count from t = {b.first_stamp:.3f} s; " + st.message
         st.values = [KeyValue(key=k, value=f"{v:.6g}") for k, v in (
             ("energy_J", b.energy), ("p_avg_W", b.p_avg), ("v_bar_m_s", b.v_bar), ("cot", b.cot),
-            ("distance_m", b.distance), ("gait_period_s", b.period), ("rejected", self.rejected))]
+            ("distance_m", b.distance), ("gait_period_s", b.period), ("rejected", self.rejected),
+            ("first_stamp_s", math.nan if b.first_stamp is None else b.first_stamp))]
         self.pub_diag.publish(DiagnosticArray(status=[st]))
 
 

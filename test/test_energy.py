@@ -173,3 +173,13 @@ def test_lockstep_wait_makes_energy_independent_of_how_late_commands_arrive():
     assert abs(bounded.energy - exact) > 1e-4 * exact  # the bounded wait fell back to the states alone
     with pytest.raises(ValueError, match="command_wait"):
         EnergyBook(1.0, 1.0, command_wait=-1)
+
+
+def test_energy_book_says_where_it_started_counting():
+    from snake_energy.monitor import EnergyBook
+
+    book = EnergyBook(1.0, 1.0)
+    assert book.first_stamp is None
+    book.add_joint_sample(3.25, [1.0], [1.0])  # a monitor or a recording that joined at t = 3.25 s
+    book.add_joint_sample(3.5, [1.0], [1.0])
+    assert book.first_stamp == 3.25 and book.energy == pytest.approx(0.25)

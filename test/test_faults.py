@@ -146,7 +146,12 @@ def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(
                               "--domain-id", str(domain), "--json"], env=env_for(domain), stdout=subprocess.PIPE,
                              stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
-        time.sleep(4.0)  # the first swim's nodes are up (a 2 m swim takes 10 s or more)
+        from snake_energy.launcher import foreign_nodes
+
+        time.sleep(4.0)  # past the first swim's own domain check
+        deadline = time.monotonic() + 60
+        while "/simulator" not in foreign_nodes(domain, listen=0.5) and time.monotonic() < deadline:
+            pass  # its nodes are starting (slowly on a loaded machine)
         second = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "0.3", "--no-bag",
                                  "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
                                 timeout=60)
@@ -171,3 +176,22 @@ def test_two_simulators_on_one_domain_both_report_an_error():
 
             assert spin_until(ex, lambda: len(errors()) >= 2, timeout=60)
     assert "a second simulator on this ROS domain" in errors()[0]
+
+
+def test_a_monitor_that_joins_a_running_swim_says_so():
+    domain = fresh_domain()
+    diags = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        with nodes(domain, {"simulator": [], "controller": []}):
+            assert spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 0.5, timeout=60)
+            with nodes(domain, {"energy_monitor": []}):
+                def late():  # monitor statuses once it has counted a joint state
+                    return [st for m in diags for st in m.status if st.name == "underwater_snake/energy_monitor"
+                            and any(kv.key == "first_stamp_s" and kv.value != "nan" for kv in st.values)]
+
+                assert spin_until(ex, lambda: bool(late()), timeout=30)
+    status = late()[-1]
+    assert status.level == DiagnosticStatus.WARN and status.message.startswith("joined late: energy")
+    first = float(next(kv.value for kv in status.values if kv.key == "first_stamp_s"))
+    assert first > 0.5
