@@ -26,6 +26,7 @@ TOPIC_MARKERS = "/snake/markers"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
 ENERGY_PREFIX = "/snake/energy"
+SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
 
 # Every state and command must arrive: reliable, and a writer history of 10 s at 1 kHz, because a
 # reliable keep-last writer overwrites samples a slow reader (a CPU-starved recorder) has not
@@ -115,14 +116,25 @@ def ensure_localhost_discovery() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def stop_on_signals() -> dict:
-    """SIGINT and SIGTERM set ``flag["signal"]`` instead of raising, so a loop can finish its work
-    (drain a recorder, stop a player between messages)."""
+def stop_on_signals(exit_after: float | None = None) -> dict:
+    """SIGINT, SIGTERM and SIGHUP set ``flag["signal"]`` instead of raising, so a loop can finish its
+    work (drain a recorder, stop a player between messages). With ``exit_after``, a process whose clean
+    shutdown has not ended that many seconds after the signal exits anyway: a stuck shutdown must not
+    leave an orphan."""
     import signal
+    import threading
 
     flag: dict = {"signal": None}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda s, _f: flag.__setitem__("signal", s))
+
+    def on_signal(signum, _frame) -> None:
+        if flag["signal"] is None and exit_after is not None:
+            timer = threading.Timer(exit_after, os._exit, args=(128 + signum,))
+            timer.daemon = True  # a clean exit does not wait for it
+            timer.start()
+        flag["signal"] = signum
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     return flag
 
 
@@ -142,22 +154,25 @@ def make_executor(preferred: str = "events"):
 def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
 
-    A node whose parameters are impossible raises ValueError in its constructor: logged, exit 2."""
-    import signal
+    Signals only set a flag that the spin loop checks every 0.1 s: rclpy.try_shutdown() called from the
+    signal handler while the EventsExecutor waited deadlocked now and then on a loaded machine (the
+    node then outlived its launcher). A node whose parameters are impossible raises ValueError in its
+    constructor: logged, exit 2."""
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    stop = stop_on_signals(exit_after=SHUTDOWN_LIMIT)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = node_class()
         executor = make_executor(executor_kind)
         executor.add_node(node)
         # Bounded waits: the EventsExecutor of these wheels never wakes for timers in a blocking spin().
-        while rclpy.ok():
+        while rclpy.ok() and stop["signal"] is None:
             executor.spin_once(timeout_sec=0.1)
     except ValueError as exc:
         print(f"{node_class.__name__}: invalid parameters: {exc}", file=sys.stderr)

@@ -118,7 +118,8 @@ def test_killing_the_launcher_takes_its_nodes_with_it_and_leaves_a_finished_bag(
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and any(_alive(p) for p in children):
             time.sleep(0.2)
-        assert not [p for p in children if _alive(p)], "orphans left running"
+        left = {p: Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")[:90] for p in children if _alive(p)}
+        assert not left, f"orphans left running: {left}"
     finally:
         for p in _children_of(launcher.pid) + ([] if launcher.poll() is not None else [launcher.pid]):
             os.kill(p, signal.SIGKILL)

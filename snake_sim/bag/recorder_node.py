@@ -29,6 +29,8 @@ from .errors import BagError
 from .ros_qos import qos_to_profile
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
+DRAIN_LIMIT = 30.0  # s: publishers still alive after the signal (a resending simulator) must not hold it forever
+
 
 def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
     """Reliable / transient-local only if every publisher offers it (rosbag2's adapt_request_to_offers); deep."""
@@ -133,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, OSError) as exc:
         print(f"recorder: {exc}", file=sys.stderr)
         return 2
-    stop = ros.stop_on_signals()
+    stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
     executor = ros.make_executor("single")  # nothing received may stay queued
@@ -142,8 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         while stop["signal"] is None and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         # Drain what has already arrived: nothing received is lost.
-        quiet_since = time.monotonic()
-        while time.monotonic() - quiet_since < 0.3:
+        quiet_since = drain_start = time.monotonic()
+        while time.monotonic() - quiet_since < 0.3 and time.monotonic() - drain_start < DRAIN_LIMIT:
             before = node.received
             executor.spin_once(timeout_sec=0.05)
             if node.received != before:
