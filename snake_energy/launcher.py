@@ -224,7 +224,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
     the time limit."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rosgraph_msgs.msg import Clock
+    from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Float64
 
     from snake_sim import ros_interface as ros
@@ -244,8 +244,10 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
         for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
             node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}",
                                      lambda m, k=name: on_energy(k, m.data), ros.QOS_STREAM)
-        node.create_subscription(Clock, ros.TOPIC_CLOCK, lambda m: latest.__setitem__(
-            "sim_time", m.clock.sec + m.clock.nanosec * 1e-9), ros.QOS_CLOCK)
+        # Progress from the decimated pose (50 Hz; its last one is stamped at the stop), never from the
+        # 1 kHz /clock: following that cost the launcher about a third of a core.
+        node.create_subscription(PoseStamped, ros.TOPIC_POSE, lambda m: latest.__setitem__(
+            "sim_time", ros.time_seconds(m.header.stamp)), 10)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:

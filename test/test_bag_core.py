@@ -140,7 +140,12 @@ def test_a_corrupted_byte_is_reported_never_returned_as_data(two_topic_bag):
     data = bytearray(path.read_bytes())
     with BagReader(two_topic_bag) as bag:
         clean = list(bag.messages())
-    data[len(data) // 3] ^= 0xFF  # one byte inside a chunk in the middle of the file
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    chunk = chunks[len(chunks) // 2]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a chunk's compressed data
     path.write_bytes(bytes(data))
     got = []
     with pytest.raises(CorruptBagError, match="two_0.mcap is damaged"):

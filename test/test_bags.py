@@ -243,6 +243,17 @@ def _counter_values_topic(bag, topic):
     return [m.data for _, m in read_all(bag)[topic]]
 
 
+def _middle_of_a_chunk(path) -> int:
+    """An offset inside the compressed data of the file's middle chunk (message indexes between chunks
+    are not covered by a CRC, so a flipped byte there is no damage a reader can see)."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    chunk = chunks[len(chunks) // 2]
+    return chunk.chunk_start_offset + chunk.chunk_length // 2
+
+
 @pytest.mark.slow
 def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
     bag, _ = swim_bag
@@ -259,7 +270,7 @@ def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
     meta = (damaged / "metadata.yaml").read_text().replace("swim_0.mcap", "damaged_0.mcap")
     (damaged / "metadata.yaml").write_text(meta)
     raw = bytearray((damaged / "damaged_0.mcap").read_bytes())
-    raw[len(raw) // 2] ^= 0xFF
+    raw[_middle_of_a_chunk(damaged / "damaged_0.mcap")] ^= 0xFF
     (damaged / "damaged_0.mcap").write_bytes(bytes(raw))
     for tool, path in (("snake_energy.analyze", damaged), ("snake_sim.bag.player_node", damaged)):
         r = subprocess.run([sys.executable, "-m", tool, str(path), *(["--rate", "100"] if "player" in tool else [])],
