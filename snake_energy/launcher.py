@@ -299,7 +299,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
 def format_summary(s: dict, distance: float) -> str:
     return "\n".join([
         f"swim: {'reached' if s['reached'] else 'did NOT reach'} {distance:g} m "
-        f"(three nodes, lockstep through ROS 2 topics)",
+        f"(three nodes, {s.get('mode', 'lockstep')} through ROS 2 topics)",
         f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (last complete gait cycle)",
         f"  average power P_avg:    {s['p_avg']:.4f} W    (last complete gait cycle)",
         f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
@@ -401,6 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     stop_all(procs, bag)
     summary["params_file"] = str(params_file)
+    summary["mode"] = node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode)
     if bag is not None:
         summary["bag"] = str(bag)
         summary["analysis"] = analyze_bag(bag)
