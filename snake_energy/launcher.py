@@ -17,6 +17,7 @@ import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -367,6 +368,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "distance": repr(args.distance), "command_wait": str(monitor_command_wait(params_file))}
 
     procs: dict[str, subprocess.Popen] = {}
+    recorder_log = None
     stopping = {"signal": None}
 
     def on_signal(signum, _frame):
@@ -381,9 +383,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if bag is not None:
             bag.parent.mkdir(parents=True, exist_ok=True)
-            out = (args.log_dir / "recorder.log").open("w") if args.log_dir else subprocess.DEVNULL
-            procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out,
-                                                 stderr=subprocess.STDOUT if args.log_dir else subprocess.DEVNULL,
+            # Its last line says why it stopped (a full disk): kept in a file, shown if it dies early.
+            out = (args.log_dir / "recorder.log").open("w+") if args.log_dir else tempfile.TemporaryFile("w+")
+            recorder_log = out
+            procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out, stderr=subprocess.STDOUT,
                                                  start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
         for node in NODES:
             out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
@@ -398,6 +401,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LaunchError as exc:
         stop_all(procs)
         print(f"swim: {exc}", file=sys.stderr)
+        recorder = procs.get("recorder")
+        if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
+            print(f"swim: {last_line(recorder_log)}", file=sys.stderr)
         return 1
     stop_all(procs, bag)
     summary["params_file"] = str(params_file)
@@ -437,6 +443,17 @@ def wait_until_recorded(bag: Path, quiet: float = 1.0, limit: float = 120.0) -> 
         elif now - last_change >= quiet:
             return
         time.sleep(0.1)
+
+
+def last_line(log) -> str:
+    """The last non-empty line a child wrote to ``log`` (an open text file), or a placeholder."""
+    try:
+        log.flush()
+        log.seek(0)
+        lines = [line.strip() for line in log.read().splitlines() if line.strip()]
+    except (OSError, ValueError):
+        lines = []
+    return lines[-1] if lines else "(the recorder said nothing)"
 
 
 def stop_all(procs: dict[str, subprocess.Popen], bag: Path | None = None) -> None:

@@ -196,3 +196,34 @@ def test_a_monitor_that_joins_a_running_swim_says_so():
     assert status.level == DiagnosticStatus.WARN and status.message.startswith("joined late: energy")
     first = float(next(kv.value for kv in status.values if kv.key == "first_stamp_s"))
     assert first > 0.5
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 512 KiB file system of its own (tmpfs; needs root, as CI has), unmounted afterwards."""
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(mount)], capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(tiny_disk):
+    domain = fresh_domain()
+    bag = tiny_disk / "bag"
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "3", "--bag", str(bag),
+                        "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True, timeout=180)
+    assert r.returncode == 1, r.stderr
+    line = next(line for line in r.stderr.splitlines() if line.startswith("swim: recorder: "))
+    assert "cannot write" in line and "No space left on device" in line and "bytes free" in line
+    assert "Traceback" not in r.stderr
+    fixed = subprocess.run([sys.executable, "-m", "snake_sim.bag.recover", str(bag)], capture_output=True, text=True,
+                           timeout=60)
+    assert fixed.returncode == 2 and "cannot write the recovered bag" in fixed.stderr
+    assert "Traceback" not in fixed.stderr and not (tiny_disk / "bag.recovering").exists()
+    assert list(bag.glob("*.mcap")) and not list(bag.glob("*.unfinished*"))  # the original, untouched

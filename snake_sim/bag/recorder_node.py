@@ -50,6 +50,7 @@ class RecorderNode(Node):
         self.exclude = re.compile(exclude) if exclude else None
         self.subscriptions_by_topic: dict[str, object] = {}
         self.received = 0
+        self.write_error: OSError | None = None
         self.started = time.monotonic()
         self.warned_missing = False
         self.discover()
@@ -95,7 +96,13 @@ class RecorderNode(Node):
             self.get_logger().warn(f"not published (yet): {', '.join(missing)}")
 
     def on_message(self, topic: str, data: bytes) -> None:
-        self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        if self.write_error is not None:
+            return
+        try:
+            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        except OSError as exc:  # a full disk, a removed directory: stop recording, say why, keep the bag
+            self.write_error = exc
+            return
         self.received += 1
 
 
@@ -141,23 +148,44 @@ def main(argv: list[str] | None = None) -> int:
     executor = ros.make_executor("single")  # nothing received may stay queued
     executor.add_node(node)
     try:
-        while stop["signal"] is None and rclpy.ok():
+        while stop["signal"] is None and rclpy.ok() and node.write_error is None:
             executor.spin_once(timeout_sec=0.1)
         # Drain what has already arrived: nothing received is lost.
         quiet_since = drain_start = time.monotonic()
-        while time.monotonic() - quiet_since < 0.3 and time.monotonic() - drain_start < DRAIN_LIMIT:
+        while (node.write_error is None and time.monotonic() - quiet_since < 0.3
+               and time.monotonic() - drain_start < DRAIN_LIMIT):
             before = node.received
             executor.spin_once(timeout_sec=0.05)
             if node.received != before:
                 quiet_since = time.monotonic()
     finally:
-        path = writer.close()
         count = sum(t.message_count for t in writer.info.topics.values())
-        print(f"recorder: wrote {count} messages on {len(writer.info.topics)} topics to {path}", file=sys.stderr)
+        error = node.write_error
+        if error is None:
+            try:
+                writer.close()
+            except OSError as exc:
+                error = exc
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    if error is not None:
+        print(f"recorder: {write_failure(writer.dir, error)}; {count} messages were written before it; "
+              f"`recover {writer.dir}` rebuilds the bag once there is room", file=sys.stderr)
+        return 3
+    print(f"recorder: wrote {count} messages on {len(writer.info.topics)} topics to {writer.dir}", file=sys.stderr)
     return 0
+
+
+def write_failure(bag_dir, error: OSError) -> str:
+    """One line: what could not be written, why, and how much room is left there."""
+    import shutil
+
+    try:
+        free = f"{shutil.disk_usage(bag_dir).free} bytes free there"
+    except OSError:
+        free = "free space unknown"
+    return f"cannot write {bag_dir}: {error.strerror or error} ({free})"
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,6 +80,23 @@ def _bag_files(bag: Path) -> list[Path]:
     return files
 
 
+def _write_recovered(target: Path, custom: dict, readable: list) -> None:
+    writer = BagWriter(target, custom_data={str(k): str(v) for k, v in custom.items()})
+    for schemas, channels, messages in readable:
+        for channel in channels.values():
+            schema = schemas.get(channel.schema_id)
+            if schema is None:
+                continue
+            qos = load_qos_list(channel.metadata.get("offered_qos_profiles", ""))
+            writer.add_topic(channel.topic, schema.name, qos, channel.metadata.get("topic_type_hash") or None,
+                             definition=schema.data)
+        for m in sorted(messages, key=lambda m: m.log_time):
+            channel = channels.get(m.channel_id)
+            if channel is not None and channel.topic in writer.info.topics:
+                writer.write(channel.topic, m.log_time, m.data, m.publish_time)
+    writer.close()
+
+
 def recover(bag: Path | str) -> RecoveryReport:
     """Make ``bag`` (a bag directory) readable again; returns what was kept."""
     bag = Path(bag)
@@ -99,20 +117,16 @@ def recover(bag: Path | str) -> RecoveryReport:
         total += len(messages)
     if not any(channels for _, channels, _ in readable):
         raise CorruptBagError(f"nothing recoverable in {bag}: no channel record could be read")
-    writer = BagWriter(tmp / bag.name, custom_data={str(k): str(v) for k, v in custom.items()})
-    for schemas, channels, messages in readable:
-        for channel in channels.values():
-            schema = schemas.get(channel.schema_id)
-            if schema is None:
-                continue
-            qos = load_qos_list(channel.metadata.get("offered_qos_profiles", ""))
-            writer.add_topic(channel.topic, schema.name, qos, channel.metadata.get("topic_type_hash") or None,
-                             definition=schema.data)
-        for m in sorted(messages, key=lambda m: m.log_time):
-            channel = channels.get(m.channel_id)
-            if channel is not None and channel.topic in writer.info.topics:
-                writer.write(channel.topic, m.log_time, m.data, m.publish_time)
-    writer.close()
+    try:
+        _write_recovered(tmp / bag.name, custom, readable)
+    except OSError as exc:  # a full disk: nothing of the original has been touched yet
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            free = f"{shutil.disk_usage(bag.parent).free} bytes free"
+        except OSError:
+            free = "free space unknown"
+        raise BagError(f"cannot write the recovered bag next to {bag}: {exc.strerror or exc} ({free}); "
+                       "the original files are untouched") from None
     for path in files:
         os.replace(path, kept_aside_name(path))
     for produced in sorted((tmp / bag.name).iterdir()):
