@@ -65,8 +65,9 @@ def node_parameters(params_file: Path, node: str) -> dict:
     return out
 
 
-def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]]:
-    """-p overrides computed from the gait so that the three nodes agree (initial state, cycle length)."""
+def derived_overrides(params_file: Path, distance: float, mode: str | None = None) -> dict[str, list[str]]:
+    """-p overrides computed from the gait so that the three nodes agree (initial state, cycle length), and
+    the timing mode when one is given (else the file's)."""
     from snake_control.gait import Gait
 
     c = node_parameters(params_file, "controller")
@@ -76,22 +77,41 @@ def derived_overrides(params_file: Path, distance: float) -> dict[str, list[str]
                 shape=c.get("gait", defaults.GAIT))
     phi0, phid0, _ = gait.reference(0.0)
     fmt = lambda v: "[" + ",".join(repr(float(a)) for a in v) + "]"  # noqa: E731
+    mode = mode or simulator_mode(params_file)
     return {
         "simulator": [f"initial_joint_positions:={fmt(phi0)}", f"initial_joint_velocities:={fmt(phid0)}",
-                      f"stop_distance:={distance!r}"],
+                      f"stop_distance:={distance!r}", f"mode:={mode}"],
         "controller": ["use_sim_time:=true"],
         "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true",
-                           f"command_wait:={monitor_command_wait(params_file)}"],
+                           f"command_wait:={monitor_command_wait(mode)}"],
     }
 
 
-def monitor_command_wait(params_file: Path) -> int:
+def simulator_mode(params_file: Path) -> str:
+    return str(node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode))
+
+
+def monitor_command_wait(mode: str) -> int:
     """-1 (wait for every command: exact and independent of delivery timing) in lockstep; the bounded
     wait in real time, where some states get no command of their own."""
     from .monitor import COMMAND_WAIT
 
-    mode = node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode)
     return -1 if mode == "lockstep" else COMMAND_WAIT
+
+
+def timing(status: dict[str, str]) -> dict[str, float | int | None]:
+    """The simulator's timing figures from its last diagnostics (published once a second)."""
+    def number(key: str, kind=float):
+        try:
+            return kind(status[key])
+        except (KeyError, ValueError):
+            return None
+
+    steps, physics = number("steps", int), number("physics_seconds")
+    return {"late_ticks": number("late_ticks", int), "dropped_periods": number("dropped_periods", int),
+            "lateness_p50_s": number("lateness_p50_s"), "lateness_p99_s": number("lateness_p99_s"),
+            "max_lateness_s": number("max_lateness_s"),
+            "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None}
 
 
 def node_command(node: str, params_file: Path, overrides: list[str]) -> list[str]:
@@ -220,18 +240,20 @@ def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool,
 
 
 def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen], quiet: bool,
-          recording: bool = False) -> dict:
-    """Release the simulator, then follow the run from the energy monitor's topics until the distance or
-    the time limit."""
+          recording: bool = False, duration: float | None = None) -> dict:
+    """Release the simulator, then follow the run from the energy monitor's topics until the distance,
+    ``duration`` seconds of simulated time (the simulator is paused there) or the wall-time limit."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Float64
+    from std_srvs.srv import SetBool
 
     from snake_sim import ros_interface as ros
 
     latest: dict[str, float] = {}
     errors: list[str] = []
+    sim_status: dict[str, str] = {}
     heard = {"energy": time.monotonic()}  # when the monitor last published
 
     def on_energy(name: str, value: float) -> None:
@@ -254,11 +276,14 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
             for st in msg.status:
                 if st.level == DiagnosticStatus.ERROR and st.message not in errors:
                     errors.append(f"{st.name}: {st.message}")
+                if st.name == "underwater_snake/simulator":
+                    sim_status.update({kv.key: kv.value for kv in st.values})
 
         node.create_subscription(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, on_diag, 10)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         release(node, executor, procs, recording)
+        pause = node.create_client(SetBool, "/simulator/pause")
         start = time.monotonic()
         reached_at = None
         last_print = start
@@ -273,6 +298,9 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
                 raise LaunchError("; ".join(errors))
             if reached_at is None and latest.get("distance", 0.0) >= distance - 1e-9:
                 reached_at = now
+            if reached_at is None and duration is not None and latest.get("sim_time", 0.0) >= duration:
+                reached_at = now
+                pause.call_async(SetBool.Request(data=True))  # the duration is up: the simulator stops
             # The simulator has stopped; a monitor that lags the run still works through its queue and
             # publishes as it goes: wait until it has been quiet for a second (at most MONITOR_CATCH_UP).
             if reached_at is not None and (now - heard["energy"] > 1.0 or now - reached_at > MONITOR_CATCH_UP):
@@ -293,7 +321,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
         "energy": latest.get("energy", math.nan), "cot": latest.get("cot", math.nan),
         "distance": latest.get("distance", 0.0), "sim_time": sim_time, "wall_time": wall,
         "real_time_factor": sim_time / wall if wall > 0 else math.nan,
-        "reached": latest.get("distance", 0.0) >= distance - 1e-9,
+        "reached": latest.get("distance", 0.0) >= distance - 1e-9, "timing": timing(sim_status),
     }
 
 
@@ -323,6 +351,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--params-file", type=Path, default=None, help="ROS params file (default config/swim.yaml)")
     parser.add_argument("--distance", type=float, default=defaults.DISTANCE, help=f"m (default {defaults.DISTANCE:g})")
     parser.add_argument("--time-limit", type=float, default=600.0, help="wall-clock seconds (default 600)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default=None,
+                        help="simulator timing mode (default: the params file's, lockstep)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this many seconds of simulated time (or at --distance, if sooner)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or random)")
     parser.add_argument("--json", action="store_true", help="summary as one JSON object on the last line")
     parser.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
@@ -334,6 +366,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--distance must be > 0")
     if not args.time_limit > 0:
         parser.error("--time-limit must be > 0")
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        parser.error("--duration must be > 0 s")
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         parser.error(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 with the default discovery ports), "
                      f"got {args.domain_id}")
@@ -347,7 +381,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LaunchError as exc:
         parser.error(str(exc))
     try:
-        overrides = derived_overrides(params_file, args.distance)
+        mode = args.mode or simulator_mode(params_file)
+        overrides = derived_overrides(params_file, args.distance, mode)
         common = node_parameters(params_file, "energy_monitor")
     except (LaunchError, ValueError, yaml.YAMLError) as exc:
         parser.error(f"{params_file}: {exc}")
@@ -365,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
         custom = {"gait_period": gait_period, "n": str(common.get("n", defaults.N_LINKS)),
                   "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),
-                  "distance": repr(args.distance), "command_wait": str(monitor_command_wait(params_file))}
+                  "distance": repr(args.distance), "command_wait": str(monitor_command_wait(mode))}
 
     procs: dict[str, subprocess.Popen] = {}
     recorder_log = None
@@ -393,7 +428,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
                                            stderr=subprocess.STDOUT if args.log_dir else None,
                                            start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
-        summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None)
+        summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None,
+                        duration=args.duration)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
         stop_all(procs)  # interrupted: no waiting for the recorder's backlog
@@ -407,7 +443,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     stop_all(procs, bag)
     summary["params_file"] = str(params_file)
-    summary["mode"] = node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode)
+    summary["mode"] = mode
     if bag is not None:
         summary["bag"] = str(bag)
         summary["analysis"] = analyze_bag(bag)
@@ -423,7 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_analysis(analysis) if "error" not in analysis else f"  analysis failed: {analysis['error']}")
             if analysis.get("plots"):
                 print(f"  plots: {Path(analysis['plots'][0]).parent}")
-    return 0 if summary["reached"] else 1
+    ran_its_time = args.duration is not None and summary["sim_time"] >= args.duration - 0.05
+    return 0 if summary["reached"] or ran_its_time else 1
 
 
 def wait_until_recorded(bag: Path, quiet: float = 1.0, limit: float = 120.0) -> None:

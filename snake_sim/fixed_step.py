@@ -120,6 +120,17 @@ class FixedStepIntegrator:
         self._cached_kd: Array | None = None
         self._cached_h: float = math.inf
 
+    def warm_up(self, x: Array, dt: float) -> None:
+        """Load (or compile) the compiled period now, not in the first real-time period: loading numba's
+        cache takes a few hundred ms, which real time would count as dropped periods."""
+        joints = self.model.n - 1
+        zeros = np.zeros(joints)
+        try:
+            self.step(x, dt, JointCommand(effort=zeros, position=zeros, velocity=zeros, kp=np.ones(joints),
+                                          kd=np.ones(joints)))
+        except SimulationDiverged:
+            pass  # the first real period will say so, with its own command
+
     # --- substep choice ---------------------------------------------------------------------------
     def substep_count(self, x: Array, dt: float, kd: Array) -> int:
         """Substeps for one period of dt under gains kd; ValueError if that would exceed MAX_SUBSTEPS."""

@@ -24,7 +24,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -41,6 +41,7 @@ Array = NDArray[np.float64]
 MODES = ("lockstep", "realtime")
 HISTORY_PERIODS = 2000  # states kept to anchor late real-time commands (2 s at 1 ms)
 MAX_CATCH_UP = 10  # periods one real-time tick may advance before it drops the rest
+LATENESS_WINDOW = 60_000  # ticks whose lateness the percentiles cover (a minute at 1 kHz)
 RESEND_AFTER = 0.2  # s: lockstep resends the state a command has not answered (a late controller)
 
 
@@ -110,6 +111,7 @@ class SimulationSession:
         self.set_gains(np.full(joints, 1.0) if kp is None else kp, np.full(joints, 1.0) if kd is None else kd)
         self.zero_command = JointCommand.pure_torque(np.zeros(joints))
         self.counters = Counters()
+        self.lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)  # per real-time tick, for percentiles
         self.physics_seconds = 0.0
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
         # waiting_since: when the session last advanced (or was released or reset); resends do not move it.
@@ -219,6 +221,7 @@ class SimulationSession:
         c.max_lateness = max(c.max_lateness, lateness)
         c.lateness_sum += max(lateness, 0.0)
         c.lateness_count += 1
+        self.lateness.append(max(lateness, 0.0))
         if behind > 1:
             c.late_ticks += 1
         command = self.held or self.zero_command
@@ -310,8 +313,10 @@ class SimulationSession:
             "numerical_health": "diverged" if self.failed else "ok", "reached": str(self.reached).lower(),
         }
         if self.mode == "realtime":
+            p50, p99 = np.percentile(self.lateness, (50, 99)) if self.lateness else (0.0, 0.0)
             values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),
-                          max_lateness_s=f"{c.max_lateness:.6f}", mean_lateness_s=f"{c.mean_lateness:.6f}")
+                          max_lateness_s=f"{c.max_lateness:.6f}", mean_lateness_s=f"{c.mean_lateness:.6f}",
+                          lateness_p50_s=f"{p50:.6f}", lateness_p99_s=f"{p99:.6f}")
         return Diagnosis(level, message, values)
 
 

@@ -93,6 +93,7 @@ class SimulatorConfig:
         integrator = FixedStepIntegrator(model, integrator=self.integrator, mode=self.command_mode,
                                          substeps="auto" if self.substeps == 0 else int(self.substeps))
         x0 = model.state_from_joints(phi0, phid0, heading=pose[2], p=(pose[0], pose[1]))
+        integrator.warm_up(x0, self.control_period)
         return SimulationSession(
             model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,
             kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)),

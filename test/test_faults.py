@@ -2,6 +2,7 @@
 or unlucky user can do must end in a logged rejection or a clean stop with an ERROR diagnostic,
 never a dead, hung or orphaned process."""
 
+import json
 import os
 import signal
 import subprocess
@@ -227,3 +228,17 @@ def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(ti
     assert fixed.returncode == 2 and "cannot write the recovered bag" in fixed.stderr
     assert "Traceback" not in fixed.stderr and not (tiny_disk / "bag.recovering").exists()
     assert list(bag.glob("*.mcap")) and not list(bag.glob("*.unfinished*"))  # the original, untouched
+
+
+def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
+    domain = fresh_domain()
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "2",
+                        "--no-bag", "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["mode"] == "realtime" and summary["sim_time"] >= 2.0 and not summary["reached"]
+    timing = summary["timing"]
+    assert set(timing) == {"late_ticks", "dropped_periods", "lateness_p50_s", "lateness_p99_s", "max_lateness_s",
+                           "physics_us_per_step"}
+    assert timing["physics_us_per_step"] > 0 and timing["lateness_p50_s"] <= timing["lateness_p99_s"]

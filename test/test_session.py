@@ -112,6 +112,8 @@ def test_realtime_tick_advances_what_is_due_and_counts_late_ticks(robot):
     clock.now += 0.003  # 4.1 periods: three due at once
     assert s.tick() == 3 and s.k == 4 and s.counters.late_ticks == 1
     assert s.counters.max_lateness == pytest.approx(0.0021, abs=1e-9)  # period 2 was due at 2 ms
+    d = s.diagnose().values
+    assert float(d["lateness_p99_s"]) == pytest.approx(0.0021, abs=1e-4) and float(d["lateness_p50_s"]) < 0.0021
 
 
 def test_realtime_drops_what_it_cannot_catch_up_and_lets_sim_time_slip(robot):
