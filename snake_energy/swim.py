@@ -19,6 +19,7 @@ from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
 from snake_sim import defaults
+from snake_sim.geometry import first_crossing, max_joint_angle
 from snake_sim.model import SnakeModel, closed_form_accelerations
 from snake_sim.params import load_preset
 
@@ -92,6 +93,17 @@ class SwimResult:
     def heading(self) -> Array:
         """Mean link angle theta_bar (len(t),), rad, eq. (1)."""
         return self.x[:, self.model.layout.theta].mean(axis=1)
+
+    @property
+    def max_joint_angle(self) -> float:
+        """max |phi_i| over the trajectory's states, rad (compare with the robot's joint limit)."""
+        return max_joint_angle(self.model, self.x)
+
+    @property
+    def first_link_crossing(self) -> float | None:
+        """Time of the first stored state in which two links cross (the body folded onto itself), or None."""
+        k = first_crossing(self.model, self.x)
+        return None if k is None else float(self.t[k])
 
     @property
     def energy(self) -> Array:

@@ -74,6 +74,8 @@ def run(args: argparse.Namespace) -> dict:
         "distance": m.distance, "end_time": m.end_time,
         "v_bar_whole_run": m.v_bar_whole_run, "p_avg_whole_run": m.p_avg_whole_run,
         "steady_cycles": m.steady_cycles, "wall_time": wall,
+        "max_joint_angle_deg": math.degrees(result.max_joint_angle),
+        "links_cross_at": result.first_link_crossing,  # s; null: the body never folded onto itself
         "parameters": {
             "n": params.n, "gait": args.gait, "alpha_deg": args.alpha, "omega_deg_s": args.omega,
             "delta_deg": args.delta, "gamma_deg": args.gamma, "distance": args.distance,
@@ -98,6 +100,8 @@ def format_summary(s: dict) -> str:
         f"  energy 0..distance:     {s['energy']:.4f} J    (start-up included)",
         f"  cost of transportation: {s['cot']:.5f}",
         f"  heading change:         {math.degrees(s['heading_change']):.2f} deg",
+        f"  largest joint angle:    {s['max_joint_angle_deg']:.2f} deg"
+        + ("" if s["links_cross_at"] is None else f"  (WARNING: links cross from t = {s['links_cross_at']:.2f} s)"),
         f"  wall time:              {s['wall_time']:.2f} s",
     ]
     return "\n".join(lines)

@@ -21,9 +21,10 @@ def test_snake_swim_json_is_one_object_with_the_documented_keys():
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
     out = json.loads(lines[0])
-    for key in ("v_bar", "p_avg", "energy", "cot", "time_to_distance", "reached", "heading_change", "parameters"):
+    for key in ("v_bar", "p_avg", "energy", "cot", "time_to_distance", "reached", "heading_change", "parameters",
+                "max_joint_angle_deg", "links_cross_at"):
         assert key in out
-    assert out["reached"] is True and 0.15 < out["v_bar"] < 0.35
+    assert out["reached"] is True and 0.15 < out["v_bar"] < 0.35 and out["links_cross_at"] is None
     assert out["cot"] == pytest.approx(out["energy"] / (10 * 0.6597 * 9.81 * 4.0), rel=1e-9)
     assert out["parameters"]["alpha_deg"] == 20 and out["parameters"]["robot"]["l"] == 0.07
 

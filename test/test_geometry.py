@@ -1,0 +1,44 @@
+"""Validity checks: crossing links and joint angles."""
+
+import math
+
+import numpy as np
+
+from snake_sim.geometry import crossing_links, first_crossing, max_joint_angle
+from snake_sim.model import SnakeModel
+from snake_sim.params import load_preset
+
+
+def state(model, phi):
+    return model.state_from_joints(np.asarray(phi, float), np.zeros(model.n - 1))
+
+
+def test_a_straight_or_gently_curved_body_has_no_crossing():
+    model = SnakeModel(load_preset("paper", n=10))
+    assert crossing_links(model, state(model, np.zeros(9))) == []
+    assert crossing_links(model, state(model, np.full(9, math.radians(30)))) == []  # an open arc
+
+
+def test_a_body_folded_onto_itself_crosses():
+    model = SnakeModel(load_preset("paper", n=4))
+    # Two joints bent 150 deg the same way fold the front links back across the tail link.
+    folded = state(model, [math.radians(150), math.radians(150), 0.0])
+    pairs = crossing_links(model, folded)
+    assert pairs and all(j >= i + 2 for i, j in pairs)
+    states = np.vstack([state(model, np.zeros(3)), folded])
+    assert first_crossing(model, states) == 1 and first_crossing(model, states[:1]) is None
+
+
+def test_max_joint_angle_over_a_trajectory():
+    model = SnakeModel(load_preset("paper", n=5))
+    states = np.vstack([state(model, [0.1, -0.4, 0.2, 0.0]), state(model, [0.0, 0.3, -0.2, 0.5])])
+    assert abs(max_joint_angle(model, states) - 0.5) < 1e-12
+
+
+def test_a_swim_reports_its_largest_joint_angle_and_when_links_cross():
+    from snake_energy.swim import SwimOptions, simulate_swim
+
+    paper = simulate_swim(distance=0.05, options=SwimOptions(t_max=2.0))
+    assert paper.first_link_crossing is None and abs(math.degrees(paper.max_joint_angle) - 20.0) < 0.5
+    folded = simulate_swim(n=20, alpha=50, distance=0.05, options=SwimOptions(t_max=2.0))
+    assert folded.first_link_crossing == 0.0  # the gait's own start pose folds 20 links at 50 deg (docs/study.md)
