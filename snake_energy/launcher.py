@@ -494,19 +494,22 @@ def last_line(log) -> str:
 
 
 def stop_all(procs: dict[str, subprocess.Popen], bag: Path | None = None) -> None:
-    """The nodes first, then the recorder, so that it receives their last messages and finishes the bag."""
+    """The recorder first, while the (idle) nodes are still alive: their reliable writers keep what the
+    recorder has not received yet and deliver it while it drains. A node stopped first takes those
+    samples with it (a starved recorder lost the last 0.8 s of /snake/odom that way on a loaded CI
+    machine). Then the nodes."""
     recorder = procs.pop("recorder", None)
-    if recorder is not None and bag is not None and recorder.poll() is None:
-        wait_until_recorded(bag)
-    stop_processes(procs)
     if recorder is not None:
-        time.sleep(0.3)
+        if bag is not None and recorder.poll() is None:
+            wait_until_recorded(bag)
         if recorder.poll() is None:
             os.killpg(recorder.pid, signal.SIGINT)
             try:
-                recorder.wait(timeout=60)
+                recorder.wait(timeout=120)
             except subprocess.TimeoutExpired:
                 stop_processes({"recorder": recorder})
+    stop_processes(procs)
+    if recorder is not None:
         procs["recorder"] = recorder
 
 
