@@ -53,6 +53,17 @@ def test_messages_filter_by_topic_and_log_time(two_topic_bag):
         assert [m.log_time for m in window] == list(range(1100, 1200, 10))  # start inclusive, stop exclusive
 
 
+def test_messages_come_in_log_time_order_across_overlapping_chunks(tmp_path):
+    with BagWriter(tmp_path / "late", chunk_size=1024) as writer:
+        writer.add_topic("/a", FLOAT64, [RELIABLE])
+        for t in [*range(5000, 6000, 10), *range(1000, 2000, 10), *range(5005, 6005, 10)]:
+            writer.write("/a", t, cdr_float64(t))
+    with BagReader(tmp_path / "late") as bag:
+        times = [m.log_time for m in bag.messages()]
+        assert times == sorted(times) and len(times) == 300
+        assert [m.log_time for m in bag.messages(start=5500, stop=5530)] == [5500, 5505, 5510, 5515, 5520, 5525]
+
+
 def test_a_bare_mcap_file_is_a_bag_without_metadata(two_topic_bag):
     with BagReader(two_topic_bag / "two_0.mcap") as bag:
         assert bag.metadata is None and bag.topics["/a"].message_count == 100
@@ -148,8 +159,14 @@ def test_a_corrupted_byte_is_reported_never_returned_as_data(two_topic_bag):
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a chunk's compressed data
     path.write_bytes(bytes(data))
     got = []
-    with pytest.raises(CorruptBagError, match="two_0.mcap is damaged"):
+    with pytest.raises(CorruptBagError, match="two_0.mcap: chunk at byte .* is damaged"):
         with BagReader(two_topic_bag) as bag:
             for m in bag.messages():
                 got.append(m)
     assert 0 < len(got) < len(clean) and got == clean[: len(got)]  # what precedes the damage, unchanged
+    skipped = []
+    with BagReader(two_topic_bag) as bag:
+        around = list(bag.messages(on_damaged=skipped.append))
+    assert [d.offset for d in skipped] == [chunk.chunk_start_offset]
+    lost = [m for m in clean if skipped[0].start_time <= m.log_time <= skipped[0].end_time]
+    assert lost and around == [m for m in clean if m not in lost]  # everything but the damaged chunk

@@ -276,6 +276,10 @@ def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
         r = subprocess.run([sys.executable, "-m", tool, str(path), *(["--rate", "100"] if "player" in tool else [])],
                            capture_output=True, text=True, timeout=120, env=env_for(fresh_domain()))
         assert r.returncode == 2 and "is damaged" in r.stderr and "Traceback" not in r.stderr, (tool, r.stderr)
+    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(damaged), "--rate", "100",
+                        "--skip-damaged"], capture_output=True, text=True, timeout=120, env=env_for(fresh_domain()))
+    assert r.returncode == 0 and "player: skipped damaged_0.mcap: chunk at byte" in r.stderr, r.stderr
+    assert "skipped 1 damaged chunk(s)" in r.stderr and "Traceback" not in r.stderr
     for tool, path in (("snake_energy.analyze", text), ("snake_energy.analyze", truncated),
                        ("snake_energy.analyze", empty_dir), ("snake_energy.analyze", tmp_path / "missing"),
                        ("snake_sim.bag.player_node", text), ("snake_sim.bag.player_node", truncated),

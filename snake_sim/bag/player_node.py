@@ -1,10 +1,11 @@
 """``player``: republish a bag's messages with their recorded types and QoS, paced by log time.
 
     player BAG [--rate R] [--loop] [--topics T ...] [--start S] [--clock [HZ]]
-               [--wait-for-subscriber TOPIC ...] [--ros-args ...]
+               [--wait-for-subscriber TOPIC ...] [--skip-damaged] [--ros-args ...]
 
 With --clock it publishes /clock from the log times, so that nodes with use_sim_time run on bag time.
-The recorded CDR bytes are published unchanged.
+The recorded CDR bytes are published unchanged. Every chunk's CRC is checked: a damaged chunk stops
+the player with one line naming it (exit 2), or with --skip-damaged is logged and skipped.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 
 import rclpy
 from rclpy.node import Node
@@ -23,7 +25,7 @@ from snake_sim import ros_interface as ros
 from . import msgdefs
 from .errors import BagError
 from .qos import QosProfile
-from .reader import BagReader
+from .reader import BagReader, DamagedChunk
 from .ros_qos import profile_to_qos
 
 DRAIN_SECONDS = 1.0  # after the last message: reliable delivery needs the process alive
@@ -41,6 +43,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="publish /clock from the log times (default 100 Hz)")
     parser.add_argument("--wait-for-subscriber", nargs="+", default=[], metavar="TOPIC",
                         help="before playing, wait until these topics have a subscriber")
+    parser.add_argument("--skip-damaged", action="store_true",
+                        help="log and skip chunks that fail their CRC instead of stopping")
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error("--rate must be > 0")
@@ -62,10 +66,11 @@ class PlayerNode(Node):
         self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
 
 
-def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict) -> int:
+def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict,
+         on_damaged: Callable[[DamagedChunk], None] | None = None) -> int:
     played = 0
     while True:
-        messages = bag.messages(topics=node.publishers_by_topic)
+        messages = bag.messages(topics=node.publishers_by_topic, on_damaged=on_damaged)
         t0_log = wall0 = None
         last_clock = None
         clock_step = None if args.clock is None else int(1e9 / args.clock)
@@ -116,8 +121,15 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.05)
         if args.wait_for_subscriber:
             time.sleep(0.5)  # let matching settle on the subscriber's side too
-        played = play(node, bag, args, stop)
-        print(f"player: published {played} messages from {args.bag}", file=sys.stderr)
+        skipped: list[DamagedChunk] = []
+
+        def skip(damage: DamagedChunk) -> None:
+            skipped.append(damage)
+            print(f"player: skipped {damage.describe()}", file=sys.stderr)
+
+        played = play(node, bag, args, stop, skip if args.skip_damaged else None)
+        gaps = f", skipped {len(skipped)} damaged chunk(s)" if skipped else ""
+        print(f"player: published {played} messages from {args.bag}{gaps}", file=sys.stderr)
     except BagError as exc:
         print(f"player: {exc}", file=sys.stderr)
         return 2

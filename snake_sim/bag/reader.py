@@ -9,12 +9,17 @@ Messages come in log-time order within each file, files in the order metadata.ya
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import heapq
+import io
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
 
 from .errors import BagError, CorruptBagError, NotABagError
 from .metadata import MCAP_MAGIC, BagMetadata, read_metadata
@@ -37,6 +42,21 @@ class BagMessage:
     topic: str
     log_time: int  # ns
     data: bytes  # serialized (CDR)
+
+
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk whose record or CRC is wrong: where it is and which log times it held."""
+
+    file: Path
+    offset: int  # byte offset of the chunk record in the file
+    start_time: int  # ns, from the chunk index (outside the damaged bytes)
+    end_time: int
+    reason: str
+
+    def describe(self) -> str:
+        return (f"{self.file.name}: chunk at byte {self.offset} (log time {self.start_time * 1e-9:.3f}-"
+                f"{self.end_time * 1e-9:.3f} s) is damaged ({self.reason})")
 
 
 class BagReader:
@@ -104,20 +124,56 @@ class BagReader:
         self.close()
 
     def messages(self, topics: Iterable[str] | None = None, start: int | None = None,
-                 stop: int | None = None) -> Iterator[BagMessage]:
+                 stop: int | None = None,
+                 on_damaged: Callable[[DamagedChunk], None] | None = None) -> Iterator[BagMessage]:
         """Messages of ``topics`` (all if None) with start <= log_time < stop (ns; None: unbounded).
 
-        Every chunk's CRC is checked: a damaged chunk raises CorruptBagError naming the file, after
-        the messages of the chunks before it (never garbage)."""
+        Every chunk's CRC is checked. A damaged chunk raises CorruptBagError naming it, after the
+        messages of the chunks before it (never garbage); with ``on_damaged`` it is reported to that
+        function instead and reading goes on with the next chunk."""
         if not self._open:
             raise BagError("the bag is not open (use `with BagReader(path) as bag:` or open())")
-        wanted = sorted(set(topics)) if topics is not None else None
+        wanted = None if topics is None else set(topics)
         for f in self.files:
-            with f.open("rb") as stream:
+            yield from self._file_messages(f, wanted, start, stop, on_damaged)
+
+    def _file_messages(self, f: Path, wanted: set[str] | None, start: int | None, stop: int | None,
+                       on_damaged: Callable[[DamagedChunk], None] | None) -> Iterator[BagMessage]:
+        # mcap's own iterator stops at the first bad chunk; reading chunk by chunk lets a caller skip
+        # one. Log-time order across overlapping chunks: one heap of chunks (by their start time) and
+        # messages, as mcap's reader does.
+        summary = self._summary(f)
+        channels = {cid: ch.topic for cid, ch in summary.channels.items()
+                    if wanted is None or ch.topic in wanted}
+        queue: list[tuple] = []
+        for index in summary.chunk_indexes:
+            if ((stop is not None and index.message_start_time >= stop)
+                    or (start is not None and index.message_end_time < start)):
+                continue
+            if wanted is not None and not any(cid in channels for cid in index.message_index_offsets):
+                continue
+            heapq.heappush(queue, (index.message_start_time, index.chunk_start_offset, -1, index))
+        with f.open("rb") as stream:
+            while queue:
+                log_time, offset, position, item = heapq.heappop(queue)
+                if position >= 0:
+                    yield item
+                    continue
                 try:
-                    for _schema, channel, message in make_reader(stream, validate_crcs=True).iter_messages(
-                            topics=wanted, starting_at=start, ending_before=stop, log_time_order=True):
-                        yield BagMessage(channel.topic, message.log_time, message.data)
+                    stream.seek(item.chunk_start_offset + 1 + 8, io.SEEK_SET)
+                    records = breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True)
                 except Exception as exc:  # noqa: BLE001 - mcap, zstd, lz4 and struct all raise their own types
-                    raise CorruptBagError(f"{f} is damaged ({type(exc).__name__}: {exc}); `recover` keeps "
-                                          "what precedes the damage") from None
+                    damage = DamagedChunk(f, item.chunk_start_offset, item.message_start_time,
+                                          item.message_end_time, f"{type(exc).__name__}: {exc}")
+                    if on_damaged is None:
+                        raise CorruptBagError(f"{damage.describe()}; `recover` keeps what precedes the "
+                                              "damage, `player --skip-damaged` plays around it") from None
+                    on_damaged(damage)
+                    continue
+                for position, record in enumerate(records):
+                    if (isinstance(record, Message) and record.channel_id in channels
+                            and (start is None or record.log_time >= start)
+                            and (stop is None or record.log_time < stop)):
+                        heapq.heappush(queue, (record.log_time, offset, position,
+                                               BagMessage(channels[record.channel_id], record.log_time,
+                                                          record.data)))
