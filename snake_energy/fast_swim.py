@@ -23,6 +23,7 @@ from numba import njit
 
 from snake_control.controller import GaitController
 from snake_sim import fast
+from snake_sim.geometry import first_crossing, max_joint_angle
 from snake_sim.model import SnakeModel
 
 from .metrics import SwimMetrics, swim_metrics
@@ -96,8 +97,8 @@ def _lu_solve(a, piv, b):  # pragma: no cover
 
 
 @njit(cache=True)
-def _trim(ts, Es, ss, fEs, fss, m):  # pragma: no cover
-    return ts[:m], Es[:m], ss[:m], fEs[:m], fss[:m]
+def _trim(ts, Es, ss, fEs, fss, xs, m):  # pragma: no cover
+    return ts[:m], Es[:m], ss[:m], fEs[:m], fss[:m], xs[:m]
 
 
 @njit(cache=True)
@@ -120,7 +121,8 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
               scal, K, Kt, V, D):  # pragma: no cover
     """TR-BDF2 from t = 0 until |p - p(0)| = distance or t_max.
 
-    Returns (status, t_end, y_end, ts, Es, ss, fEs, fss, steps, nfev): status 1 = distance reached,
+    Returns (status, t_end, y_end, ts, Es, ss, fEs, fss, xs, steps, nfev) with xs the robot's state at
+    each accepted step (rows; for the validity checks): status 1 = distance reached,
     0 = t_max, -1 = step size underflow, -2 = too many steps, -3 = non-finite state."""
     n = K.shape[0]
     size = y0.shape[0]
@@ -140,6 +142,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     ss = np.empty(cap)
     fEs = np.empty(cap)
     fss = np.empty(cap)
+    xs = np.empty((cap, nx))
     t = 0.0
     y = y0.copy()
     f = np.empty(size)
@@ -148,6 +151,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     p0x, p0y = y0[pos], y0[pos + 1]
     count = 0
     ts[0], Es[0], ss[0], fEs[0], fss[0] = t, y[energy], y[forward], f[energy], f[forward]
+    xs[0] = y[:nx]
     J = np.zeros((size, size))
     fj = np.empty(size)
     yj = np.empty(size)
@@ -163,7 +167,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
     steps = 0
     while t < t_max:
         if steps >= max_steps:
-            return -2, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+            return -2, t, y, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev
         if need_jac:
             yj[:] = y
             for j in range(nx):
@@ -179,7 +183,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             h_factored = -1.0
         h = min(h, t_max - t)
         if h < 1e-12:
-            return -1, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+            return -1, t, y, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev
         if h != h_factored:
             for i in range(size):
                 for j in range(size):
@@ -240,7 +244,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
         est = _lu_solve(M, piv, y1 - y - h * (w_0 * f + w_g * fz + w_1 * f1))
         err = _rms(est, atol + rtol * np.maximum(np.abs(y), np.abs(y1)))
         if not math.isfinite(err):
-            return -3, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+            return -3, t, y, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev
         if err > 1.0:
             h *= max(0.2, 0.9 * err ** (-1.0 / 3.0))
             stats[3] += 1
@@ -266,16 +270,19 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             ts2, Es2, ss2, fEs2, fss2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
             ts2[:count], Es2[:count], ss2[:count], fEs2[:count], fss2[:count] = (
                 ts[:count], Es[:count], ss[:count], fEs[:count], fss[:count])
-            ts, Es, ss, fEs, fss = ts2, Es2, ss2, fEs2, fss2
+            xs2 = np.empty((cap, nx))
+            xs2[:count] = xs[:count]
+            ts, Es, ss, fEs, fss, xs = ts2, Es2, ss2, fEs2, fss2, xs2
         ts[count], Es[count], ss[count] = t_new, y1[energy], y1[forward]
+        xs[count] = y1[:nx]
         fEs[count], fss[count] = f1[energy], f1[forward]
         if reached:
-            return 1, t_end, y_end, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+            return 1, t_end, y_end, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev
         t, y = t_new, y1
         f[:] = f1
         jac_fresh = False
         h *= min(2.0, max(0.2, 0.9 * err ** (-1.0 / 3.0))) if err > 0 else 2.0
-    return 0, t, y, *_trim(ts, Es, ss, fEs, fss, count + 1), steps, nfev
+    return 0, t, y, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev
 
 
 @dataclass
@@ -284,7 +291,21 @@ class FastSwimResult:
     x_final: np.ndarray
     steps: int
     nfev: int
+    t: np.ndarray  # accepted step times, s
+    states: np.ndarray  # the robot's state at those times (rows)
+    model: SnakeModel
     stats: dict
+
+    @property
+    def max_joint_angle(self) -> float:
+        """max |phi_i| at the accepted steps, rad."""
+        return max_joint_angle(self.model, self.states)
+
+    @property
+    def first_link_crossing(self) -> float | None:
+        """Time of the first accepted step at which two links cross, or None."""
+        k = first_crossing(self.model, self.states)
+        return None if k is None else float(self.t[k])
 
 
 def _cumulative(ts, values, slopes, t_end, y_end):
@@ -316,7 +337,7 @@ def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOption
     y0 = np.concatenate([x0, [0.0, 0.0]])
     gait, pd = controller.gait, controller.pd
     stats = np.zeros(4, dtype=np.int64)  # Jacobians, factorisations, Newton failures, error rejections
-    status, t_end, y_end, ts, Es, ss, fEs, fss, steps, nfev = integrate(
+    status, t_end, y_end, ts, Es, ss, fEs, fss, xs, steps, nfev = integrate(
         y0, float(opt.t_max), float(opt.distance), float(opt.rtol), float(opt.atol), int(max_steps), stats,
         np.ascontiguousarray(gait.amplitudes), np.arange(n - 1) * gait.delta, gait.omega, gait.gamma,
         np.asarray(pd.kp, float), np.asarray(pd.kd, float), FEEDFORWARD_CODES[pd.feedforward], *fast.constants(model))
@@ -333,5 +354,6 @@ def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOption
         total_mass=model.params.total_mass, heading_change=model.heading(x_end) - model.heading(x0),
         steady_cycles=opt.steady_cycles)
     return FastSwimResult(metrics=metrics, x_final=x_end, steps=int(steps), nfev=int(nfev),
+                          t=np.asarray(ts), states=np.asarray(xs), model=model,
                           stats=dict(zip(("jacobians", "factorizations", "newton_failures", "rejected"),
                                          stats.tolist(), strict=True)))

@@ -42,3 +42,31 @@ def test_a_swim_reports_its_largest_joint_angle_and_when_links_cross():
     assert paper.first_link_crossing is None and abs(math.degrees(paper.max_joint_angle) - 20.0) < 0.5
     folded = simulate_swim(n=20, alpha=50, distance=0.05, options=SwimOptions(t_max=2.0))
     assert folded.first_link_crossing == 0.0  # the gait's own start pose folds 20 links at 50 deg (docs/study.md)
+
+
+def test_link_ends_of_many_states_equal_the_model_s_joint_positions():
+    from snake_sim.geometry import link_ends
+
+    model = SnakeModel(load_preset("paper", n=6))
+    rng = np.random.default_rng(3)
+    states = rng.normal(size=(5, model.layout.size))
+    xs, ys = link_ends(model, states)
+    for k, x in enumerate(states):
+        jx, jy = model.joint_positions(x)
+        assert np.allclose(xs[k], jx, atol=1e-14) and np.allclose(ys[k], jy, atol=1e-14)
+
+
+def test_the_fast_path_reports_the_same_validity_as_the_reference():
+    from snake_control.controller import GaitController
+    from snake_control.gait import Gait
+    from snake_control.pd import JointPD
+    from snake_energy.fast_swim import fast_swim
+    from snake_energy.swim import SwimOptions, swim
+
+    for n, alpha in ((10, 20.0), (20, 50.0)):
+        model = SnakeModel(load_preset("paper", n=n))
+        controller = GaitController(Gait.from_degrees(n, alpha, 70.0, 20.0), JointPD.create(n - 1))
+        options = SwimOptions(distance=0.05, t_max=2.0)
+        fast, reference = fast_swim(model, controller, options), swim(model, controller, options)
+        assert (fast.first_link_crossing is None) == (reference.first_link_crossing is None)
+        assert abs(fast.max_joint_angle - reference.max_joint_angle) < math.radians(0.5), n

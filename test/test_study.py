@@ -152,6 +152,21 @@ def test_runner_keeps_order_and_reports_failures():
     assert not row["reached"] and math.isnan(row["time_to_distance"]) and row["end_time"] == pytest.approx(2.0)
 
 
+def test_rows_flag_folded_bodies_and_joint_angles_beyond_the_limit(tmp_path):
+    from snake_energy.study.report import write_report
+
+    fine = run_case(Case("custom", 10, "lateral_undulation", 20.0, 70.0, 20.0, distance=0.05), t_max=2.0)
+    assert math.isnan(fine["links_cross_at"]) and not fine["beyond_joint_limit"]
+    assert fine["max_joint_angle_deg"] == pytest.approx(20.0, abs=0.5)
+    folded = run_case(Case("custom", 20, "lateral_undulation", 50.0, 70.0, 20.0, distance=0.05), t_max=2.0)
+    assert folded["links_cross_at"] == 0.0  # its start pose folds the body (docs/study.md)
+    strict = run_case(Case("custom", 10, "lateral_undulation", 20.0, 70.0, 20.0, distance=0.05), t_max=2.0,
+                      joint_limit_deg=15.0)
+    assert strict["beyond_joint_limit"]
+    report = write_report([fine, folded, strict], tmp_path, "t", {}).read_text()
+    assert "1 with crossing links, 1 beyond the joint limit" in report
+
+
 @pytest.mark.slow
 def test_dask_local_cluster_runs_the_same_rows():
     from distributed import Client, LocalCluster

@@ -148,6 +148,13 @@ def write_report(rows: list[dict], out: Path, title: str, meta: dict) -> Path:
         shown = "; ".join(f"{r['study']} n={r['n']} delta={r['delta']:g} omega={r['omega']:g}: {r['error']}"
                           for r in failed[:5])
         lines += [f"{len(failed)} swims failed: {shown}", ""]
+    crossing = [r for r in rows if isinstance(r.get("links_cross_at"), float) and math.isfinite(r["links_cross_at"])]
+    beyond = [r for r in rows if r.get("beyond_joint_limit")]
+    if crossing or beyond:
+        shown = ", ".join(sorted({f"{r['study']} n={r['n']}" for r in crossing + beyond}))
+        lines += [f"Physically doubtful swims (kept in the figures; the model has no contact): {len(crossing)} "
+                  f"with crossing links, {len(beyond)} beyond the joint limit "
+                  f"(columns links_cross_at, beyond_joint_limit, max_joint_angle_deg; in {shown}).", ""]
     lines += delta_max_section(rows) + properties_section(rows) + variants_section(rows)
     figs = [f for f in FIGURES if (out / f"{f}.png").exists()]
     if figs:

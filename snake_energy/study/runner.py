@@ -9,11 +9,15 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 
+from snake_sim import defaults
+
 from .grid import Case
 
 
-def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float = 1e-4, t_max: float = 100.0) -> dict:
-    """One swim: every parameter of the case and every metric (plus whether the distance was reached)."""
+def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float = 1e-4, t_max: float = 100.0,
+             joint_limit_deg: float = defaults.JOINT_LIMIT_DEG) -> dict:
+    """One swim: every parameter of the case, every metric, whether the distance was reached, and the
+    validity flags (largest joint angle, beyond the joint limit, when links first cross: NaN if never)."""
     from snake_control.controller import GaitController
     from snake_control.gait import Gait
     from snake_control.pd import JointPD
@@ -32,10 +36,15 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
         if engine == "fast":
             from snake_energy.fast_swim import fast_swim
 
-            metrics = fast_swim(model, controller, options).metrics
+            result = fast_swim(model, controller, options)
         else:
-            metrics = swim(model, controller, options).metrics
-        row.update(metrics.to_dict())
+            result = swim(model, controller, options)
+        row.update(result.metrics.to_dict())
+        # Physical validity (the model has no contact): the figures keep these swims, the CSV flags them.
+        row["max_joint_angle_deg"] = math.degrees(result.max_joint_angle)
+        row["beyond_joint_limit"] = row["max_joint_angle_deg"] > joint_limit_deg
+        crossing = result.first_link_crossing
+        row["links_cross_at"] = math.nan if crossing is None else crossing
         row["error"] = ""
     except SwimError as exc:
         row.update(reached=False, error=str(exc))
