@@ -181,8 +181,10 @@ def die_with_launcher(launcher_pid: int):
 
 
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
-    """SIGINT, then SIGTERM, then SIGKILL: nobody is left behind."""
-    for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+    """SIGTERM, then SIGKILL: nobody is left behind. Not SIGINT: a node still importing when a start-up
+    fails would print a KeyboardInterrupt traceback; SIGTERM ends it silently, and a running node
+    treats SIGTERM as it treats Ctrl-C (ros_interface.stop_on_signals)."""
+    for sig, wait in ((signal.SIGTERM, 8.0), (signal.SIGKILL, 3.0)):
         alive = [p for p in procs.values() if p.poll() is None]
         if not alive:
             return
@@ -503,7 +505,7 @@ def stop_all(procs: dict[str, subprocess.Popen], bag: Path | None = None) -> Non
         if bag is not None and recorder.poll() is None:
             wait_until_recorded(bag)
         if recorder.poll() is None:
-            os.killpg(recorder.pid, signal.SIGINT)
+            os.killpg(recorder.pid, signal.SIGTERM)
             try:
                 recorder.wait(timeout=120)
             except subprocess.TimeoutExpired:

@@ -2,6 +2,7 @@
 or unlucky user can do must end in a logged rejection or a clean stop with an ERROR diagnostic,
 never a dead, hung or orphaned process."""
 
+import contextlib
 import json
 import os
 import signal
@@ -228,6 +229,22 @@ def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(ti
     assert fixed.returncode == 2 and "cannot write the recovered bag" in fixed.stderr
     assert "Traceback" not in fixed.stderr and not (tiny_disk / "bag.recovering").exists()
     assert list(bag.glob("*.mcap")) and not list(bag.glob("*.unfinished*"))  # the original, untouched
+
+
+def test_a_recorder_that_cannot_start_stops_the_swim_in_one_line_without_tracebacks(tiny_disk):
+    """The nodes are still importing when the recorder fails at once: stopping them must not print a
+    KeyboardInterrupt traceback (it did, with SIGINT), and nothing may be left that blocks a retry."""
+    (tiny_disk / "fill").write_bytes(b"\0" * (512 * 1024 - 4096))
+    with open(tiny_disk / "fill", "ab") as f:  # the last pages, whatever tmpfs keeps for itself
+        with contextlib.suppress(OSError):
+            f.write(b"\0" * 65536)
+    domain = fresh_domain()
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "1", "--bag",
+                        str(tiny_disk / "bag"), "--domain-id", str(domain)], env=env_for(domain),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "swim: recorder: cannot write" in r.stderr and "0 bytes free" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
+    assert not (tiny_disk / "bag").exists()
 
 
 def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():

@@ -15,6 +15,7 @@ import argparse
 import re
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -139,9 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         writer = BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
                            max_file_duration_ns=int(args.max_bag_duration * 1e9),
                            custom_data=dict(item.split("=", 1) for item in args.custom_data))
-    except (BagError, OSError) as exc:
+    except BagError as exc:
         print(f"recorder: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk or a read-only place before the first message
+        print(f"recorder: {write_failure(args.output, exc)}", file=sys.stderr)
+        return 3
     stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
@@ -181,8 +185,11 @@ def write_failure(bag_dir, error: OSError) -> str:
     """One line: what could not be written, why, and how much room is left there."""
     import shutil
 
+    place = Path(bag_dir).absolute()
+    while not place.exists() and place != place.parent:  # a bag that could not even be created
+        place = place.parent
     try:
-        free = f"{shutil.disk_usage(bag_dir).free} bytes free there"
+        free = f"{shutil.disk_usage(place).free} bytes free there"
     except OSError:
         free = "free space unknown"
     return f"cannot write {bag_dir}: {error.strerror or error} ({free})"

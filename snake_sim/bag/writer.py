@@ -109,6 +109,7 @@ class BagWriter:
             raise BagError(f"{self.dir} already exists and is not empty")
         if chunk_size < 1024:
             raise BagError(f"chunk size must be at least 1 KiB, got {chunk_size}")
+        created = not self.dir.exists()
         self.dir.mkdir(parents=True, exist_ok=True)
         self.chunk_size = chunk_size
         self.max_file_size = max_file_size
@@ -120,7 +121,14 @@ class BagWriter:
         self._stream = None
         self._mcap: McapWriter | None = None
         self._written = 0
-        self._open_file()
+        try:
+            self._open_file()
+        except OSError:  # a full disk before the first byte: leave nothing behind that blocks a retry
+            for f in self.dir.glob("*.mcap"):
+                f.unlink(missing_ok=True)
+            if created:
+                self.dir.rmdir()
+            raise
 
     # --- files ------------------------------------------------------------------------------------
     def _open_file(self) -> None:
