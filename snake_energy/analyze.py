@@ -191,9 +191,24 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
     summary = {"v_bar": book.v_bar, "p_avg": book.p_avg, "energy": book.energy, "cot": book.cot,
                "distance": book.distance, "sim_time": series["phi"].t[-1] - series["phi"].t[0],
                "gait_period": period, "cycles": len(book.energy_integral.completed),
-               "first_stamp": book.first_stamp}
+               "first_stamp": book.first_stamp, **validity(robot, *series["phi"].arrays())}
     summary.update({f"monitor_{k}": monitor.get(k, math.nan) for k in ENERGY_TOPICS})
     return summary, {"series": series, "links": links}
+
+
+def validity(robot, t: np.ndarray, phi: np.ndarray) -> dict:
+    """The largest joint angle and when links first crossed (None: never), from the joint angles alone."""
+    from snake_sim.geometry import body_states, first_crossing
+    from snake_sim.model import SnakeModel
+    from snake_sim.params import load_preset
+
+    if phi.ndim != 2 or not phi.size:
+        return {"max_joint_angle_deg": math.nan, "links_cross_at": None}
+    if phi.shape[1] != robot.n - 1:  # the shape alone decides: any robot with that many equal links
+        robot = load_preset(defaults.PRESET, n=phi.shape[1] + 1)
+    k = first_crossing(model := SnakeModel(robot), body_states(model, phi))
+    return {"max_joint_angle_deg": math.degrees(float(np.max(np.abs(phi)))),
+            "links_cross_at": None if k is None else float(t[k])}
 
 
 def plot(data: dict, out: Path) -> list[Path]:
@@ -267,7 +282,10 @@ def format_summary(s: dict) -> str:
                       + (f"; recording started at t = {late:.3f} s: energy and COT count from there)" if late else ")"),
                       row("forward velocity v_bar", "v_bar", "m/s"), row("average power P_avg", "p_avg", "W"),
                       row("energy", "energy", "J"), row("cost of transportation", "cot", ""),
-                      row("distance", "distance", "m")])
+                      row("distance", "distance", "m"),
+                      f"  largest joint angle      {s['max_joint_angle_deg']:12.6g} deg"
+                      + ("" if s.get("links_cross_at") is None else
+                         f"  (WARNING: links cross from t = {s['links_cross_at']:.3f} s; the model has no contact)")])
 
 
 def main(argv: list[str] | None = None) -> int:

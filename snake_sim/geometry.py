@@ -63,6 +63,16 @@ def first_crossing(model: SnakeModel, states: Array, batch: int = 4096) -> int |
     return None
 
 
+def body_states(model: SnakeModel, phi: Array) -> Array:
+    """States (rows) with the given joint angles (rows of n - 1), heading 0 at the origin, at rest: the
+    body's shape alone, which is all the crossing check needs (it is invariant to rigid motions)."""
+    phi = np.atleast_2d(np.asarray(phi, float))
+    theta = np.column_stack([phi, np.zeros(len(phi))]) @ model.mats.heading_from_joints.T
+    states = np.zeros((len(phi), model.layout.size))
+    states[:, model.layout.theta] = theta
+    return states
+
+
 def max_joint_angle(model: SnakeModel, states: Array) -> float:
     """max |phi_i| over the states (rows) and joints, rad."""
     theta = np.atleast_2d(states)[:, model.layout.theta]

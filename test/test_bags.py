@@ -121,6 +121,7 @@ def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
     for key in ("v_bar", "p_avg", "cot", "energy", "distance"):
         assert got[key] == pytest.approx(got[f"monitor_{key}"], rel=1e-9), key
     assert got["cot"] == pytest.approx(summary["cot"], rel=1e-9) and got["v_bar"] == pytest.approx(summary["v_bar"])
+    assert got["links_cross_at"] is None and got["max_joint_angle_deg"] == pytest.approx(20.0, abs=1.0)
     for name in ("joint_angles.png", "path.png", "power_energy.png", "forward_velocity.png"):
         assert (tmp_path / name).stat().st_size > 10_000
     assert (tmp_path / "joint_states.csv").read_text().count("\n") > 1000

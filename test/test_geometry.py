@@ -70,3 +70,15 @@ def test_the_fast_path_reports_the_same_validity_as_the_reference():
         fast, reference = fast_swim(model, controller, options), swim(model, controller, options)
         assert (fast.first_link_crossing is None) == (reference.first_link_crossing is None)
         assert abs(fast.max_joint_angle - reference.max_joint_angle) < math.radians(0.5), n
+
+
+def test_body_states_have_the_joint_angles_and_the_crossings_of_any_pose_with_them():
+    from snake_sim.geometry import body_states
+
+    model = SnakeModel(load_preset("paper", n=4))
+    phi = np.array([[0.0, 0.0, 0.0], [math.radians(150), math.radians(150), 0.0]])
+    states = body_states(model, phi)
+    assert np.allclose(states[:, model.layout.theta] @ model.mats.D.T, phi, atol=1e-14)
+    moved = model.state_from_joints(phi[1], np.zeros(3), heading=1.2, p=(3.0, -2.0))
+    assert crossing_links(model, states[1]) == crossing_links(model, moved) != []
+    assert first_crossing(model, states) == 1
