@@ -43,7 +43,10 @@ RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gain
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
-DISCOVERY_LISTEN = 1.5  # s of discovery before a domain counts as free (loopback discovery takes < 1 s)
+# s of discovery before a domain counts as free: loopback discovery takes < 1 s on a quiet machine, but a
+# running lockstep swim saturates both cores and its participants then answered a newcomer too late
+# for a 1.5 s listen (a flake of the busy-domain fault test). A busy domain ends the listen early.
+DISCOVERY_LISTEN = 2.5
 MAX_DOMAIN_ID = 232  # the highest id whose Fast DDS ports fit below 65535 with the default port mapping
 MONITOR_CATCH_UP = 60.0  # s after the distance is reached that a lagging energy monitor may take to finish
 
@@ -134,6 +137,8 @@ def foreign_nodes(domain: int, listen: float = DISCOVERY_LISTEN) -> list[str]:
         while time.monotonic() < deadline:
             names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
                       if name != "swim_domain_check"}
+            if names and time.monotonic() > deadline - listen + 0.3:  # a moment more: name them all
+                break
             time.sleep(0.1)
     finally:
         node.destroy_node()
