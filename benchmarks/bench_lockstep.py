@@ -4,16 +4,21 @@ Starts the three nodes exactly as `swim` does (paused), releases them, measures 
 wall time, and prints the step rate and where the time goes: per-process CPU time per step (from
 /proc), the simulator's own physics time per step (its diagnostics), and the in-process cost of
 (de)serializing the messages one step moves. What is left of the wall time per step is the
-cross-process round trip (executor wake-ups, DDS transport). Targets: >= 1000 steps/s, aim 2000.
+cross-process round trip (executor wake-ups, DDS transport). In the same run: the bare two-process
+ping-pong (benchmarks/pingpong.py, the transport ceiling) and lockstep with the recorder on every
+topic. Target: lockstep with the recorder >= 0.7 of the ping-pong rate.
 
-    .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single]
+    .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,7 +27,7 @@ sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT))
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_helpers import fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
+from ros_helpers import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -49,13 +54,21 @@ def serialization_cost(n: int = 10, repeats: int = 20000) -> tuple[float, float]
     return (t1 - t0) / repeats, (t2 - t1) / repeats
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--executor", choices=("events", "single"), default="events")
-    args = parser.parse_args()
-    os.environ["SNAKE_EXECUTOR"] = args.executor
-    domain = fresh_domain()
+def pingpong(domain: int, seconds: float) -> float:
+    """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py)."""
+    script = [sys.executable, str(ROOT / "benchmarks" / "pingpong.py")]
+    pong = subprocess.Popen([*script, "pong"], env=env_for(domain), start_new_session=True)
+    try:
+        out = subprocess.run([*script, "ping", "--seconds", str(seconds)], env=env_for(domain), capture_output=True,
+                             text=True, timeout=120 + seconds, check=True).stdout
+    finally:
+        pong.terminate()
+        pong.wait(timeout=10)
+    return float(json.loads(out.strip().splitlines()[-1])["round_trips_per_s"])
+
+
+def lockstep(domain: int, seconds: float, recording: bool) -> dict:
+    """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step."""
     status: dict[str, str] = {}
 
     def on_diag(msg: DiagnosticArray) -> None:
@@ -63,32 +76,67 @@ def main() -> None:
             if st.name == "underwater_snake/simulator":
                 status.update({kv.key: kv.value for kv in st.values})
 
-    with listener(domain) as (node, ex):
+    with tempfile.TemporaryDirectory() as tmp, listener(domain) as (node, ex):
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
-        with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}) as procs:
-            unpause(node, ex)
-            spin_until(ex, lambda: int(status.get("steps", 0)) > 500, timeout=60)  # warm-up (numba cache load)
-            steps0, phys0 = int(status["steps"]), float(status["physics_seconds"])
-            cpu0 = [cpu_seconds(p.pid) for p in procs]
-            t0 = time.monotonic()
-            spin_until(ex, lambda: False, timeout=args.seconds)
-            wall = time.monotonic() - t0
-            cpu1 = [cpu_seconds(p.pid) for p in procs]
-            steps1, phys1 = int(status["steps"]), float(status["physics_seconds"])
+        recorder = None
+        if recording:
+            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
+                                         "--all"], env=env_for(domain), start_new_session=True,
+                                        stderr=subprocess.DEVNULL)
+        try:
+            with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}) as procs:
+                if recorder is not None:
+                    def recorder_listens() -> bool:
+                        return all("recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
+                                   for t in ("/joint_states", "/joint_command", "/clock"))
+
+                    spin_until(ex, recorder_listens, timeout=60)
+                unpause(node, ex)
+                spin_until(ex, lambda: int(status.get("steps", 0)) > 500, timeout=60)  # warm-up
+                watched = [*procs, *([recorder] if recorder else [])]
+                steps0, phys0 = int(status["steps"]), float(status["physics_seconds"])
+                cpu0 = [cpu_seconds(p.pid) for p in watched]
+                t0 = time.monotonic()
+                spin_until(ex, lambda: False, timeout=seconds)
+                wall = time.monotonic() - t0
+                cpu1 = [cpu_seconds(p.pid) for p in watched]
+                steps1, phys1 = int(status["steps"]), float(status["physics_seconds"])
+        finally:
+            if recorder is not None:
+                recorder.terminate()
+                recorder.wait(timeout=60)
     steps = steps1 - steps0  # diagnostics come once a second: a window of whole seconds
-    rate = steps / wall
+    names = ["simulator", "controller", "energy_monitor", *(["recorder"] if recording else [])]
+    return {"steps_per_s": steps / wall, "physics_us": 1e6 * (phys1 - phys0) / steps,
+            "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--executor", choices=("events", "single"), default="events")
+    parser.add_argument("--json", action="store_true", help="one JSON object on the last line")
+    args = parser.parse_args()
+    os.environ["SNAKE_EXECUTOR"] = args.executor
+    ceiling = pingpong(fresh_domain(), args.seconds)
+    plain = lockstep(fresh_domain(), args.seconds, recording=False)
+    recorded = lockstep(fresh_domain(), args.seconds, recording=True)
+    result = {"pingpong_round_trips_per_s": ceiling, "steps_per_s": plain["steps_per_s"],
+              "steps_per_s_recording": recorded["steps_per_s"], "ratio": plain["steps_per_s"] / ceiling,
+              "ratio_recording": recorded["steps_per_s"] / ceiling, "physics_us_per_step": plain["physics_us"],
+              "cpu_us_per_step": plain["cpu_us_per_step"],
+              "cpu_us_per_step_recording": recorded["cpu_us_per_step"], "executor": args.executor}
     ser, de = serialization_cost()
-    per_step_us = 1e6 / rate
-    print(f"lockstep, n = 10, 1 ms control period, executor {args.executor}: {rate:.0f} steps/s "
-          f"(real-time factor {rate / 1000:.2f}; target >= 1000, aim 2000)")
-    print(f"wall time per step: {per_step_us:.0f} us, of which")
-    print(f"  simulator physics (compiled period):      {1e6 * (phys1 - phys0) / steps:6.0f} us")
-    for name, a, b in zip(("simulator", "controller", "energy_monitor"), cpu0, cpu1, strict=True):
-        print(f"  {name + ' CPU':28s}           {1e6 * (b - a) / steps:6.0f} us")
-    print(f"  JointState (de)serialization: {1e6 * ser:.1f} / {1e6 * de:.1f} us each; "
-          f"~4 published and ~6 received per step = {1e6 * (4 * ser + 6 * de):.0f} us")
-    print("  the rest of each step is the round trip simulator -> controller -> simulator across processes "
-          "(executor wake-up and DDS transport); 2 cores serve 3 node processes")
+    print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
+    for label, run in (("lockstep", plain), ("lockstep + recorder", recorded)):
+        print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
+              f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")
+        print(f"  per step: physics {run['physics_us']:.0f} us; CPU "
+              + ", ".join(f"{n} {us:.0f} us" for n, us in run["cpu_us_per_step"].items()))
+    print(f"  JointState (de)serialization: {1e6 * ser:.1f} / {1e6 * de:.1f} us each")
+    print("  the rest is rclpy's executor and Fast DDS in each process; 2 cores serve 3-4 node processes")
+    if args.json:
+        print(json.dumps(result))
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ controller:
     kp: 200.0
     kd: 5.0
     feedforward: acceleration   # acceleration (phidd*) | velocity (printed phid*) | none
+    reference_decimation: 20    # /snake/joint_reference every 20 states (/joint_command has them all)
 
 energy_monitor:
   ros__parameters:

@@ -1,5 +1,8 @@
 """``controller`` node: answers each /joint_states with the eq. (20) torque and its references.
 
+/joint_command carries the references (position, velocity) and the torque (effort) of every period;
+/snake/joint_reference repeats the references every ``reference_decimation``-th state, for watching.
+
 Parameters are SI (rad, rad/s). Runtime changes are validated and applied phase-continuously.
 """
 
@@ -41,6 +44,11 @@ class ControllerNode(Node):
             "feedforward": d("feedforward", defaults.FEEDFORWARD).value,
         }
         self.values = values
+        self.reference_decimation = int(d("reference_decimation", defaults.TOPIC_DECIMATION,
+                                          ParameterDescriptor(read_only=True)).value)
+        if self.reference_decimation < 1:
+            raise ValueError(f"reference_decimation must be >= 1, got {self.reference_decimation}")
+        self.states_answered = 0
         self.controller = self.build(values)  # raises ValueError on impossible parameters
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
@@ -106,11 +114,14 @@ class ControllerNode(Node):
         out.velocity = cmd.velocity.tolist()
         out.effort = cmd.effort.tolist()
         self.pub_cmd.publish(out)
-        ref = JointState()
-        ref.header.stamp = msg.header.stamp
-        ref.name = self.names
-        ref.position, ref.velocity = out.position, out.velocity
-        self.pub_ref.publish(ref)
+        self.states_answered += 1
+        if (self.states_answered - 1) % self.reference_decimation == 0:
+            # The command carries the same references every period; this topic is for watching.
+            ref = JointState()
+            ref.header.stamp = msg.header.stamp
+            ref.name = self.names
+            ref.position, ref.velocity = out.position, out.velocity
+            self.pub_ref.publish(ref)
 
 
 def main(args=None) -> None:

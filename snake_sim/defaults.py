@@ -33,4 +33,8 @@ JOINT_LIMIT_DEG = 90.0  # |phi_i| a joint can reach: beyond it neighbouring link
 MAX_LINKS = 100  # the closed loop's cost grows as n^3 per step; the study grids stop here too
 
 CONTROL_PERIOD = 0.001  # s
+# Streams a user watches rather than integrates (pose, odometry, links, markers, the controller's
+# references) go out every this many control periods: 50 Hz at 1 ms. Each 1 kHz message costs every
+# node that receives it (the recorder too) about 60 us of CPU (docs/ros.md).
+TOPIC_DECIMATION = 20
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far

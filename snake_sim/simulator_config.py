@@ -37,7 +37,7 @@ class SimulatorConfig:
     control_period: float = defaults.CONTROL_PERIOD  # s
     mode: str = "lockstep"  # lockstep | realtime
     command_mode: str = "impedance"  # impedance | effort
-    publish_decimation: int = 20  # pose, odometry, links and markers every this many periods
+    publish_decimation: int = defaults.TOPIC_DECIMATION  # pose, odometry, links, markers: every k-th period
     command_timeout: float = 1.0  # s without a command before lockstep warns
     stall_error_after: float = 10.0  # s without a command before lockstep reports an ERROR (stalled)
     default_kp: float = defaults.KP  # servo gains until /joint_command/gains says otherwise

@@ -93,7 +93,7 @@ def test_controller_refuses_impossible_parameters_and_changes_omega_phase_contin
                                  lambda m: refs.setdefault(stamp_ns(m.header.stamp), []).append(list(m.position)),
                                  DEEP)
         pub = node.create_publisher(JointState, "/joint_states", DEEP)
-        with nodes(domain, {"controller": []}):
+        with nodes(domain, {"controller": ["reference_decimation:=1"]}):
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=60)
             spin_until(ex, lambda: False, timeout=0.3)
 

@@ -85,7 +85,8 @@ def test_swim_yaml_agrees_with_the_defaults():
     assert common == {"preset": defaults.PRESET, "n": defaults.N_LINKS}
     controller = data["controller"]["ros__parameters"]
     expected = {"gait": defaults.GAIT, "alpha": defaults.ALPHA, "omega": defaults.OMEGA, "delta": defaults.DELTA,
-                "gamma": defaults.GAMMA, "kp": defaults.KP, "kd": defaults.KD, "feedforward": defaults.FEEDFORWARD}
+                "gamma": defaults.GAMMA, "kp": defaults.KP, "kd": defaults.KD, "feedforward": defaults.FEEDFORWARD,
+                "reference_decimation": defaults.TOPIC_DECIMATION}
     assert controller.keys() == expected.keys()
     for key, value in expected.items():
         assert controller[key] == (value if isinstance(value, str) else pytest.approx(value, rel=1e-15)), key

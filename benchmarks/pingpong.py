@@ -1,0 +1,102 @@
+"""The transport ceiling for lockstep: a bare two-process rclpy JointState ping-pong.
+
+    python benchmarks/pingpong.py pong              # answers every /bench/ping on /bench/pong
+    python benchmarks/pingpong.py ping --seconds S  # prints round trips per second (JSON)
+
+Both sides use what the nodes use: the stream QoS, ros_interface.make_executor(), n = 10 JointState
+messages. No physics, no control law: what is left is rclpy's executor and Fast DDS, which is what a
+lockstep step (state out, command back) cannot go below.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import rclpy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from snake_sim import ros_interface as ros  # noqa: E402
+
+JOINTS = 9
+
+
+def message() -> JointState:
+    return JointState(name=ros.joint_names(JOINTS + 1), position=[0.1] * JOINTS, velocity=[0.2] * JOINTS,
+                      effort=[0.3] * JOINTS)
+
+
+def pong(stop: dict) -> None:
+    node = rclpy.create_node("bench_pong")
+    pub = node.create_publisher(JointState, "/bench/pong", ros.QOS_STREAM)
+
+    def answer(msg: JointState) -> None:
+        out = message()
+        out.header.stamp = msg.header.stamp
+        pub.publish(out)
+
+    node.create_subscription(JointState, "/bench/ping", answer, ros.QOS_STREAM)
+    executor = ros.make_executor()
+    executor.add_node(node)
+    while stop["signal"] is None:
+        executor.spin_once(timeout_sec=0.1)
+
+
+def ping(seconds: float, stop: dict) -> dict:
+    node = rclpy.create_node("bench_ping")
+    pub = node.create_publisher(JointState, "/bench/ping", ros.QOS_STREAM)
+    count = {"n": 0}
+
+    def send() -> None:
+        msg = message()
+        msg.header.stamp = ros.to_stamp(count["n"])
+        pub.publish(msg)
+
+    def on_pong(_msg: JointState) -> None:
+        count["n"] += 1
+        send()
+
+    sub = node.create_subscription(JointState, "/bench/pong", on_pong, ros.QOS_STREAM)
+    executor = ros.make_executor()
+    executor.add_node(node)
+    deadline = time.monotonic() + 60
+    while (pub.get_subscription_count() == 0 or sub.get_publisher_count() == 0) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:  # matching settles on the other side too
+        executor.spin_once(timeout_sec=0.05)
+    send()
+    warm = time.monotonic() + 1.0
+    while time.monotonic() < warm and stop["signal"] is None:
+        executor.spin_once(timeout_sec=0.1)
+    n0, t0 = count["n"], time.monotonic()
+    while time.monotonic() - t0 < seconds and stop["signal"] is None:
+        executor.spin_once(timeout_sec=0.1)
+    return {"round_trips_per_s": (count["n"] - n0) / (time.monotonic() - t0)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("role", choices=("ping", "pong"))
+    parser.add_argument("--seconds", type=float, default=5.0)
+    args = parser.parse_args()
+    ros.ensure_localhost_discovery()
+    stop = ros.stop_on_signals(exit_after=5.0)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        if args.role == "pong":
+            pong(stop)
+        else:
+            print(json.dumps(ping(args.seconds, stop)))
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
