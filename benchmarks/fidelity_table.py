@@ -44,6 +44,16 @@ def cycle_metrics(model, run, period: float, cycle: int, dt: float, total_mass: 
             "p_monitor": book.energy / span, "t0": k0 * dt, "t1": k1 * dt}
 
 
+def applied_work_p_avg(run, period: float, cycle: int, total_mass: float, decimation: int = 20) -> float:
+    """P_avg of the true gait cycle as the monitor computes it from /snake/applied_work (every
+    ``decimation``-th period: cumulative exact work and the power at the stamp)."""
+    book = EnergyBook(total_mass, period, energy_source="applied_work")
+    cumulative = np.concatenate([[0.0], np.cumsum(run.work)])
+    for k in range(0, len(run.t), decimation):
+        book.add_applied_work(run.t[k], cumulative[k], float(run.effort[k] @ run.phid[k]))
+    return book.energy_integral.completed[cycle - 1].value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 5.0], help="ms")
@@ -60,7 +70,8 @@ def main() -> None:
     print(f"n = {n}, lateral undulation 20 deg / 70 deg/s / 20 deg; cycle {cycle} "
           f"(4 m reached at {ref.metrics.time_to_distance:.2f} s); errors relative to the continuous model")
     print(f"{'integrator':10s} {'mode':10s} {'dt [ms]':>8s} {'|lambda| dt':>11s} {'substeps':>8s} "
-          f"{'v_bar err':>10s} {'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s}")
+          f"{'v_bar err':>10s} {'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s} "
+          f"{'(applied work, 50 Hz)':>21s}")
     effort_periods = sorted(set(args.effort_periods + args.periods))
     jobs = [(name, "impedance", p) for name in args.integrators for p in args.periods]
     jobs += [(name, "effort", p) for name in args.integrators for p in effort_periods]
@@ -72,7 +83,7 @@ def main() -> None:
         substeps = integrator.substep_count(x0, dt, kd)
         head = f"{name:10s} {mode:10s} {dt_ms:8.2f} {ratio:11.2f} {substeps:8d}"
         try:
-            run = run_sampled(model, controller, x0, dt, cycle * period + 2 * dt, integrator)
+            run = run_sampled(model, controller, x0, dt, cycle * period + 0.05, integrator)
         except SimulationDiverged as exc:
             print(f"{head}  unstable: {str(exc)[:70]}")
             continue
@@ -83,8 +94,10 @@ def main() -> None:
         p_ref = (e(got["t1"]) - e(got["t0"])) / span
         v_ref = (s(got["t1"]) - s(got["t0"])) / span
         rel = lambda a, b: f"{(a - b) / b:+.2e}"  # noqa: E731
+        applied = applied_work_p_avg(run, period, cycle, model.params.total_mass)
+        p_cycle = (e(cycle * period) - e((cycle - 1) * period)) / period  # the true cycle, not a sampled one
         print(f"{head} {rel(got['v_bar'], v_ref):>10s} {rel(got['p_exact'], p_ref):>22s} "
-              f"{rel(got['p_monitor'], p_ref):>19s}", flush=True)
+              f"{rel(got['p_monitor'], p_ref):>19s} {rel(applied, p_cycle):>21s}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """``snake-analyze BAG``: a recorded swim's v_bar, P_avg, energy, COT and distance, without a ROS runtime.
 
-Reads the bag with rosbags (strict CDR checks), feeds /joint_states, /joint_command and /snake/odom
-through the same :class:`~snake_energy.monitor.EnergyBook` the energy monitor uses, compares with
+Reads the bag with rosbags (strict CDR checks), feeds /joint_states, /joint_command,
+/snake/applied_work and /snake/odom (the energy source the live monitor used, from custom_data) through
+the same :class:`~snake_energy.monitor.EnergyBook` the energy monitor uses, compares with
 the monitor's recorded /snake/energy/* values, prints a summary (``--json``: one JSON object on the
 last line), writes PNG plots and, with ``--csv``, one CSV per topic.
 """
@@ -25,7 +26,7 @@ from .json_output import json_safe
 from .monitor import COMMAND_WAIT, EnergyBook
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
-STAMP_ORDER = {"/joint_states": 0, "/joint_command": 1, "/snake/odom": 2}
+STAMP_ORDER = {"/joint_states": 0, "/joint_command": 1, "/snake/applied_work": 2, "/snake/odom": 3}
 
 
 class AnalysisError(RuntimeError):
@@ -129,9 +130,10 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         raise AnalysisError(str(exc)) from None
     try:  # the live monitor's wait for commands (-1: until each arrives), so that both give the same numbers
         command_wait = int(extra.get("command_wait", COMMAND_WAIT))
-        book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait)
+        book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait,
+                          energy_source=str(extra.get("energy_source", "joint_states")))
     except ValueError as exc:
-        raise AnalysisError(f"bad custom_data command_wait: {exc}") from None
+        raise AnalysisError(f"bad custom_data command_wait or energy_source: {exc}") from None
     series = {k: Series() for k in ("phi", "phi_ref", "power", "energy", "odom", "v")}
     monitor: dict[str, float] = {}
     links: list[tuple[float, np.ndarray]] = []
@@ -142,6 +144,8 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         topics = {c.topic for c in reader.connections}
         if "/joint_states" not in topics:
             raise AnalysisError(f"{bag} has no /joint_states (topics: {', '.join(sorted(topics))})")
+        if book.energy_source == "applied_work" and "/snake/applied_work" not in topics:
+            raise AnalysisError(f"{bag}: its monitor counted /snake/applied_work, which was not recorded")
         for conn, _log_time, raw in reader.messages():
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
@@ -181,6 +185,8 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                 series["energy"].add(stamp(msg), [book.energy])
         elif topic == "/joint_command" and len(msg.effort):
             book.add_command(stamp(msg), msg.effort)
+        elif topic == "/snake/applied_work" and len(msg.position) == 1 and len(msg.velocity) == 1:
+            book.add_applied_work(stamp(msg), float(msg.position[0]), float(msg.velocity[0]))
         elif topic == "/snake/odom":
             p = msg.pose.pose.position
             if book.add_pose_sample(stamp(msg), p.x, p.y, msg.twist.twist.linear.x):

@@ -37,7 +37,8 @@ NODES = {
 RECORDER = "snake_sim.bag.recorder_node"
 # Topics the recorder must have subscribed before the simulator is released, so the bag holds t = 0.
 RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gains", "/snake/joint_reference",
-                         "/snake/odom", "/snake/pose", "/snake/links", "/snake/markers", "/clock",
+                         "/snake/odom", "/snake/applied_work", "/snake/pose", "/snake/links", "/snake/markers",
+                         "/clock",
                          "/snake/energy/power", "/snake/energy/energy", "/snake/energy/cot",
                          "/snake/energy/distance", "/snake/energy/p_avg", "/snake/energy/v_bar")
 
@@ -86,8 +87,15 @@ def derived_overrides(params_file: Path, distance: float, mode: str | None = Non
                       f"stop_distance:={distance!r}", f"mode:={mode}"],
         "controller": ["use_sim_time:=true"],
         "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true",
-                           f"command_wait:={monitor_command_wait(mode)}"],
+                           f"command_wait:={monitor_command_wait(mode)}",
+                           f"energy_source:={monitor_energy_source(params_file)}"],
     }
+
+
+def monitor_energy_source(params_file: Path) -> str:
+    """``applied_work`` (the simulator's exact work; the monitor then takes no 1 kHz stream) unless the
+    params file chooses otherwise: swim always runs our simulator, which publishes it."""
+    return str(node_parameters(params_file, "energy_monitor").get("energy_source", "applied_work"))
 
 
 def simulator_mode(params_file: Path) -> str:
@@ -222,7 +230,7 @@ def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool,
         return {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
 
     def ready() -> bool:
-        if not {"controller", "energy_monitor"} <= subscribers("/joint_states"):
+        if "controller" not in subscribers("/joint_states") or "energy_monitor" not in subscribers("/snake/odom"):
             return False
         return not recording or all("recorder" in subscribers(t) for t in RECORDED_BEFORE_START)
 
@@ -407,7 +415,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         gait_period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
         custom = {"gait_period": gait_period, "n": str(common.get("n", defaults.N_LINKS)),
                   "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),
-                  "distance": repr(args.distance), "command_wait": str(monitor_command_wait(mode))}
+                  "distance": repr(args.distance), "command_wait": str(monitor_command_wait(mode)),
+                  "energy_source": monitor_energy_source(params_file)}
 
     procs: dict[str, subprocess.Popen] = {}
     recorder_log = None

@@ -11,6 +11,10 @@ with ``command_wait=None``, until it arrives: right in lockstep, where every sta
 exists because the command answering the one before it was applied, and what makes the result
 independent of delivery order and timing. In real time some states get no command of their own, so
 a live monitor there needs the bounded wait.
+With ``energy_source="applied_work"`` the energy is instead the work the simulator itself applied
+(its integrator's exact per-period sums, published with the pose at a decimated rate on
+/snake/applied_work): exact whatever the timing mode, with cycle boundaries read from the cubic
+Hermite curve through the samples and their powers; joint states then only give the power shown.
 COT at a pose stamp uses the energy at that same stamp, whatever order the topics are delivered
 in. P_avg and v_bar are over the last complete gait cycle [(k-1) T, k T] counted from the first
 joint sample (eq. 23); COT = E / (n m g d) (eq. 24) with
@@ -33,6 +37,7 @@ from .metrics import GRAVITY, cost_of_transportation, joint_power
 # (real time). An executor serves ready subscriptions in its own order, so a busy monitor can take
 # several states before the commands that arrived between them.
 COMMAND_WAIT = 200
+ENERGY_SOURCES = ("joint_states", "applied_work")
 
 
 @dataclass
@@ -62,25 +67,53 @@ class CycleIntegral:
     def add(self, t: float, y: float, y_start: float | None = None) -> bool:
         """Sample y at t; ``y_start`` is the signal just after the previous sample (a jump there)."""
         if self.t_last is None:
-            self.t_last, self.y_last = t, y
-            if self.origin is None:
-                self.origin = t
-            return True
+            return self._first(t, y)
         if t <= self.t_last:
             return False
         before, t_prev = self.total, self.t_last
         start = self.y_last if y_start is None else y_start
-        self.total += 0.5 * (start + y) * (t - t_prev)
+        total = before + 0.5 * (start + y) * (t - t_prev)
+        self._advance(t, y, total, lambda boundary: before + (boundary - t_prev) / (t - t_prev) * (total - before))
+        return True
+
+    def add_integral(self, t: float, total: float, rate: float) -> bool:
+        """The integral itself at t (``total``, from a source that integrates exactly) and the signal
+        there (``rate``); a cycle boundary between samples is read from the cubic Hermite curve through
+        both ends (exact for a cubic integral, so sparse samples cost no accuracy on a smooth signal)."""
+        if self.t_last is None:
+            self.total = total
+            self._at_boundary = total
+            return self._first(t, rate)
+        if t <= self.t_last:
+            return False
+        t0, e0, r0 = self.t_last, self.total, self.y_last
+        h = t - t0
+
+        def at(boundary: float) -> float:
+            s = (boundary - t0) / h
+            return ((2 * s**3 - 3 * s**2 + 1) * e0 + (s**3 - 2 * s**2 + s) * h * r0
+                    + (-2 * s**3 + 3 * s**2) * total + (s**3 - s**2) * h * rate)
+
+        self._advance(t, rate, total, at)
+        return True
+
+    def _first(self, t: float, y: float) -> bool:
         self.t_last, self.y_last = t, y
+        if self.origin is None:
+            self.origin = t
+        return True
+
+    def _advance(self, t: float, y: float, total: float, integral_at) -> None:
+        t_prev = self.t_last
+        self.total, self.t_last, self.y_last = total, t, y
         while True:
             boundary = self.origin + (len(self.completed) + 1) * self.period
             if t + 1e-12 < boundary or boundary < t_prev:
                 break
-            at = before + (boundary - t_prev) / (t - t_prev) * (self.total - before)
+            at = integral_at(boundary)
             self.completed.append(CycleAverage(len(self.completed) + 1, boundary - self.period, boundary,
                                                (at - self._at_boundary) / self.period))
             self._at_boundary = at
-        return True
 
     @property
     def last_cycle(self) -> CycleAverage | None:
@@ -91,9 +124,13 @@ class EnergyBook:
     """Energy, power, distance, COT and per-cycle P_avg / v_bar of one run."""
 
     def __init__(self, total_mass: float, period: float, g: float = GRAVITY,
-                 command_wait: int | None = COMMAND_WAIT) -> None:
+                 command_wait: int | None = COMMAND_WAIT, energy_source: str = "joint_states") -> None:
         if not (total_mass > 0 and period > 0 and math.isfinite(period)):
             raise ValueError(f"total mass and gait period must be > 0, got {total_mass}, {period}")
+        if energy_source not in ENERGY_SOURCES:
+            raise ValueError(f"energy_source must be one of {', '.join(ENERGY_SOURCES)}, got {energy_source!r}")
+        self.energy_source = energy_source
+        self._work_origin: float | None = None
         if command_wait is not None and command_wait < 0:
             raise ValueError(f"command_wait must be >= 0 or None (until the command arrives), got {command_wait}")
         self.command_wait = command_wait
@@ -111,9 +148,31 @@ class EnergyBook:
         self._energy_values: deque[float] = deque(maxlen=5000)
         self._pending_poses: deque[tuple[float, float]] = deque()  # (t, distance) waiting for E(t)
         self.cot_sample: tuple[float, float, float] | None = None  # (t, E(t), COT(t)) of the newest pose
+        self._power_stamp: float | None = None
+
+    def add_applied_work(self, t: float, work: float, power: float) -> bool:
+        """The simulator's cumulative applied joint work at stamp t (J) and the joint power there (W).
+        Used only with energy_source="applied_work"; False if ignored or not new."""
+        if self.energy_source != "applied_work" or not (math.isfinite(work) and math.isfinite(power)):
+            return False
+        if self._work_origin is None:
+            self._work_origin = work
+            if self.forward_integral.origin is None:
+                self.forward_integral.origin = t  # cycles share one clock origin
+        if not self.energy_integral.add_integral(t, work - self._work_origin, power):
+            return False
+        self._energy_stamps.append(t)
+        self._energy_values.append(self.energy_integral.total)
+        self._resolve_poses()
+        return True
 
     def add_joint_sample(self, t: float, u: ArrayLike, phid: ArrayLike) -> bool:
         """A joint state (torque in force just before t). False if its stamp is not new."""
+        if self.energy_source == "applied_work":  # the power shown; the energy comes from the simulator
+            if self._power_stamp is not None and t <= self._power_stamp:
+                return False
+            self._power_stamp, self.power = t, float(joint_power(u, phid))
+            return True
         newest = self._pending[-1][0] if self._pending else self.energy_integral.t_last
         if newest is not None and t <= newest:
             return False
@@ -124,6 +183,8 @@ class EnergyBook:
 
     def add_command(self, t: float, u: ArrayLike) -> bool:
         """The torque u_k commanded for the state stamped t (in force just after t)."""
+        if self.energy_source == "applied_work":
+            return False
         last = self.energy_integral.t_last
         if last is not None and t < last:
             return False

@@ -1,6 +1,9 @@
-"""``energy_monitor`` node: joint power, energy, P_avg, COT and distance from /joint_states and /snake/odom.
+"""``energy_monitor`` node: joint power, energy, P_avg, COT and distance.
 
-/joint_command, when present, supplies the torque just after each stamp (see snake_energy.monitor).
+energy_source ``joint_states`` (default; any simulator or real hardware): from /joint_states and
+/snake/odom, with /joint_command, when present, supplying the torque just after each stamp.
+``applied_work``: from the simulator's exact /snake/applied_work and /snake/odom, both at the pose
+rate, so the monitor takes no 1 kHz stream at all and its energy does not depend on timing.
 
 Uses message stamps only (snake_energy.monitor), so it gives the same numbers live and on a bag.
 """
@@ -19,7 +22,7 @@ from snake_sim import defaults
 from snake_sim import ros_interface as ros
 from snake_sim.params import ParameterError, load_preset
 
-from .monitor import COMMAND_WAIT, EnergyBook
+from .monitor import COMMAND_WAIT, ENERGY_SOURCES, EnergyBook
 
 
 class EnergyMonitorNode(Node):
@@ -32,13 +35,17 @@ class EnergyMonitorNode(Node):
         self.decimation = int(d("publish_decimation", 10).value)
         # Joint states an interval waits for its command; -1: until it arrives (lockstep: exact, order-free).
         command_wait = int(d("command_wait", COMMAND_WAIT).value)
+        source = d("energy_source", "joint_states").value
         if self.decimation < 1 or command_wait < -1:
             raise ValueError("publish_decimation must be >= 1 and command_wait >= -1")
+        if source not in ENERGY_SOURCES:
+            raise ValueError(f"energy_source must be one of {', '.join(ENERGY_SOURCES)}, got {source!r}")
         try:
             robot = load_preset(preset, n=n)
         except ParameterError as exc:
             raise ValueError(str(exc)) from None
-        self.book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait)
+        self.book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait,
+                               energy_source=source)
         self.n = robot.n
         self.names = ros.joint_names(self.n)
         self.samples = 0
@@ -51,9 +58,12 @@ class EnergyMonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
         # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
         # reader histories are slow in these wheels (docs/ros.md).
-        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP)
+        if source == "applied_work":
+            self.create_subscription(JointState, ros.TOPIC_APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP)
+        else:
+            self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP)
+            self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP)
         self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
-        self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _reject(self, what: str, exc: Exception) -> None:
@@ -72,6 +82,19 @@ class EnergyMonitorNode(Node):
         if self.samples % self.decimation == 0:
             self.pub_power.publish(Float64(data=self.book.power))
             self.pub_energy.publish(Float64(data=self.book.energy))
+        self._publish_new_results()
+
+    def on_applied_work(self, msg: JointState) -> None:
+        try:
+            work, power = ros.applied_work(msg)
+        except ros.MessageRejected as exc:
+            self._reject("applied work", exc)
+            return
+        if not self.book.add_applied_work(ros.time_seconds(msg.header.stamp), work, power):
+            return
+        self.book.power = power
+        self.pub_power.publish(Float64(data=power))
+        self.pub_energy.publish(Float64(data=self.book.energy))
         self._publish_new_results()
 
     def on_command(self, msg: JointState) -> None:

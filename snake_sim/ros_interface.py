@@ -5,6 +5,7 @@ Imports rclpy message types only; the physics stays in the ROS-free modules.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 
@@ -23,6 +24,11 @@ TOPIC_POSE = "/snake/pose"
 TOPIC_ODOM = "/snake/odom"
 TOPIC_LINKS = "/snake/links"
 TOPIC_MARKERS = "/snake/markers"
+# The joint work the simulator applied since it started (its integrator's exact per-period sums): a
+# JointState with one entry "applied_work", position = work in J, velocity = joint power at the stamp
+# in W. Published with the pose; the energy monitor's exact source (energy_source: applied_work).
+TOPIC_APPLIED_WORK = "/snake/applied_work"
+APPLIED_WORK_NAME = "applied_work"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 TOPIC_CLOCK = "/clock"
 ENERGY_PREFIX = "/snake/energy"
@@ -183,3 +189,13 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def applied_work(msg) -> tuple[float, float]:
+    """(work J, power W) from a /snake/applied_work JointState; MessageRejected if it is not one."""
+    if list(msg.name) != [APPLIED_WORK_NAME] or len(msg.position) != 1 or len(msg.velocity) != 1:
+        raise MessageRejected(f"expected name [{APPLIED_WORK_NAME}] with one position and one velocity")
+    work, power = float(msg.position[0]), float(msg.velocity[0])
+    if not (math.isfinite(work) and math.isfinite(power)):
+        raise MessageRejected("NaN or inf")
+    return work, power

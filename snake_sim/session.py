@@ -113,6 +113,7 @@ class SimulationSession:
         self.counters = Counters()
         self.lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)  # per real-time tick, for percentiles
         self.physics_seconds = 0.0
+        self.applied_work = 0.0  # J: joint work of every period stepped (resets do not undo it)
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
         # waiting_since: when the session last advanced (or was released or reset); resends do not move it.
         self.wall_start = self.waiting_since = self._last_resend = self._last_diagnosis = clock()
@@ -143,6 +144,10 @@ class SimulationSession:
         """(phi, phid) of the current state."""
         return self.model.joints(self.x)
 
+    def power(self) -> float:
+        """Joint power at the current stamp, W (the torque in force just before it, eq. 22)."""
+        return float(self.effort @ self.joints()[1])
+
     def distance(self) -> float:
         """How far the CM has moved from the initial state."""
         pos = self.model.layout.position
@@ -170,6 +175,7 @@ class SimulationSession:
             return self._report(Event.FAILED)
         self.physics_seconds += time.perf_counter() - start
         self.x, self.effort, self.last_step = result.x, result.effort, result
+        self.applied_work += result.work
         self.k += 1
         self.counters.steps += 1
         self.waiting_since = self.clock()

@@ -1,7 +1,8 @@
 """``simulator`` node: the robot's physics behind ROS topics (lockstep or real time).
 
 Publishes /joint_states every control period (+ /clock), and at a decimated rate /snake/pose,
-/snake/odom, /snake/links, /snake/markers, /diagnostics. The stepping, its timing and its
+/snake/odom, /snake/links, /snake/markers, /snake/applied_work (the exact joint work so far),
+/diagnostics. The stepping, its timing and its
 bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
 on it and its events into messages.
 """
@@ -41,6 +42,8 @@ class SimulatorNode(Node):
         self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
         self.pub_pose = self.create_publisher(PoseStamped, ros.TOPIC_POSE, 10)
         self.pub_odom = self.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
+        self.pub_work = self.create_publisher(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
+        self.work_msg = JointState(name=[ros.APPLIED_WORK_NAME], position=[0.0], velocity=[0.0])
         self.pub_links = self.create_publisher(PoseArray, ros.TOPIC_LINKS, 10)
         self.pub_markers = self.create_publisher(MarkerArray, ros.TOPIC_MARKERS, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
@@ -160,6 +163,10 @@ class SimulatorNode(Node):
             self.publish_body(stamp)
 
     def publish_body(self, stamp) -> None:
+        work = self.work_msg
+        work.header.stamp = stamp
+        work.position[0], work.velocity[0] = self.session.applied_work, self.session.power()
+        self.pub_work.publish(work)
         pose, odom, links, markers = body_messages(self.model, self.session.x, stamp)
         self.pub_pose.publish(pose)
         self.pub_odom.publish(odom)

@@ -138,19 +138,22 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
     custom = meta["custom_data"]
     monitor = subprocess.Popen([sys.executable, "-m", "snake_energy.monitor_node", "--ros-args", "-p",
                                 f"gait_period:={custom['gait_period']}", "-p", "use_sim_time:=true",
-                                "-p", f"command_wait:={custom['command_wait']}"],
+                                "-p", f"command_wait:={custom['command_wait']}",
+                                "-p", f"energy_source:={custom['energy_source']}"],
                                env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    inputs = (["/snake/applied_work", "/snake/odom"] if custom["energy_source"] == "applied_work"
+              else ["/joint_states", "/joint_command", "/snake/odom"])
     try:
         with listener(domain) as (node, ex):
             for k in ("p_avg", "cot", "energy"):
                 node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data),
                                          100)
             player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
-                                     "--clock", "--topics", "/joint_states", "/joint_command", "/snake/odom",
-                                     "--wait-for-subscriber", "/joint_states", "/joint_command", "/snake/odom"],
+                                     "--clock", "--topics", *inputs, "--wait-for-subscriber", *inputs],
                                     env=env, capture_output=True, text=True, timeout=300)
             assert player.returncode == 0, player.stderr
-            spin_until(ex, lambda: latest.get("energy") == live["energy"], timeout=10)
+            # The three come on separate topics: wait for all of them (the player has finished).
+            spin_until(ex, lambda: all(latest.get(k) == live[k] for k in ("p_avg", "cot", "energy")), timeout=10)
     finally:
         monitor.send_signal(signal.SIGINT)
         monitor.wait(timeout=20)

@@ -183,3 +183,26 @@ def test_energy_book_says_where_it_started_counting():
     book.add_joint_sample(3.25, [1.0], [1.0])  # a monitor or a recording that joined at t = 3.25 s
     book.add_joint_sample(3.5, [1.0], [1.0])
     assert book.first_stamp == 3.25 and book.energy == pytest.approx(0.25)
+
+
+def test_energy_book_from_applied_work_reads_cycle_boundaries_off_the_hermite_curve():
+    from snake_energy.monitor import EnergyBook
+
+    # E(t) = t + 0.3 sin(2 t): sampled every 20 ms (the pose rate) with its power dE/dt.
+    energy = lambda t: t + 0.3 * math.sin(2 * t)  # noqa: E731
+    power = lambda t: 1 + 0.6 * math.cos(2 * t)  # noqa: E731
+    period = 0.517  # boundaries fall between samples
+    book = EnergyBook(1.0, period, energy_source="applied_work")
+    for k in range(300):
+        t = 0.02 * k
+        assert book.add_applied_work(t, 5.0 + energy(t), power(t))  # the work before the monitor joined is not counted
+        assert book.add_joint_sample(t, [9.0], [9.0])  # shown power only, never counted
+        assert not book.add_command(t, [9.0])
+    assert book.energy == pytest.approx(energy(0.02 * 299), rel=1e-12)
+    cycles = book.energy_integral.completed
+    assert len(cycles) == 11 and book.power == 81.0
+    for c in cycles:
+        assert c.value == pytest.approx((energy(c.t_end) - energy(c.t_start)) / period, rel=1e-8)
+    assert not book.add_applied_work(0.5, 1.0, 1.0) and not book.add_applied_work(7.0, math.nan, 1.0)
+    with pytest.raises(ValueError, match="energy_source"):
+        EnergyBook(1.0, 1.0, energy_source="guess")
