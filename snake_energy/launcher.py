@@ -193,6 +193,45 @@ def die_with_launcher(launcher_pid: int):
     return preexec
 
 
+# The nodes that close the control loop; --realtime-priority and --cpus apply to them only.
+LOOP_NODES = ("simulator", "controller")
+
+
+def scheduling(priority: int | None, cpus: set[int] | None):
+    """A preexec step: SCHED_FIFO at ``priority`` and/or the CPU set, inherited by every thread the node
+    starts (Fast DDS's included) and kept across exec."""
+    def apply() -> None:
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+        if priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+    return apply
+
+
+def check_scheduling(priority: int | None, cpus: set[int] | None) -> None:
+    """LaunchError (one line) if this machine refuses the setting: try it on a throwaway child."""
+    try:
+        subprocess.run(["true"], preexec_fn=scheduling(priority, cpus), check=True)
+    except (subprocess.SubprocessError, OSError) as exc:
+        what = " and ".join(w for w, v in ((f"SCHED_FIFO priority {priority}", priority),
+                                             (f"CPUs {sorted(cpus or [])}", cpus)) if v)
+        raise LaunchError(f"this machine does not allow {what} ({exc}); it needs CAP_SYS_NICE or an rtprio "
+                          "limit (ulimit -r); see docs/ros.md") from None
+
+
+def parse_cpus(text: str) -> set[int]:
+    """'1' or '0,1' or '0-3' -> {CPU numbers}; ValueError names what is wrong."""
+    cpus: set[int] = set()
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        cpus |= set(range(int(lo), int(hi or lo) + 1))
+    allowed = os.sched_getaffinity(0)
+    if not cpus or not cpus <= allowed:
+        raise ValueError(f"--cpus {text!r}: this process may use CPUs {sorted(allowed)}")
+    return cpus
+
+
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
     """SIGTERM, then SIGKILL: nobody is left behind. Not SIGINT: a node still importing when a start-up
     fails would print a KeyboardInterrupt traceback; SIGTERM ends it silently, and a running node
@@ -376,6 +415,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=None,
                         help="record every topic to this bag directory (default bags/swim_<date>_<time>)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
+    parser.add_argument("--realtime-priority", type=int, default=None, metavar="P",
+                        help="run the simulator and controller with SCHED_FIFO priority P (1-98; off by default; "
+                             "needs CAP_SYS_NICE)")
+    parser.add_argument("--cpus", default=None, metavar="LIST",
+                        help="pin the simulator and controller to these CPUs (e.g. 1 or 0,1 or 0-1)")
     args = parser.parse_args(argv)
     if not (args.distance > 0 and math.isfinite(args.distance)):
         parser.error("--distance must be > 0")
@@ -389,6 +433,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     params_file = (args.params_file or default_params_file()).resolve()
     if not params_file.is_file():
         parser.error(f"params file not found: {params_file}")
+    if args.realtime_priority is not None and not 1 <= args.realtime_priority <= 98:
+        parser.error(f"--realtime-priority must be 1-98, got {args.realtime_priority}")
+    try:
+        cpus = parse_cpus(args.cpus) if args.cpus else None
+    except ValueError as exc:
+        parser.error(str(exc) if "--cpus" in str(exc) else f"--cpus {args.cpus!r} is not a CPU list")
+    if args.realtime_priority or cpus:
+        try:
+            check_scheduling(args.realtime_priority, cpus)
+        except LaunchError as exc:
+            parser.error(str(exc))
+    loop_scheduling = scheduling(args.realtime_priority, cpus)
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
@@ -441,9 +497,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                  start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
         for node in NODES:
             out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
+
+            def preexec(node=node) -> None:
+                owned()
+                if node in LOOP_NODES:
+                    loop_scheduling()
+
             procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
                                            stderr=subprocess.STDOUT if args.log_dir else None,
-                                           start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
+                                           start_new_session=True, env=os.environ.copy(), preexec_fn=preexec)
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None,
                         duration=args.duration)
     except KeyboardInterrupt:

@@ -149,7 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
-    executor = ros.make_executor("single")  # nothing received may stay queued
+    # The EventsExecutor: in real time at 1 kHz the classic one cost 665-706 us of CPU per period,
+    # this one 261 us (bench_realtime, same machine), with nothing missing in the bag either way.
+    executor = ros.make_executor("events")
     executor.add_node(node)
     try:
         while stop["signal"] is None and rclpy.ok() and node.write_error is None:

@@ -1,0 +1,127 @@
+"""Realtime at 1 ms with the recorder on: lateness, dropped periods, CPU per process, lost messages.
+
+Runs `swim --mode realtime --duration S` (default 60 s of simulated time, recording every topic), the
+default separate processes, and prints the simulator's timing figures (from its diagnostics), each
+process's CPU per control period (sampled from /proc while it runs) and what the bag lost: every
+/joint_states and /joint_command stamp from 0 to the end must be there.
+
+    .venv/bin/python benchmarks/bench_realtime.py [--duration 60] [--json] [swim options ...]
+
+Targets: 0 dropped periods, p99 lateness <= 1 ms, recorder <= 100 us CPU per period, nothing lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "test"))
+sys.path.insert(0, str(ROOT))
+
+from bench_lockstep import cpu_seconds  # noqa: E402
+from ros_helpers import env_for, fresh_domain  # noqa: E402
+
+from snake_sim.bag.reader import BagReader  # noqa: E402
+
+SETTLE = 5.0  # s after a node appears before its CPU is counted
+NAMES = {"simulator_node": "simulator", "controller_node": "controller", "monitor_node": "energy_monitor",
+         "recorder_node": "recorder"}
+
+
+def children(pid: int) -> dict[int, str]:
+    """The swim's node processes: pid -> node name."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid:
+            name = next((v for k, v in NAMES.items() if k in cmdline), None)
+            if name:
+                found[int(entry.name)] = name
+    return found
+
+
+def lost_stamps(bag: Path, topic: str, dt_ns: int) -> tuple[int, int]:
+    """(messages, stamps missing between the first and the last) of a per-period topic."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    stamps = set()
+    with BagReader(bag) as reader:
+        for m in reader.messages(topics=[topic]):
+            stamp = deserialize_message(m.data, JointState).header.stamp
+            stamps.add(stamp.sec * 1_000_000_000 + stamp.nanosec)
+    if not stamps:
+        return 0, 0
+    expected = (max(stamps) - min(stamps)) // dt_ns + 1
+    return len(stamps), int(expected - len(stamps))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds")
+    parser.add_argument("--json", action="store_true", help="one JSON object on the last line")
+    args, swim_args = parser.parse_known_args()
+    domain = fresh_domain()
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        cmd = [sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", str(args.duration),
+               "--distance", "1000", "--bag", str(bag), "--json", "--domain-id", str(domain), *swim_args]
+        swim = subprocess.Popen(cmd, env=env_for(domain), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        first: dict[int, tuple[float, float]] = {}  # pid -> (time, cpu) when first seen running
+        last: dict[int, tuple[float, float]] = {}
+        names: dict[int, str] = {}
+        seen: dict[int, float] = {}
+        while swim.poll() is None:
+            for pid, name in children(swim.pid).items():
+                try:
+                    sample = (time.monotonic(), cpu_seconds(pid))
+                except OSError:
+                    continue
+                names[pid] = name
+                seen.setdefault(pid, sample[0])
+                if sample[0] - seen[pid] >= SETTLE:  # imports, discovery and the paused start are over
+                    first.setdefault(pid, sample)
+                    last[pid] = sample
+            time.sleep(1.0)
+        out = swim.stdout.read()
+        if swim.returncode != 0:
+            sys.exit(f"bench_realtime: swim exited with {swim.returncode}")
+        summary = json.loads(out.strip().splitlines()[-1])
+        dt_ns = 1_000_000
+        lost = {t: lost_stamps(bag, t, dt_ns) for t in ("/joint_states", "/joint_command")}
+    timing = summary["timing"]
+    periods = summary["sim_time"] / 1e-3
+    wall = {pid: last[pid][0] - first[pid][0] for pid in last}
+    # CPU per period over the window each process was watched (from SETTLE after it appeared), with the
+    # periods stepped in that window taken from the run's average real-time factor.
+    cpu = {names[pid]: 1e6 * (last[pid][1] - first[pid][1]) / max(wall[pid] / summary["wall_time"] * periods, 1)
+           for pid in last}
+    result = {"duration_s": summary["sim_time"], "wall_time_s": summary["wall_time"],
+              "periods": int(periods), **timing, "cpu_us_per_period": cpu,
+              "lost": {t: missing for t, (_, missing) in lost.items()},
+              "recorded": {t: count for t, (count, _) in lost.items()}}
+    print(f"realtime, 1 ms, recording: {summary['sim_time']:.1f} s simulated in {summary['wall_time']:.1f} s wall")
+    print(f"  dropped periods {timing['dropped_periods']} of {int(periods)} (target 0), late ticks "
+          f"{timing['late_ticks']}, lateness p50 {1e3 * timing['lateness_p50_s']:.3f} ms, p99 "
+          f"{1e3 * timing['lateness_p99_s']:.3f} ms (target <= 1 ms), max {1e3 * timing['max_lateness_s']:.1f} ms")
+    print("  CPU per period: " + ", ".join(f"{n} {us:.0f} us" for n, us in sorted(cpu.items()))
+          + " (recorder target <= 100 us)")
+    print("  bag: " + ", ".join(f"{t} {count} recorded, {missing} missing" for t, (count, missing) in lost.items()))
+    if args.json:
+        print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
