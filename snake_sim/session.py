@@ -282,6 +282,7 @@ class SimulationSession:
             return
         if self.mode == "realtime":
             self.wall_start = self.clock() - self.k * self.dt  # simulated time resumes where it stopped
+            self._report(Event.RESEND)  # whoever joined during the pause (a recorder) gets this state too
             return
         self.waiting_since = self.clock()
         self._report(Event.RESEND)  # whoever joined during the pause sees the current state
