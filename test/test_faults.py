@@ -145,7 +145,9 @@ def test_a_bag_path_under_a_file_is_refused_in_one_line(tmp_path):
 
 def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(tmp_path):
     domain = fresh_domain()
-    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "2", "--no-bag",
+    # Long enough to be still swimming through the second swim's start and domain check (a 2 m swim
+    # ended during it once the suite ran at a real-time factor above 1).
+    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "4", "--no-bag",
                               "--domain-id", str(domain), "--json"], env=env_for(domain), stdout=subprocess.PIPE,
                              stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
