@@ -40,6 +40,7 @@ setup(
             "controller = snake_control.controller_node:main",
             "energy_monitor = snake_energy.monitor_node:main",
             "swim = snake_energy.launcher:main",
+            "composed = snake_energy.composed:main",
             "recorder = snake_sim.bag.recorder_node:main",
             "player = snake_sim.bag.player_node:main",
             "recover = snake_sim.bag.recover:main",

@@ -5,8 +5,9 @@ wall time, and prints the step rate and where the time goes: per-process CPU tim
 /proc), the simulator's own physics time per step (its diagnostics), and the in-process cost of
 (de)serializing the messages one step moves. What is left of the wall time per step is the
 cross-process round trip (executor wake-ups, DDS transport). In the same run: the bare two-process
-ping-pong (benchmarks/pingpong.py, the transport ceiling) and lockstep with the recorder on every
-topic. Target: lockstep with the recorder >= 0.7 of the ping-pong rate.
+ping-pong (benchmarks/pingpong.py, the transport ceiling), lockstep with the recorder on every
+topic, and the same with the three nodes composed in one process (`swim --composed`). Target:
+lockstep with the recorder >= 0.7 of the ping-pong rate.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
 """
@@ -67,7 +68,7 @@ def pingpong(domain: int, seconds: float) -> float:
     return float(json.loads(out.strip().splitlines()[-1])["round_trips_per_s"])
 
 
-def lockstep(domain: int, seconds: float, recording: bool) -> dict:
+def lockstep(domain: int, seconds: float, recording: bool, composed: bool = False) -> dict:
     """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step."""
     status: dict[str, str] = {}
 
@@ -84,7 +85,8 @@ def lockstep(domain: int, seconds: float, recording: bool) -> dict:
                                          "--all"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL)
         try:
-            with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}) as procs:
+            with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []},
+                       composed=composed) as procs:
                 if recorder is not None:
                     def recorder_listens() -> bool:
                         return all("recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
@@ -106,7 +108,8 @@ def lockstep(domain: int, seconds: float, recording: bool) -> dict:
                 recorder.terminate()
                 recorder.wait(timeout=60)
     steps = steps1 - steps0  # diagnostics come once a second: a window of whole seconds
-    names = ["simulator", "controller", "energy_monitor", *(["recorder"] if recording else [])]
+    names = [*(["composed"] if composed else ["simulator", "controller", "energy_monitor"]),
+             *(["recorder"] if recording else [])]
     return {"steps_per_s": steps / wall, "physics_us": 1e6 * (phys1 - phys0) / steps,
             "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}
 
@@ -121,14 +124,17 @@ def main() -> None:
     ceiling = pingpong(fresh_domain(), args.seconds)
     plain = lockstep(fresh_domain(), args.seconds, recording=False)
     recorded = lockstep(fresh_domain(), args.seconds, recording=True)
+    composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True)
     result = {"pingpong_round_trips_per_s": ceiling, "steps_per_s": plain["steps_per_s"],
               "steps_per_s_recording": recorded["steps_per_s"], "ratio": plain["steps_per_s"] / ceiling,
               "ratio_recording": recorded["steps_per_s"] / ceiling, "physics_us_per_step": plain["physics_us"],
               "cpu_us_per_step": plain["cpu_us_per_step"],
-              "cpu_us_per_step_recording": recorded["cpu_us_per_step"], "executor": args.executor}
+              "cpu_us_per_step_recording": recorded["cpu_us_per_step"],
+              "steps_per_s_composed_recording": composed["steps_per_s"],
+              "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor}
     ser, de = serialization_cost()
     print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
-    for label, run in (("lockstep", plain), ("lockstep + recorder", recorded)):
+    for label, run in (("lockstep", plain), ("lockstep + recorder", recorded), ("composed + recorder", composed)):
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
               f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")
         print(f"  per step: physics {run['physics_us']:.0f} us; CPU "

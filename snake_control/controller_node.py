@@ -49,6 +49,7 @@ class ControllerNode(Node):
         if self.reference_decimation < 1:
             raise ValueError(f"reference_decimation must be >= 1, got {self.reference_decimation}")
         self.states_answered = 0
+        self.command_msg = JointState(name=ros.joint_names(self.n))  # built once, filled every period
         self.controller = self.build(values)  # raises ValueError on impossible parameters
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
@@ -107,9 +108,8 @@ class ControllerNode(Node):
         t = ros.time_seconds(msg.header.stamp)
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset)
-        out = JointState()
+        out = self.command_msg
         out.header.stamp = msg.header.stamp
-        out.name = self.names
         out.position = cmd.position.tolist()
         out.velocity = cmd.velocity.tolist()
         out.effort = cmd.effort.tolist()

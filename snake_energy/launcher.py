@@ -35,6 +35,7 @@ NODES = {
     "energy_monitor": "snake_energy.monitor_node",
 }
 RECORDER = "snake_sim.bag.recorder_node"
+COMPOSED = "snake_energy.composed"
 # Topics the recorder must have subscribed before the simulator is released, so the bag holds t = 0.
 RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gains", "/snake/joint_reference",
                          "/snake/odom", "/snake/applied_work", "/snake/pose", "/snake/links", "/snake/markers",
@@ -193,8 +194,8 @@ def die_with_launcher(launcher_pid: int):
     return preexec
 
 
-# The nodes that close the control loop; --realtime-priority and --cpus apply to them only.
-LOOP_NODES = ("simulator", "controller")
+# The processes that close the control loop; --realtime-priority and --cpus apply to them only.
+LOOP_NODES = ("simulator", "controller", "composed")
 
 
 def scheduling(priority: int | None, cpus: set[int] | None):
@@ -251,6 +252,14 @@ def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
                 p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
+
+
+def composed_command(params_file: Path, overrides: dict[str, list[str]]) -> list[str]:
+    cmd = [sys.executable, "-m", COMPOSED, "--ros-args", "--params-file", str(params_file)]
+    for node in NODES:
+        for o in overrides[node]:
+            cmd += ["-p", f"{node}:{o}"]
+    return cmd
 
 
 def recorder_command(bag: Path, custom: dict[str, str]) -> list[str]:
@@ -382,7 +391,8 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
 def format_summary(s: dict, distance: float) -> str:
     return "\n".join([
         f"swim: {'reached' if s['reached'] else 'did NOT reach'} {distance:g} m "
-        f"(three nodes, {s.get('mode', 'lockstep')} through ROS 2 topics)",
+        f"(three nodes{' in one process' if s.get('composed') else ''}, {s.get('mode', 'lockstep')} through "
+        "ROS 2 topics)",
         f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (last complete gait cycle)",
         f"  average power P_avg:    {s['p_avg']:.4f} W    (last complete gait cycle)",
         f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
@@ -415,6 +425,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=None,
                         help="record every topic to this bag directory (default bags/swim_<date>_<time>)")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
+    parser.add_argument("--composed", action="store_true",
+                        help="run the three nodes in one process on one executor (the recorder beside it): "
+                             "fastest offline; the default is separate processes, as `ros2 run` starts them")
     parser.add_argument("--realtime-priority", type=int, default=None, metavar="P",
                         help="run the simulator and controller with SCHED_FIFO priority P (1-98; off by default; "
                              "needs CAP_SYS_NICE)")
@@ -446,6 +459,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(str(exc))
     loop_scheduling = scheduling(args.realtime_priority, cpus)
 
+    def loop_preexec(owned, name: str):
+        def preexec() -> None:
+            owned()
+            if name in LOOP_NODES:
+                loop_scheduling()
+
+        return preexec
+
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         os.environ["ROS_DOMAIN_ID"] = str(choose_domain(args.domain_id, os.environ.get("ROS_DOMAIN_ID")))
@@ -459,6 +480,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"{params_file}: {exc}")
     overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
     bag = None
+    custom: dict[str, str] = {}
     if not args.no_bag:
         bag = (args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S")).resolve()
         if bag.exists():
@@ -490,22 +512,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if bag is not None:
             bag.parent.mkdir(parents=True, exist_ok=True)
+        if bag is not None:
             # Its last line says why it stopped (a full disk): kept in a file, shown if it dies early.
             out = (args.log_dir / "recorder.log").open("w+") if args.log_dir else tempfile.TemporaryFile("w+")
             recorder_log = out
             procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out, stderr=subprocess.STDOUT,
                                                  start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
-        for node in NODES:
-            out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
-
-            def preexec(node=node) -> None:
-                owned()
-                if node in LOOP_NODES:
-                    loop_scheduling()
-
-            procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
-                                           stderr=subprocess.STDOUT if args.log_dir else None,
-                                           start_new_session=True, env=os.environ.copy(), preexec_fn=preexec)
+        if args.composed:
+            # The recorder stays a process of its own, on the other core: with it inside, the composed
+            # main command ran at a real-time factor of 1.61-1.70; beside it, 1.78-1.97 (docs/ros.md).
+            out = (args.log_dir / "composed.log").open("w") if args.log_dir else subprocess.DEVNULL
+            procs["composed"] = subprocess.Popen(composed_command(params_file, overrides), stdout=out,
+                                                 stderr=subprocess.STDOUT if args.log_dir else None,
+                                                 start_new_session=True, env=os.environ.copy(),
+                                                 preexec_fn=loop_preexec(owned, "composed"))
+        else:
+            for node in NODES:
+                out = (args.log_dir / f"{node}.log").open("w") if args.log_dir else subprocess.DEVNULL
+                procs[node] = subprocess.Popen(node_command(node, params_file, overrides[node]), stdout=out,
+                                               stderr=subprocess.STDOUT if args.log_dir else None,
+                                               start_new_session=True, env=os.environ.copy(),
+                                               preexec_fn=loop_preexec(owned, node))
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None,
                         duration=args.duration)
     except KeyboardInterrupt:
@@ -522,6 +549,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop_all(procs, bag)
     summary["params_file"] = str(params_file)
     summary["mode"] = mode
+    summary["composed"] = args.composed
     if bag is not None:
         summary["bag"] = str(bag)
         summary["analysis"] = analyze_bag(bag)

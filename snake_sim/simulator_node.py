@@ -44,6 +44,9 @@ class SimulatorNode(Node):
         self.pub_odom = self.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
         self.pub_work = self.create_publisher(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
         self.work_msg = JointState(name=[ros.APPLIED_WORK_NAME], position=[0.0], velocity=[0.0])
+        # Published every period: built once (a message's constructor costs more than filling it).
+        self.joints_msg = JointState(name=self.names)
+        self.clock_msg = Clock()
         self.pub_links = self.create_publisher(PoseArray, ros.TOPIC_LINKS, 10)
         self.pub_markers = self.create_publisher(MarkerArray, ros.TOPIC_MARKERS, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
@@ -155,9 +158,11 @@ class SimulatorNode(Node):
         s = self.session
         stamp = ros.to_stamp(s.stamp_ns)
         phi, phid = s.joints()
-        js = JointState(name=self.names, position=phi.tolist(), velocity=phid.tolist(), effort=s.effort.tolist())
+        js = self.joints_msg
         js.header.stamp = stamp
-        self.pub_clock.publish(Clock(clock=stamp))
+        js.position, js.velocity, js.effort = phi.tolist(), phid.tolist(), s.effort.tolist()
+        self.clock_msg.clock = stamp
+        self.pub_clock.publish(self.clock_msg)
         self.pub_joints.publish(js)
         if resend or s.k % self.config.publish_decimation == 0:
             self.publish_body(stamp)

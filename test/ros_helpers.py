@@ -34,12 +34,19 @@ def env_for(domain: int) -> dict:
 
 
 @contextmanager
-def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0):
-    """Run the named nodes with the default params file plus extra -p overrides; always stop them."""
+def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, composed: bool = False):
+    """Run the named nodes with the default params file plus extra -p overrides (with ``composed``: all
+    three in one process, snake_energy.composed); always stop them."""
+    from snake_energy.launcher import composed_command
+
     derived = derived_overrides(PARAMS, distance)
     procs = []
     try:
-        for node, extra in which.items():
+        if composed:
+            cmd = composed_command(PARAMS, {k: derived[k] + which.get(k, []) for k in derived})
+            procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        for node, extra in ({} if composed else which).items():
             cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(PARAMS)]
             for o in derived[node] + extra:
                 cmd += ["-p", f"{node}:{o}"]

@@ -54,6 +54,64 @@ def test_lockstep_three_processes_equal_the_ros_free_engine():
     assert list(states[0].name) == joint_names(N)
 
 
+def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
+    import json
+
+    from test_bags import ns, read_all
+
+    domain = fresh_domain()
+    bag = tmp_path / "bag"
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--composed", "--distance", "0.6", "--bag",
+                        str(bag), "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
+                       text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["composed"] and summary["reached"]
+    states = {ns(m): m for _, m in read_all(bag)["/joint_states"]}
+    model, ctrl = paper_case()
+    duration = 2.0
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model))
+    steps = int(round(duration * 1e3))
+    assert set(range(0, steps * 1_000_000 + 1, 1_000_000)) <= set(states)  # the recorder lost nothing
+    got_phi = np.array([states[k * 1_000_000].position for k in range(steps + 1)])
+    assert np.max(np.abs(got_phi - run.phi)) < 1e-9  # the same lockstep as separate processes and the engine
+    analysis = summary["analysis"]
+    for key in ("energy", "cot", "distance"):
+        assert analysis[key] == pytest.approx(analysis[f"monitor_{key}"], rel=1e-9), key
+
+
+def test_the_composed_process_can_record_in_process_too(tmp_path):
+    import signal
+
+    from test_bags import ns, read_all
+
+    from snake_energy.launcher import composed_command, derived_overrides
+
+    domain = fresh_domain()
+    overrides = derived_overrides(PARAMS, 1000.0, "lockstep")
+    overrides["simulator"].append("start_paused:=true")
+    cmd = composed_command(PARAMS, overrides)
+    cmd[3:3] = ["-o", str(tmp_path / "bag"), "--all"]  # after `python -m snake_energy.composed`
+    proc = subprocess.Popen(cmd, env=env_for(domain), start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        with listener(domain) as (node, ex):
+            states: list = []
+            node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+            spin_until(ex, lambda: "recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(
+                "/joint_states")}, timeout=60)
+            unpause(node, ex)
+            assert spin_until(ex, lambda: len(states) > 2000, timeout=60)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "recorder: wrote" in err, err
+    stamps = sorted({ns(m) for _, m in read_all(tmp_path / "bag")["/joint_states"]})
+    assert stamps[0] == 0 and stamps == list(range(0, stamps[-1] + 1, 1_000_000)) and len(stamps) > 2000
+
+
 def test_lockstep_swim_matches_the_continuous_model():
     # Fidelity: a 4 m swim through the nodes; monitor's last-cycle P_avg and v_bar against the
     # continuous-time model over the same cycle.

@@ -132,20 +132,62 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
+class RecorderStartError(Exception):
+    """The bag cannot be created: ``line`` says why, ``code`` is the exit code."""
+
+    def __init__(self, line: str, code: int) -> None:
+        super().__init__(line)
+        self.line, self.code = line, code
+
+
+def open_writer(args: argparse.Namespace) -> BagWriter:
+    try:
+        return BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
+                         max_file_duration_ns=int(args.max_bag_duration * 1e9),
+                         custom_data=dict(item.split("=", 1) for item in args.custom_data))
+    except BagError as exc:
+        raise RecorderStartError(f"recorder: {exc}", 2) from None
+    except OSError as exc:  # a full disk or a read-only place before the first message
+        raise RecorderStartError(f"recorder: {write_failure(args.output, exc)}", 3) from None
+
+
+def drain(executor, node: RecorderNode) -> None:
+    """Take what has already arrived (until 0.3 s without a message): nothing received is lost."""
+    quiet_since = drain_start = time.monotonic()
+    while (node.write_error is None and time.monotonic() - quiet_since < 0.3
+           and time.monotonic() - drain_start < DRAIN_LIMIT):
+        before = node.received
+        executor.spin_once(timeout_sec=0.05)
+        if node.received != before:
+            quiet_since = time.monotonic()
+
+
+def finish(writer: BagWriter, node: RecorderNode) -> int:
+    """Close the bag and say how it went in one line; the exit code (3: it could not be written)."""
+    count = sum(t.message_count for t in writer.info.topics.values())
+    error = node.write_error
+    if error is None:
+        try:
+            writer.close()
+        except OSError as exc:
+            error = exc
+    if error is not None:
+        print(f"recorder: {write_failure(writer.dir, error)}; {count} messages were written before it; "
+              f"`recover {writer.dir}` rebuilds the bag once there is room", file=sys.stderr)
+        return 3
+    print(f"recorder: wrote {count} messages on {len(writer.info.topics)} topics to {writer.dir}", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     ros.ensure_localhost_discovery()
     try:
-        writer = BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
-                           max_file_duration_ns=int(args.max_bag_duration * 1e9),
-                           custom_data=dict(item.split("=", 1) for item in args.custom_data))
-    except BagError as exc:
-        print(f"recorder: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a full disk or a read-only place before the first message
-        print(f"recorder: {write_failure(args.output, exc)}", file=sys.stderr)
-        return 3
+        writer = open_writer(args)
+    except RecorderStartError as exc:
+        print(exc.line, file=sys.stderr)
+        return exc.code
     stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude)
@@ -156,31 +198,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while stop["signal"] is None and rclpy.ok() and node.write_error is None:
             executor.spin_once(timeout_sec=0.1)
-        # Drain what has already arrived: nothing received is lost.
-        quiet_since = drain_start = time.monotonic()
-        while (node.write_error is None and time.monotonic() - quiet_since < 0.3
-               and time.monotonic() - drain_start < DRAIN_LIMIT):
-            before = node.received
-            executor.spin_once(timeout_sec=0.05)
-            if node.received != before:
-                quiet_since = time.monotonic()
+        drain(executor, node)
     finally:
-        count = sum(t.message_count for t in writer.info.topics.values())
-        error = node.write_error
-        if error is None:
-            try:
-                writer.close()
-            except OSError as exc:
-                error = exc
+        code = finish(writer, node)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    if error is not None:
-        print(f"recorder: {write_failure(writer.dir, error)}; {count} messages were written before it; "
-              f"`recover {writer.dir}` rebuilds the bag once there is room", file=sys.stderr)
-        return 3
-    print(f"recorder: wrote {count} messages on {len(writer.info.topics)} topics to {writer.dir}", file=sys.stderr)
-    return 0
+    return code
 
 
 def write_failure(bag_dir, error: OSError) -> str:

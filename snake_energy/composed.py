@@ -1,0 +1,75 @@
+"""The simulator, controller and energy monitor (and, with -o, the recorder) in one process on one
+executor: ``swim --composed``, for the fastest offline run.
+
+    python -m snake_energy.composed [-o BAG --all [--custom-data K=V ...]] --ros-args --params-file F ...
+
+The nodes are the same classes as the separate executables, with the same parameters (node-scoped
+``-p simulator:name:=value`` overrides work as they do for separate processes). Messages between them
+stay inside the process (Fast DDS delivers within one participant without the transport): a
+JointState round trip costs about 69 us of CPU here against about 300 us between two processes
+(docs/ros.md). Separate processes stay the default: that is what ``ros2 run`` users get.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+
+from snake_control.controller_node import ControllerNode
+from snake_sim import ros_interface as ros
+from snake_sim.bag import recorder_node
+from snake_sim.simulator_node import SimulatorNode
+
+from .monitor_node import EnergyMonitorNode
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    own = rclpy.utilities.remove_ros_args(argv)[1:]
+    record = recorder_node.parse_args(own) if own else None
+    ros.ensure_localhost_discovery()
+    writer = None
+    if record is not None:
+        try:
+            writer = recorder_node.open_writer(record)
+        except recorder_node.RecorderStartError as exc:
+            print(exc.line, file=sys.stderr)
+            return exc.code
+    stop = ros.stop_on_signals(exit_after=recorder_node.DRAIN_LIMIT + 60.0)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    nodes: list = []
+    recorder = None
+    executor = ros.make_executor("events")
+    code = 0
+    try:
+        try:
+            if writer is not None:  # first, so that it hears the simulator's first state
+                recorder = recorder_node.RecorderNode(writer, record.topics, record.all, record.exclude)
+                nodes.append(recorder)
+            nodes += [SimulatorNode(), ControllerNode(), EnergyMonitorNode()]
+        except ValueError as exc:
+            print(f"composed: invalid parameters: {exc}", file=sys.stderr)
+            code = 2
+            return code
+        for node in nodes:
+            executor.add_node(node)
+        while stop["signal"] is None and rclpy.ok() and (recorder is None or recorder.write_error is None):
+            executor.spin_once(timeout_sec=0.1)
+        if recorder is not None:
+            recorder_node.drain(executor, recorder)
+    finally:
+        if writer is not None and recorder is not None:
+            code = recorder_node.finish(writer, recorder) or code
+        elif writer is not None:
+            writer.close()
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
