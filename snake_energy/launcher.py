@@ -86,8 +86,9 @@ def derived_overrides(params_file: Path, distance: float, mode: str | None = Non
     return {
         "simulator": [f"initial_joint_positions:={fmt(phi0)}", f"initial_joint_velocities:={fmt(phid0)}",
                       f"stop_distance:={distance!r}", f"mode:={mode}"],
-        "controller": ["use_sim_time:=true"],
-        "energy_monitor": [f"gait_period:={gait.period!r}", "use_sim_time:=true",
+        # No use_sim_time: both work from message stamps, and each would take /clock at 1 kHz for nothing.
+        "controller": [],
+        "energy_monitor": [f"gait_period:={gait.period!r}",
                            f"command_wait:={monitor_command_wait(mode)}",
                            f"energy_source:={monitor_energy_source(params_file)}"],
     }

@@ -17,38 +17,49 @@ HEAD_COLOUR, BODY_COLOUR = (0.9, 0.5, 0.1, 1.0), (0.2, 0.5, 0.9, 1.0)
 FRAME, CHILD_FRAME = "odom", "base_link"
 
 
-def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+def set_yaw(q: Quaternion, yaw: float) -> None:
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
 
 
-BodyMessages = tuple[PoseStamped, Odometry, PoseArray, MarkerArray]
-
-
-def body_messages(model: SnakeModel, x: np.ndarray, stamp: Time) -> BodyMessages:
+class BodyMessages:
     """Pose (CM, heading theta_bar), odometry (forward and sideways velocity, mean link rate), link poses
-    and markers of state x."""
-    theta, p, thd, pd = model.split(x)
-    heading = model.heading(x)
-    pose = Pose(orientation=yaw_quaternion(heading))
-    pose.position.x, pose.position.y = float(p[0]), float(p[1])
-    stamped = PoseStamped(pose=pose)
-    stamped.header.stamp, stamped.header.frame_id = stamp, FRAME
-    odom = Odometry(child_frame_id=CHILD_FRAME)
-    odom.header.stamp, odom.header.frame_id = stamp, FRAME
-    odom.pose.pose = pose
-    odom.twist.twist.linear.x = model.forward_velocity(x)
-    odom.twist.twist.linear.y = float(-pd[0] * math.sin(heading) + pd[1] * math.cos(heading))
-    odom.twist.twist.angular.z = float(np.mean(thd))
-    links, markers = PoseArray(), MarkerArray()
-    links.header.stamp, links.header.frame_id = stamp, FRAME
-    for i, (X, Y) in enumerate(zip(*model.link_positions(x), strict=True)):
-        link = Pose(orientation=yaw_quaternion(float(theta[i])))
-        link.position.x, link.position.y = float(X), float(Y)
-        links.poses.append(link)
-        marker = Marker(ns="links", id=i, type=Marker.CUBE, action=Marker.ADD, pose=link)
-        marker.header.stamp, marker.header.frame_id = stamp, FRAME
-        marker.scale.x, marker.scale.y, marker.scale.z = 2 * model.params.l * 0.95, 0.06, 0.06
-        marker.color.r, marker.color.g, marker.color.b, marker.color.a = (
-            HEAD_COLOUR if i == model.n - 1 else BODY_COLOUR)
-        markers.markers.append(marker)
-    return stamped, odom, links, markers
+    and link markers of a state. The messages are built once and refilled by :meth:`update`: at 50 Hz
+    building ten markers and poses each time cost the simulator more than its physics."""
+
+    def __init__(self, model: SnakeModel) -> None:
+        self.model = model
+        self.pose = PoseStamped()
+        self.pose.header.frame_id = FRAME
+        self.odom = Odometry(child_frame_id=CHILD_FRAME)
+        self.odom.header.frame_id = FRAME
+        self.links = PoseArray(poses=[Pose() for _ in range(model.n)])
+        self.links.header.frame_id = FRAME
+        self.markers = MarkerArray()
+        for i in range(model.n):
+            marker = Marker(ns="links", id=i, type=Marker.CUBE, action=Marker.ADD)
+            marker.header.frame_id = FRAME
+            marker.scale.x, marker.scale.y, marker.scale.z = 2 * model.params.l * 0.95, 0.06, 0.06
+            marker.color.r, marker.color.g, marker.color.b, marker.color.a = (
+                HEAD_COLOUR if i == model.n - 1 else BODY_COLOUR)
+            self.markers.markers.append(marker)
+
+    def update(self, x: np.ndarray, stamp: Time) -> tuple[PoseStamped, Odometry, PoseArray, MarkerArray]:
+        model = self.model
+        theta, p, thd, pd = model.split(x)
+        heading = model.heading(x)
+        pose = self.pose.pose
+        pose.position.x, pose.position.y = float(p[0]), float(p[1])
+        set_yaw(pose.orientation, heading)
+        self.pose.header.stamp = self.odom.header.stamp = self.links.header.stamp = stamp
+        self.odom.pose.pose = pose
+        twist = self.odom.twist.twist
+        twist.linear.x = model.forward_velocity(x)
+        twist.linear.y = float(-pd[0] * math.sin(heading) + pd[1] * math.cos(heading))
+        twist.angular.z = float(np.mean(thd))
+        X, Y = model.link_positions(x)
+        for i, (link, marker) in enumerate(zip(self.links.poses, self.markers.markers, strict=True)):
+            link.position.x, link.position.y = float(X[i]), float(Y[i])
+            set_yaw(link.orientation, float(theta[i]))
+            marker.pose = link
+            marker.header.stamp = stamp
+        return self.pose, self.odom, self.links, self.markers

@@ -22,7 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from . import ros_interface as ros
-from .body_messages import body_messages
+from .body_messages import BodyMessages
 from .servo import JointCommand
 from .session import Event
 from .simulator_config import SimulatorConfig
@@ -47,6 +47,7 @@ class SimulatorNode(Node):
         # Published every period: built once (a message's constructor costs more than filling it).
         self.joints_msg = JointState(name=self.names)
         self.clock_msg = Clock()
+        self.body = BodyMessages(self.model)
         self.pub_links = self.create_publisher(PoseArray, ros.TOPIC_LINKS, 10)
         self.pub_markers = self.create_publisher(MarkerArray, ros.TOPIC_MARKERS, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
@@ -172,7 +173,7 @@ class SimulatorNode(Node):
         work.header.stamp = stamp
         work.position[0], work.velocity[0] = self.session.applied_work, self.session.power()
         self.pub_work.publish(work)
-        pose, odom, links, markers = body_messages(self.model, self.session.x, stamp)
+        pose, odom, links, markers = self.body.update(self.session.x, stamp)
         self.pub_pose.publish(pose)
         self.pub_odom.publish(odom)
         self.pub_links.publish(links)
