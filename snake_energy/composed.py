@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         while stop["signal"] is None and rclpy.ok() and (recorder is None or recorder.write_error is None):
             executor.spin_once(timeout_sec=0.1)
         if recorder is not None:
-            recorder_node.drain(executor, recorder)
+            recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
     finally:
         if writer is not None and recorder is not None:
             code = recorder_node.finish(writer, recorder) or code

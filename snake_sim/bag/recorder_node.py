@@ -15,6 +15,7 @@ import argparse
 import re
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
@@ -30,6 +31,7 @@ from .errors import BagError
 from .ros_qos import qos_to_profile
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
+POLL_INTERVAL = 0.010  # s between looks at the subscriptions when nothing was waiting (100 Hz)
 DRAIN_LIMIT = 30.0  # s: publishers still alive after the signal (a resending simulator) must not hold it forever
 
 
@@ -43,7 +45,12 @@ def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
 
 
 class RecorderNode(Node):
-    def __init__(self, writer: BagWriter, topics: list[str], record_all: bool, exclude: str | None) -> None:
+    """Subscribes to the selected topics as they appear and writes their CDR bytes. Driven by an
+    executor (callbacks and timers: the composed process) or, without one, by :meth:`poll` and
+    :meth:`discover` from the recorder's own loop (``polled=True``)."""
+
+    def __init__(self, writer: BagWriter, topics: list[str], record_all: bool, exclude: str | None,
+                 polled: bool = False) -> None:
         super().__init__("recorder")
         self.writer = writer
         self.wanted = [t if t.startswith("/") else "/" + t for t in topics]
@@ -54,10 +61,12 @@ class RecorderNode(Node):
         self.write_error: OSError | None = None
         self.started = time.monotonic()
         self.warned_missing = False
+        self.fast_timer = None
         self.discover()
-        wall = Clock(clock_type=ClockType.STEADY_TIME)  # discovery must go on while sim time stands still
-        self.fast_timer = self.create_timer(0.05, self.discover, clock=wall)
-        self.create_timer(1.0, self.discover, clock=wall)
+        if not polled:
+            wall = Clock(clock_type=ClockType.STEADY_TIME)  # discovery must go on while sim time stands still
+            self.fast_timer = self.create_timer(0.05, self.discover, clock=wall)
+            self.create_timer(1.0, self.discover, clock=wall)
 
     def selected(self, topic: str) -> bool:
         if self.exclude and self.exclude.search(topic):
@@ -96,11 +105,35 @@ class RecorderNode(Node):
             self.warned_missing = True
             self.get_logger().warn(f"not published (yet): {', '.join(missing)}")
 
-    def on_message(self, topic: str, data: bytes) -> None:
+    def discovery_interval(self) -> float:
+        """How often to look for new topics: often at first, while the nodes come up."""
+        return 0.05 if time.monotonic() - self.started < 3.0 else 1.0
+
+    def poll(self) -> int:
+        """Take and write every message already received, on every subscription; how many. Log time is
+        the middleware's receive time and publish time the publisher's source time, as rosbag2 stores."""
+        taken = 0
+        for topic, sub in self.subscriptions_by_topic.items():
+            if sub is None:
+                continue
+            while self.write_error is None:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                data, info = got
+                self.on_message(topic, data, info.get("received_timestamp") or None,
+                                info.get("source_timestamp") or None)
+                taken += 1
+        return taken
+
+    def on_message(self, topic: str, data: bytes, log_time: int | None = None,
+                   publish_time: int | None = None) -> None:
         if self.write_error is not None:
             return
         try:
-            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            self.writer.write(topic, self.get_clock().now().nanoseconds if log_time is None else log_time, data,
+                              publish_time)
         except OSError as exc:  # a full disk, a removed directory: stop recording, say why, keep the bag
             self.write_error = exc
             return
@@ -151,15 +184,33 @@ def open_writer(args: argparse.Namespace) -> BagWriter:
         raise RecorderStartError(f"recorder: {write_failure(args.output, exc)}", 3) from None
 
 
-def drain(executor, node: RecorderNode) -> None:
-    """Take what has already arrived (until 0.3 s without a message): nothing received is lost."""
+def drain(node: RecorderNode, take: Callable[[], int]) -> None:
+    """Take what has already arrived (until 0.3 s without a message): nothing received is lost.
+    ``take`` takes some and says how many."""
     quiet_since = drain_start = time.monotonic()
     while (node.write_error is None and time.monotonic() - quiet_since < 0.3
            and time.monotonic() - drain_start < DRAIN_LIMIT):
+        if take():
+            quiet_since = time.monotonic()
+
+
+def polled(node: RecorderNode) -> Callable[[], int]:
+    def take() -> int:
+        taken = node.poll()
+        if not taken:
+            time.sleep(POLL_INTERVAL)
+        return taken
+
+    return take
+
+
+def by_executor(executor, node: RecorderNode) -> Callable[[], int]:
+    def take() -> int:
         before = node.received
         executor.spin_once(timeout_sec=0.05)
-        if node.received != before:
-            quiet_since = time.monotonic()
+        return node.received - before
+
+    return take
 
 
 def finish(writer: BagWriter, node: RecorderNode) -> int:
@@ -190,18 +241,21 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code
     stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = RecorderNode(writer, args.topics, args.all, args.exclude)
-    # The EventsExecutor: in real time at 1 kHz the classic one cost 665-706 us of CPU per period,
-    # this one 261 us (bench_realtime, same machine), with nothing missing in the bag either way.
-    executor = ros.make_executor("events")
-    executor.add_node(node)
+    node = RecorderNode(writer, args.topics, args.all, args.exclude, polled=True)
+    # No executor: one wake-up per message cost 665-706 us of CPU per 1 kHz period on the classic
+    # executor and 261 us on the EventsExecutor; taking whatever has arrived every POLL_INTERVAL costs
+    # a fraction of that (bench_realtime), and the middleware's queue holds what arrives in between.
+    take = polled(node)
     try:
+        next_discovery = time.monotonic() + node.discovery_interval()
         while stop["signal"] is None and rclpy.ok() and node.write_error is None:
-            executor.spin_once(timeout_sec=0.1)
-        drain(executor, node)
+            if time.monotonic() >= next_discovery:
+                node.discover()
+                next_discovery = time.monotonic() + node.discovery_interval()
+            take()
+        drain(node, take)
     finally:
         code = finish(writer, node)
-        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return code
