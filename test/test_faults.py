@@ -261,3 +261,46 @@ def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
     assert set(timing) == {"late_ticks", "dropped_periods", "lateness_p50_s", "lateness_p99_s", "max_lateness_s",
                            "physics_us_per_step"}
     assert timing["physics_us_per_step"] > 0 and timing["lateness_p50_s"] <= timing["lateness_p99_s"]
+
+
+@pytest.mark.parametrize(("option", "message"), [(["--realtime-priority", "200"], "--realtime-priority must be 1-98"),
+                                                 (["--cpus", "99"], "may use CPUs"),
+                                                 (["--cpus", "a,b"], "is not a CPU list")])
+def test_impossible_scheduling_options_are_refused_in_one_line(option, message):
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", *option], capture_output=True,
+                       text=True, timeout=60, env=env_for(fresh_domain()))
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
+    from snake_energy.launcher import LaunchError, check_scheduling
+
+    try:
+        check_scheduling(10, {0})
+    except LaunchError as exc:
+        pytest.skip(str(exc))
+    domain = fresh_domain()
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
+                             "--no-bag", "--realtime-priority", "10", "--cpus", "0", "--domain-id", str(domain)],
+                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    policies: dict[str, tuple[int, set[int]]] = {}
+    try:
+        deadline = time.monotonic() + 60
+        while len(policies) < 3 and time.monotonic() < deadline and swim.poll() is None:
+            for entry in Path("/proc").iterdir():
+                try:
+                    parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                    if parent != swim.pid:
+                        continue
+                    cmdline = (entry / "cmdline").read_bytes().decode()
+                    name = next(n for n in ("simulator_node", "controller_node", "monitor_node") if n in cmdline)
+                    policies[name] = (os.sched_getscheduler(int(entry.name)), os.sched_getaffinity(int(entry.name)))
+                except (OSError, ValueError, IndexError, StopIteration):
+                    continue
+            time.sleep(0.2)
+        assert swim.wait(timeout=120) == 0
+    finally:
+        if swim.poll() is None:
+            swim.kill()
+    assert policies["simulator_node"] == (os.SCHED_FIFO, {0}) and policies["controller_node"] == (os.SCHED_FIFO, {0})
+    assert policies["monitor_node"][0] == os.SCHED_OTHER
