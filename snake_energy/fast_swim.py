@@ -23,6 +23,7 @@ from numba import njit
 
 from snake_control.controller import GaitController
 from snake_sim import fast
+from snake_sim.fast import lu_factor, lu_solve
 from snake_sim.geometry import first_crossing, max_joint_angle
 from snake_sim.model import SnakeModel
 
@@ -56,44 +57,6 @@ def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal
     heading = x[:n].mean()
     out[size] = u @ phid  # eq. (22): E follows the state
     out[size + 1] = x[velocity] * math.cos(heading) + x[velocity + 1] * math.sin(heading)  # eq. (3): s
-
-
-@njit(cache=True)
-def _lu(a, piv):  # pragma: no cover - LU with partial pivoting, in place
-    m = a.shape[0]
-    for k in range(m):
-        p = k + np.argmax(np.abs(a[k:, k]))
-        piv[k] = p
-        if p != k:
-            for j in range(m):
-                a[k, j], a[p, j] = a[p, j], a[k, j]
-        if a[k, k] == 0.0:
-            return False
-        for i in range(k + 1, m):
-            a[i, k] /= a[k, k]
-            f = a[i, k]
-            if f != 0.0:
-                for j in range(k + 1, m):
-                    a[i, j] -= f * a[k, j]
-    return True
-
-
-@njit(cache=True)
-def _lu_solve(a, piv, b):  # pragma: no cover
-    m = a.shape[0]
-    x = b.copy()
-    for k in range(m):
-        p = piv[k]
-        if p != k:
-            x[k], x[p] = x[p], x[k]
-    for i in range(m):
-        for j in range(i):
-            x[i] -= a[i, j] * x[j]
-    for i in range(m - 1, -1, -1):
-        for j in range(i + 1, m):
-            x[i] -= a[i, j] * x[j]
-        x[i] /= a[i, i]
-    return x
 
 
 @njit(cache=True)
@@ -189,7 +152,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
                 for j in range(size):
                     M[i, j] = -d * h * J[i, j]
                 M[i, i] += 1.0
-            _lu(M, piv)
+            lu_factor(M, piv)
             stats[1] += 1
             h_factored = h
         scale = atol + rtol * np.abs(y)
@@ -207,7 +170,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             for it in range(12):
                 closed_loop_rhs(tw, w, fw, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D)
                 nfev += 1
-                delta = _lu_solve(M, piv, rhs + d * h * fw - w)
+                delta = lu_solve(M, piv, rhs + d * h * fw - w)
                 w = w + delta
                 dn = _rms(delta, scale)
                 if not math.isfinite(dn):
@@ -241,7 +204,7 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
             else:
                 need_jac = True
             continue
-        est = _lu_solve(M, piv, y1 - y - h * (w_0 * f + w_g * fz + w_1 * f1))
+        est = lu_solve(M, piv, y1 - y - h * (w_0 * f + w_g * fz + w_1 * f1))
         err = _rms(est, atol + rtol * np.maximum(np.abs(y), np.abs(y1)))
         if not math.isfinite(err):
             return -3, t, y, *_trim(ts, Es, ss, fEs, fss, xs, count + 1), steps, nfev

@@ -175,6 +175,44 @@ def _servo_torque(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, imp
 
 
 @njit(cache=True)
+def lu_factor(a, piv):  # pragma: no cover - LU with partial pivoting, in place; False if singular
+    m = a.shape[0]
+    for k in range(m):
+        p = k + np.argmax(np.abs(a[k:, k]))
+        piv[k] = p
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+        if a[k, k] == 0.0:
+            return False
+        for i in range(k + 1, m):
+            a[i, k] /= a[k, k]
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, m):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(a, piv, b):  # pragma: no cover - with lu_factor's a and piv
+    m = a.shape[0]
+    x = b.copy()
+    for k in range(m):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+    for i in range(m):
+        for j in range(i):
+            x[i] -= a[i, j] * x[j]
+    for i in range(m - 1, -1, -1):
+        for j in range(i + 1, m):
+            x[i] -= a[i, j] * x[j]
+        x[i] /= a[i, i]
+    return x
+
+
+@njit(cache=True)
 def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
                       scal, K, Kt, V, D):  # pragma: no cover
     """One control period of the ROS2 W-method with ``steps`` substeps; returns (x, u at the end, joint work,
@@ -201,6 +239,8 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
     f0 = np.empty(m)
     M1 = np.empty((m, m))
     f1 = np.empty(m)
+    piv_a = np.empty(m, dtype=np.int64)
+    piv_m = np.empty(m, dtype=np.int64)
     y = x.copy()
     y1 = np.empty(size)
     work = 0.0
@@ -210,17 +250,24 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
         mass_matrix_and_forces(y, u0, scal, K, Kt, V, D, M0, f0)
         A = M0 + gh * Bd + (gh * gh) * Bp
         v0 = y[rates:]
+        # One LU of A serves both stages (LAPACK's solve per call cost more than the factorisation).
+        if not lu_factor(A, piv_a):
+            y[:] = np.nan
+            break
         # Stage 1: r = f(y) (tau' = 1); with M r_v = f0 no solve with M is needed.
-        k1v = np.linalg.solve(A, f0 - gh * (Bp @ v0) + gh * btau)
+        k1v = lu_solve(A, piv_a, f0 - gh * (Bp @ v0) + gh * btau)
         k1q = v0 + gh * k1v
         y1[:rates] = y[:rates] + h * k1q
         y1[rates:] = v0 + h * k1v
         u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
         mass_matrix_and_forces(y1, u1, scal, K, Kt, V, D, M1, f1)
-        z1 = np.linalg.solve(M1, f1)
+        if not lu_factor(M1, piv_m):
+            y[:] = np.nan
+            break
+        z1 = lu_solve(M1, piv_m, f1)
         # Stage 2: r = f(y + h k1) - 2 k1 (tau' = 1 - 2).
         rq = y1[rates:] - 2.0 * k1q
-        k2v = np.linalg.solve(A, M0 @ (z1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
+        k2v = lu_solve(A, piv_a, M0 @ (z1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
         k2q = rq + gh * k2v
         y[:rates] += h * (1.5 * k1q + 0.5 * k2q)
         y[rates:] += h * (1.5 * k1v + 0.5 * k2v)
