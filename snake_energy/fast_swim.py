@@ -24,11 +24,10 @@ from numba import njit
 from snake_control.controller import GaitController
 from snake_sim import fast
 from snake_sim.fast import lu_factor, lu_solve
-from snake_sim.geometry import first_crossing, max_joint_angle
 from snake_sim.model import SnakeModel
 
 from .metrics import SwimMetrics, swim_metrics
-from .swim import SwimError, SwimOptions, initial_state
+from .swim import SwimError, SwimOptions, TrajectoryValidity, initial_state
 
 FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
 GAMMA = 2.0 - math.sqrt(2.0)
@@ -249,26 +248,15 @@ def integrate(y0, t_max, distance, rtol, atol, max_steps, stats, amp, offsets, o
 
 
 @dataclass
-class FastSwimResult:
+class FastSwimResult(TrajectoryValidity):
     metrics: SwimMetrics
     x_final: np.ndarray
     steps: int
     nfev: int
     t: np.ndarray  # accepted step times, s
-    states: np.ndarray  # the robot's state at those times (rows)
+    x: np.ndarray  # the robot's state at those times (rows): validity is checked at the accepted steps
     model: SnakeModel
     stats: dict
-
-    @property
-    def max_joint_angle(self) -> float:
-        """max |phi_i| at the accepted steps, rad."""
-        return max_joint_angle(self.model, self.states)
-
-    @property
-    def first_link_crossing(self) -> float | None:
-        """Time of the first accepted step at which two links cross, or None."""
-        k = first_crossing(self.model, self.states)
-        return None if k is None else float(self.t[k])
 
 
 def _cumulative(ts, values, slopes, t_end, y_end):
@@ -317,6 +305,6 @@ def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOption
         total_mass=model.params.total_mass, heading_change=model.heading(x_end) - model.heading(x0),
         steady_cycles=opt.steady_cycles)
     return FastSwimResult(metrics=metrics, x_final=x_end, steps=int(steps), nfev=int(nfev),
-                          t=np.asarray(ts), states=np.asarray(xs), model=model,
+                          t=np.asarray(ts), x=np.asarray(xs), model=model,
                           stats=dict(zip(("jacobians", "factorizations", "newton_failures", "rejected"),
                                          stats.tolist(), strict=True)))

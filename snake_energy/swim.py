@@ -58,8 +58,27 @@ class SwimOptions:
             raise ValueError(f"dynamics must be 'newton_euler' or 'closed_form', got {self.dynamics!r}")
 
 
+class TrajectoryValidity:
+    """Physical validity of a stored trajectory: needs ``model``, ``t`` and the states ``x`` (rows)."""
+
+    model: SnakeModel
+    t: Array
+    x: Array
+
+    @property
+    def max_joint_angle(self) -> float:
+        """max |phi_i| over the trajectory's states, rad (compare with the robot's joint limit)."""
+        return max_joint_angle(self.model, self.x)
+
+    @property
+    def first_link_crossing(self) -> float | None:
+        """Time of the first stored state in which two links cross (the body folded onto itself), or None."""
+        k = first_crossing(self.model, self.x)
+        return None if k is None else float(self.t[k])
+
+
 @dataclass
-class SwimResult:
+class SwimResult(TrajectoryValidity):
     """A swim: its metrics and its trajectory at the solver's steps (``t``, ``y``)."""
 
     metrics: SwimMetrics
@@ -93,17 +112,6 @@ class SwimResult:
     def heading(self) -> Array:
         """Mean link angle theta_bar (len(t),), rad, eq. (1)."""
         return self.x[:, self.model.layout.theta].mean(axis=1)
-
-    @property
-    def max_joint_angle(self) -> float:
-        """max |phi_i| over the trajectory's states, rad (compare with the robot's joint limit)."""
-        return max_joint_angle(self.model, self.x)
-
-    @property
-    def first_link_crossing(self) -> float | None:
-        """Time of the first stored state in which two links cross (the body folded onto itself), or None."""
-        k = first_crossing(self.model, self.x)
-        return None if k is None else float(self.t[k])
 
     @property
     def energy(self) -> Array:
