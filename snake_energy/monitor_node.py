@@ -142,6 +142,7 @@ class EnergyMonitorNode(Node):
             ("energy_J", b.energy), ("p_avg_W", b.p_avg), ("v_bar_m_s", b.v_bar), ("cot", b.cot),
             ("distance_m", b.distance), ("gait_period_s", b.period), ("rejected", self.rejected),
             ("first_stamp_s", math.nan if b.first_stamp is None else b.first_stamp))]
+        st.values.append(KeyValue(key="energy_source", value=b.energy_source))
         self.pub_diag.publish(DiagnosticArray(status=[st]))
 
 

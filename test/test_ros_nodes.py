@@ -112,6 +112,32 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
     assert stamps[0] == 0 and stamps == list(range(0, stamps[-1] + 1, 1_000_000)) and len(stamps) > 2000
 
 
+def test_a_monitor_on_joint_states_alone_agrees_with_the_work_the_simulator_applied():
+    """The hardware path (energy_source joint_states: eq. 22 from /joint_states and /joint_command) over
+    the first gait cycle, against the engine's exact per-period work."""
+    domain = fresh_domain()
+    p_avg: list[float] = []
+    sources: set[str] = set()
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        sources.update(kv.value for st in msg.status for kv in st.values if kv.key == "energy_source")
+
+    with listener(domain) as (node, ex):
+        node.create_subscription(Float64, "/snake/energy/p_avg", lambda m: p_avg.append(m.data), DEEP)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
+        with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [],
+                            "energy_monitor": ["energy_source:=joint_states"]}):
+            unpause(node, ex)
+            assert spin_until(ex, lambda: bool(p_avg) and bool(sources), timeout=120)
+    assert sources == {"joint_states"}
+    model, ctrl = paper_case()
+    period = ctrl.gait.period
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, period + 0.01, FixedStepIntegrator(model))
+    work = np.concatenate([[0.0], np.cumsum(run.work)])
+    exact = float(np.interp(period, run.t, work)) / period
+    assert p_avg[0] == pytest.approx(exact, rel=1e-4)
+
+
 def test_lockstep_swim_matches_the_continuous_model():
     # Fidelity: a 4 m swim through the nodes; monitor's last-cycle P_avg and v_bar against the
     # continuous-time model over the same cycle.
