@@ -49,11 +49,11 @@ class ControllerNode(Node):
         if self.reference_decimation < 1:
             raise ValueError(f"reference_decimation must be >= 1, got {self.reference_decimation}")
         self.states_answered = 0
-        self.command_msg = JointState(name=ros.joint_names(self.n))  # built once, filled every period
         self.controller = self.build(values)  # raises ValueError on impossible parameters
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
         self.names = ros.joint_names(self.n)
+        self.command_msg = JointState(name=self.names)  # built once, filled every period
         self.rejected = 0
         self.pub_cmd = self.create_publisher(JointState, ros.TOPIC_JOINT_COMMAND, ros.QOS_STREAM)
         self.pub_gains = self.create_publisher(Float64MultiArray, ros.TOPIC_GAINS, ros.QOS_LATCHED)

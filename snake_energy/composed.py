@@ -42,7 +42,6 @@ def main(argv: list[str] | None = None) -> int:
     nodes: list = []
     recorder = None
     executor = ros.make_executor("events")
-    code = 0
     try:
         try:
             if writer is not None:  # first, so that it hears the simulator's first state
@@ -51,8 +50,7 @@ def main(argv: list[str] | None = None) -> int:
             nodes += [SimulatorNode(), ControllerNode(), EnergyMonitorNode()]
         except ValueError as exc:
             print(f"composed: invalid parameters: {exc}", file=sys.stderr)
-            code = 2
-            return code
+            return 2  # the finally below still closes the bag
         for node in nodes:
             executor.add_node(node)
         while stop["signal"] is None and rclpy.ok() and (recorder is None or recorder.write_error is None):
@@ -60,15 +58,14 @@ def main(argv: list[str] | None = None) -> int:
         if recorder is not None:
             recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
     finally:
-        if writer is not None and recorder is not None:
-            code = recorder_node.finish(writer, recorder) or code
-        elif writer is not None:
+        recorded = recorder_node.finish(writer, recorder) if recorder is not None else 0  # 3: not written
+        if writer is not None and recorder is None:
             writer.close()
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return code
+    return recorded
 
 
 if __name__ == "__main__":

@@ -143,11 +143,11 @@ def foreign_nodes(domain: int, listen: float = DISCOVERY_LISTEN) -> list[str]:
     node = rclpy.create_node("swim_domain_check", context=context)
     names: set[str] = set()
     try:
-        deadline = time.monotonic() + listen
-        while time.monotonic() < deadline:
+        start = time.monotonic()
+        while time.monotonic() < start + listen:
             names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
                       if name != "swim_domain_check"}
-            if names and time.monotonic() > deadline - listen + 0.3:  # a moment more: name them all
+            if names and time.monotonic() > start + 0.3:  # a moment more: name them all
                 break
             time.sleep(0.1)
     finally:

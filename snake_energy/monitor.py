@@ -161,6 +161,7 @@ class EnergyBook:
                 self.forward_integral.origin = t  # cycles share one clock origin
         if not self.energy_integral.add_integral(t, work - self._work_origin, power):
             return False
+        self.power = power
         self._energy_stamps.append(t)
         self._energy_values.append(self.energy_integral.total)
         self._resolve_poses()

@@ -92,7 +92,6 @@ class EnergyMonitorNode(Node):
             return
         if not self.book.add_applied_work(ros.time_seconds(msg.header.stamp), work, power):
             return
-        self.book.power = power
         self.pub_power.publish(Float64(data=power))
         self.pub_energy.publish(Float64(data=self.book.energy))
         self._publish_new_results()
