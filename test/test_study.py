@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from snake_control.controller import GaitController
@@ -26,18 +27,19 @@ from snake_sim.params import load_preset
 KEYS = ("v_bar", "p_avg", "v_bar_whole_run", "p_avg_whole_run", "energy", "cot", "time_to_distance", "distance")
 
 
+@pytest.mark.parametrize("method", ["Radau", "TR-BDF2"])
 @pytest.mark.parametrize("n, gait, alpha, omega, delta, feedforward, rates, current", [
     (5, "eel_like", 30, 90, 40, "acceleration", "gait", (0.0, 0.0)),
     (10, "lateral_undulation", 20, 70, 20, "velocity", "zero", (0.0, 0.0)),
     (10, "lateral_undulation", 20, 70, 20, "acceleration", "gait", (0.05, -0.02)),
     (20, "lateral_undulation", 40, 120, 10, "none", "gait", (0.0, 0.0)),
 ])
-def test_fast_path_equals_the_reference(n, gait, alpha, omega, delta, feedforward, rates, current):
+def test_fast_path_equals_the_reference(n, gait, alpha, omega, delta, feedforward, rates, current, method):
     model = SnakeModel(load_preset("paper", n=n, current=current))
     ctrl = GaitController(Gait.from_degrees(n, alpha, omega, delta, shape=gait),
                           JointPD.create(n - 1, feedforward=feedforward))
     opts = dict(distance=0.5, initial_rates=rates, t_max=100.0)
-    fast = fast_swim(model, ctrl, SwimOptions(rtol=1e-10, atol=1e-10, **opts)).metrics.to_dict()
+    fast = fast_swim(model, ctrl, SwimOptions(rtol=1e-10, atol=1e-10, method=method, **opts)).metrics.to_dict()
     ref = swim(model, ctrl, SwimOptions(rtol=1e-9, atol=1e-9, **opts)).metrics.to_dict()
     assert fast["reached"] and ref["reached"]
     for key in KEYS:
@@ -48,13 +50,38 @@ def test_fast_path_equals_the_reference(n, gait, alpha, omega, delta, feedforwar
 def test_fast_path_at_the_paper_tolerance_is_close_and_rejects_bad_input():
     model = SnakeModel(load_preset("paper", n=10))
     ctrl = GaitController(Gait.from_degrees(10, 20, 70, 20), JointPD.create(9))
-    fast = fast_swim(model, ctrl, SwimOptions()).metrics  # rtol = atol = 1e-4, as ode23tb in the paper
     ref = swim(model, ctrl, SwimOptions(rtol=1e-8, atol=1e-8)).metrics
-    assert fast.v_bar == pytest.approx(ref.v_bar, rel=2e-3) and fast.p_avg == pytest.approx(ref.p_avg, rel=3e-3)
+    radau = fast_swim(model, ctrl, SwimOptions()).metrics  # rtol = atol = 1e-4, the paper's tolerances
+    for key in ("v_bar", "p_avg", "energy", "time_to_distance"):
+        assert getattr(radau, key) == pytest.approx(getattr(ref, key), rel=1e-4), key  # the fidelity target is 1e-3
+    trbdf2 = fast_swim(model, ctrl, SwimOptions(method="TR-BDF2")).metrics  # ode23tb's method, second order
+    assert trbdf2.v_bar == pytest.approx(ref.v_bar, rel=2e-3) and trbdf2.p_avg == pytest.approx(ref.p_avg, rel=3e-3)
     with pytest.raises(ValueError):
         fast_swim(model, GaitController(Gait.from_degrees(5, 20, 70, 20), JointPD.create(4)))
     with pytest.raises(ValueError):
         fast_swim(model, ctrl, SwimOptions(dynamics="closed_form"))
+    with pytest.raises(ValueError, match="Radau or TR-BDF2"):
+        fast_swim(model, ctrl, SwimOptions(method="LSODA"))
+
+
+def test_the_closed_loop_does_not_depend_on_the_position():
+    """The compiled Jacobian skips the CM position's columns: translation invariance, current included."""
+    from snake_energy.fast_swim import FEEDFORWARD_CODES, closed_loop_rhs
+    from snake_sim import fast
+
+    n = 6
+    model = SnakeModel(load_preset("paper", n=n, current=(0.07, -0.03)))
+    gait = Gait.from_degrees(n, 30, 90, 40)
+    pd = JointPD.create(n - 1)
+    args = (gait.amplitudes, np.arange(n - 1) * gait.delta, gait.omega, gait.gamma, np.asarray(pd.kp, float),
+            np.asarray(pd.kd, float), FEEDFORWARD_CODES[pd.feedforward], *fast.constants(model))
+    y = np.random.default_rng(3).normal(size=model.layout.size + 2)
+    base, moved = np.empty_like(y), np.empty_like(y)
+    closed_loop_rhs(0.37, y, base, *args)
+    shifted = y.copy()
+    shifted[model.layout.position] += (12.5, -7.25)
+    closed_loop_rhs(0.37, shifted, moved, *args)
+    assert np.array_equal(moved, base)
 
 
 def test_grids_are_the_papers():

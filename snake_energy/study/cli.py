@@ -2,7 +2,7 @@
 
     snake-study {fig2,...,fig7,all,custom} [--out DIR] [--jobs N] [--scheduler tcp://host:port]
                 [--preset P] [--grid FILE.yaml] [--variants | --no-variants] [--engine fast|reference]
-                [--rtol R] [--t-max S] [--no-progress]
+                [--method Radau|TR-BDF2|BDF|LSODA] [--rtol R] [--t-max S] [--no-progress]
 """
 
 from __future__ import annotations
@@ -26,14 +26,14 @@ STUDIES = (*FIGURES, "all", "custom")
 class _Task:
     """Picklable run_case with fixed solver options (for process pools and Dask workers)."""
 
-    def __init__(self, engine: str, rtol: float, t_max: float, extrapolate: bool = True) -> None:
-        self.engine, self.rtol, self.t_max, self.extrapolate = engine, rtol, t_max, extrapolate
+    def __init__(self, engine: str, rtol: float, t_max: float, extrapolate: bool = True, method: str = "Radau") -> None:
+        self.engine, self.rtol, self.t_max, self.extrapolate, self.method = engine, rtol, t_max, extrapolate, method
 
     def __call__(self, case):
         from .runner import run_case
 
         return run_case(case, engine=self.engine, rtol=self.rtol, atol=self.rtol, t_max=self.t_max,
-                        extrapolate=self.extrapolate)
+                        extrapolate=self.extrapolate, method=self.method)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,7 +48,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="also rerun the delta sweeps under each reading of the paper (default for all)")
     parser.add_argument("--no-variants", dest="variants", action="store_false")
     parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
-                        help="fast: compiled TR-BDF2 (the paper's ode23tb method); reference: scipy Radau")
+                        help="fast: compiled, finished in closed form once periodic; reference: scipy, numpy model")
+    parser.add_argument("--method", default="Radau", choices=("Radau", "TR-BDF2", "BDF", "LSODA"),
+                        help="Radau IIA 5 (default; both engines), TR-BDF2 (the paper's ode23tb method; fast engine), "
+                             "BDF or LSODA (reference engine)")
     parser.add_argument("--rtol", type=float, default=1e-4, help="relative and absolute tolerance (paper: 1e-4)")
     parser.add_argument("--t-max", type=float, default=T_MAX,
                         help="s of simulated time before giving up on a swim that never settles (default %(default)g)")
@@ -60,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--jobs must be >= 1")
     if not (0 < args.rtol < 1) or not args.t_max > 0:
         parser.error("--rtol must be in (0, 1) and --t-max > 0")
+    if args.method in (("BDF", "LSODA") if args.engine == "fast" else ("TR-BDF2",)):
+        parser.error(f"--method {args.method} is not available with --engine {args.engine}")
     try:
         cases = study_cases(args.name, args.grid)
     except GridError as exc:
@@ -71,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         cases += variant_cases(cases)
     out = args.out or Path("out") / f"study_{args.name}"
     out.mkdir(parents=True, exist_ok=True)
-    task = _Task(args.engine, args.rtol, args.t_max, args.extrapolate and args.engine == "fast")
+    task = _Task(args.engine, args.rtol, args.t_max, args.extrapolate and args.engine == "fast", args.method)
     start = time.monotonic()
     client = None
     try:
@@ -93,8 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - start
     csv_path = write_csv(rows, out / f"{args.name}.csv")
     figs = [p for name in FIGURES if (p := figure(rows, name, out / f"{name}.png")) is not None]
-    report = write_report(rows, out, f"Study {args.name}", {"engine": args.engine, "rtol": args.rtol, "wall": wall,
-                                                              "workers": workers})
+    meta = {"engine": args.engine, "method": args.method, "rtol": args.rtol, "wall": wall}
+    report = write_report(rows, out, f"Study {args.name}", {**meta, "workers": workers})
     print(f"snake-study {args.name}: {len(rows)} swims in {wall:.1f} s; {csv_path}, {len(figs)} figures, {report}")
     return 0
 

@@ -141,7 +141,8 @@ def variants_section(rows: list[dict]) -> list[str]:
 def write_report(rows: list[dict], out: Path, title: str, meta: dict) -> Path:
     lines = [f"# {title}", "",
              f"{len(rows)} swims ({sum(1 for r in rows if r.get('reached'))} reached the distance), "
-             f"engine {meta.get('engine')}, tolerance {meta.get('rtol')}, wall time {meta.get('wall', 0):.1f} s "
+             f"engine {meta.get('engine')} ({meta.get('method', 'Radau')}), tolerance {meta.get('rtol')}, "
+             f"wall time {meta.get('wall', 0):.1f} s "
              f"on {meta.get('workers')} workers.", ""]
     extrapolated = [r for r in rows if r.get("extrapolated")]
     if extrapolated:

@@ -18,7 +18,8 @@ T_MAX = 400.0  # s: a cap for swims that never settle; settled ones finish in cl
 
 
 def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float = 1e-4, t_max: float = T_MAX,
-             joint_limit_deg: float = defaults.JOINT_LIMIT_DEG, extrapolate: bool = True) -> dict:
+             joint_limit_deg: float = defaults.JOINT_LIMIT_DEG, extrapolate: bool = True,
+             method: str = "Radau") -> dict:
     """One swim: every parameter of the case, every metric, whether the distance was reached, and the
     validity flags (largest joint angle, beyond the joint limit, when links first cross: NaN if never).
     The fast engine stops integrating at the periodic steady state and finishes in closed form
@@ -35,7 +36,7 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
     controller = GaitController(Gait.from_degrees(case.n, case.alpha, case.omega, case.delta, case.gamma, case.gait),
                                 JointPD.create(case.n - 1, feedforward=case.feedforward))
     options = SwimOptions(distance=case.distance, rtol=rtol, atol=atol, initial_rates=case.initial_rates,
-                          t_max=t_max, extrapolate=extrapolate and engine == "fast")
+                          t_max=t_max, extrapolate=extrapolate and engine == "fast", method=method)
     start = time.perf_counter()
     row = case.as_dict()
     if case.path:
