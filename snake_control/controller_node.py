@@ -6,7 +6,13 @@
 gamma: the heading controller's output (the guidance node, or a user's own), applied phase-continuously:
 the offset in force moves towards the latest one by at most ``joint_offset_rate`` rad/s of the state
 stamps, so phi* never jumps. Offsets that are not finite or beyond +-MAX_JOINT_OFFSET are rejected
-with a log line.
+with a log line. /snake/joint_offset_stamped (sensor_msgs/JointState, one entry "joint_offset") is the
+same offset stamped with the odometry it answers: with ``joint_offset_sync_period`` (s, the odometry
+period; lockstep only, 0 = off) the controller holds its answer to each state until the guidance has
+answered the last odometry before it, and applies each offset from the first state after that
+odometry, so a swim through the nodes does not depend on delivery timing (snake_energy.path_swim is
+the same schedule). An answer missing for ``joint_offset_wait`` s of wall time switches that off, with
+an error in the log, rather than stalling the swim.
 
 Parameters are SI (rad, rad/s). Runtime changes are validated and applied phase-continuously.
 """
@@ -14,6 +20,8 @@ Parameters are SI (rad, rad/s). Runtime changes are validated and applied phase-
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -74,6 +82,20 @@ class ControllerNode(Node):
         if not self.joint_offset_rate > 0:
             raise ValueError(f"joint_offset_rate must be > 0 rad/s, got {self.joint_offset_rate}")
         self.create_subscription(Float64, ros.TOPIC_JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
+        self.sync_period = float(d("joint_offset_sync_period", 0.0, ParameterDescriptor(read_only=True)).value)
+        self.sync_wait = float(d("joint_offset_wait", 2.0, ParameterDescriptor(read_only=True)).value)
+        if not (math.isfinite(self.sync_period) and self.sync_period >= 0):
+            raise ValueError(f"joint_offset_sync_period must be >= 0 s, got {self.sync_period}")
+        if not (math.isfinite(self.sync_wait) and self.sync_wait > 0):
+            raise ValueError(f"joint_offset_wait must be > 0 s, got {self.sync_wait}")
+        self.answered_until = -math.inf  # stamp (s) of the latest odometry the guidance has answered
+        self.answers: deque[tuple[float, float | None]] = deque()  # (odometry stamp, offset or None: rejected)
+        self.held: JointState | None = None  # the state waiting for its offset
+        self.held_since = 0.0
+        self.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
+                                 ros.QOS_DEEP)
+        if self.sync_period > 0:
+            self.create_timer(0.05, self.check_held)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.publish_gains()
         g = self.controller.gait
@@ -112,16 +134,70 @@ class ControllerNode(Node):
         pd = self.controller.pd
         self.pub_gains.publish(Float64MultiArray(data=np.concatenate([pd.kp, pd.kd]).tolist()))
 
+    def valid_offset(self, value: float) -> bool:
+        if math.isfinite(value) and abs(value) <= MAX_JOINT_OFFSET:
+            return True
+        self.rejected += 1
+        self.get_logger().warn(f"rejected joint offset {value!r} rad: needs a finite value within "
+                               f"+-{MAX_JOINT_OFFSET:.3f} rad", throttle_duration_sec=1.0)
+        return False
+
     def on_joint_offset(self, msg: Float64) -> None:
+        if self.sync_period > 0:
+            return  # the stamped copy of the same offset is applied on its schedule
         value = float(msg.data)
-        if not (math.isfinite(value) and abs(value) <= MAX_JOINT_OFFSET):
+        if self.valid_offset(value):
+            self.joint_offset_target = value
+
+    def on_joint_offset_stamped(self, msg: JointState) -> None:
+        if list(msg.name) != [ros.JOINT_OFFSET_NAME] or len(msg.position) != 1:
             self.rejected += 1
-            self.get_logger().warn(f"rejected joint offset {value!r} rad: needs a finite value within "
-                                   f"+-{MAX_JOINT_OFFSET:.3f} rad", throttle_duration_sec=1.0)
+            self.get_logger().warn(f"rejected stamped joint offset: needs name [{ros.JOINT_OFFSET_NAME!r}] and one "
+                                   "position", throttle_duration_sec=1.0)
             return
-        self.joint_offset_target = value
+        value = float(msg.position[0])
+        valid = self.valid_offset(value)
+        if self.sync_period <= 0:
+            if valid:
+                self.joint_offset_target = value
+            return
+        stamp = ros.time_seconds(msg.header.stamp)
+        self.answers.append((stamp, value if valid else None))  # a rejected value still answers its odometry
+        self.answered_until = max(self.answered_until, stamp)
+        if self.held is not None and self.offset_ready(ros.time_seconds(self.held.header.stamp)):
+            held, self.held = self.held, None
+            self.answer(held)
+
+    def offset_ready(self, t: float) -> bool:
+        """Whether the guidance has answered the last odometry before the state at t (odometry at 0, P, 2P, ...)."""
+        if t <= 0:
+            return True
+        last_odometry = self.sync_period * (math.ceil(t / self.sync_period - 1e-9) - 1)
+        return self.answered_until >= last_odometry - 1e-6 * self.sync_period
+
+    def check_held(self) -> None:
+        if self.held is None or time.monotonic() - self.held_since < self.sync_wait:
+            return
+        t = ros.time_seconds(self.held.header.stamp)
+        self.get_logger().error(f"no stamped joint offset for the state at t = {t:.3f} s within {self.sync_wait:g} s: "
+                                "applying joint offsets as they arrive from now on")
+        self.sync_period = 0.0
+        for _, value in self.answers:
+            if value is not None:
+                self.joint_offset_target = value
+        self.answers.clear()
+        held, self.held = self.held, None
+        self.answer(held)
 
     def on_state(self, msg: JointState) -> None:
+        if self.sync_period > 0 and not self.offset_ready(ros.time_seconds(msg.header.stamp)):
+            if self.held is None:
+                self.held_since = time.monotonic()
+            self.held = msg  # lockstep: one state at a time (a resent state replaces itself)
+            return
+        self.answer(msg)
+
+    def answer(self, msg: JointState) -> None:
         try:
             phi, phid = ros.joint_arrays(msg, self.names, ("position", "velocity"))
         except ros.MessageRejected as exc:
@@ -129,6 +205,10 @@ class ControllerNode(Node):
             self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
             return
         t = ros.time_seconds(msg.header.stamp)
+        while self.answers and self.answers[0][0] < t:  # an offset acts from the first state after its odometry
+            value = self.answers.popleft()[1]
+            if value is not None:
+                self.joint_offset_target = value
         self.joint_offset = slew(self.joint_offset, self.joint_offset_target, self.joint_offset_rate, t - self.last_t)
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=self.joint_offset)

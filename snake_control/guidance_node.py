@@ -2,8 +2,11 @@
 
 Subscribes /snake/odom (CM position; heading theta_bar as the yaw) and /snake/path (nav_msgs/Path,
 replaces the waypoints), publishes /snake/joint_offset (std_msgs/Float64, rad), which the controller
-adds to its joint references, and /snake/guidance (diagnostic_msgs/DiagnosticArray: cross-track
-error, heading and its reference, active segment, waypoints reached, the ILOS integral, complete).
+adds to its joint references, the same offset stamped with the odometry it answers on
+/snake/joint_offset_stamped (sensor_msgs/JointState, one entry "joint_offset": what a lockstep
+controller waits for, so a swim through the nodes is deterministic), and /snake/guidance
+(diagnostic_msgs/DiagnosticArray: cross-track error, heading and its reference, active segment,
+waypoints reached, the ILOS integral, complete).
 The laws are :mod:`snake_control.guidance`; this node converts messages and calls them.
 
 Parameters: ``path_file`` (a path YAML, docs/guidance.md) or ``waypoints`` ([x0, y0, x1, y1, ...], m) with
@@ -22,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from snake_sim import ros_interface as ros
@@ -58,10 +62,12 @@ class GuidanceNode(Node):
             raise ValueError(f"guidance path: {exc}") from None
         self.follower = PathFollower(self.spec)
         self.pub_offset = self.create_publisher(Float64, ros.TOPIC_JOINT_OFFSET, ros.QOS_DEEP)
+        self.pub_offset_stamped = self.create_publisher(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
         self.pub_status = self.create_publisher(DiagnosticArray, ros.TOPIC_GUIDANCE, ros.QOS_DEEP)
         self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
         self.create_subscription(PathMsg, ros.TOPIC_PATH, self.on_path, ros.QOS_LATCHED)
         self.offset_msg = Float64()
+        self.offset_stamped_msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[0.0])
         self.get_logger().info(f"guidance: {self.spec.guidance}, {len(self.spec.waypoints)} waypoints, "
                                f"{self.spec.length:.3f} m")
 
@@ -86,6 +92,9 @@ class GuidanceNode(Node):
         state = self.follower.update(ros.time_seconds(msg.header.stamp), (p.x, p.y), yaw(msg.pose.pose.orientation))
         self.offset_msg.data = float(state.offset)
         self.pub_offset.publish(self.offset_msg)
+        self.offset_stamped_msg.header.stamp = msg.header.stamp
+        self.offset_stamped_msg.position = [float(state.offset)]
+        self.pub_offset_stamped.publish(self.offset_stamped_msg)
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="guidance", hardware_id="underwater_snake",
                                   message="path complete" if state.complete else f"segment {state.segment}")
         status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in (

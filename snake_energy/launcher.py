@@ -100,6 +100,13 @@ def monitor_energy_source(params_file: Path) -> str:
     return str(node_parameters(params_file, "energy_monitor").get("energy_source", "applied_work"))
 
 
+def odometry_period(params_file: Path) -> float:
+    """s between the simulator's /snake/odom messages (what the guidance answers)."""
+    sim = node_parameters(params_file, "simulator")
+    return int(sim.get("publish_decimation", SimulatorConfig.publish_decimation)) * float(
+        sim.get("control_period", SimulatorConfig.control_period))
+
+
 def simulator_mode(params_file: Path) -> str:
     return str(node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode))
 
@@ -539,6 +546,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides["simulator"] = [o for o in overrides["simulator"] if not o.startswith("stop_distance")]
         overrides["simulator"].append("stop_distance:=0.0")  # the path decides when the swim ends
         overrides["guidance"] = [f"path_file:={args.path.resolve()}"]
+        if mode == "lockstep":  # the controller waits for each odometry's offset: deterministic, as path_swim
+            overrides["controller"].append(f"joint_offset_sync_period:={odometry_period(params_file)!r}")
     bag = None
     custom: dict[str, str] = {}
     if not args.no_bag:

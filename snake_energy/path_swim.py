@@ -96,8 +96,9 @@ def path_swim(controller: GaitController, path: PathSpec, preset: str = defaults
     """Swim ``path`` from ``initial_pose`` (x, y in m, heading in rad) until its last waypoint or t_max.
 
     The guidance sees the state every ``guidance_decimation`` periods (the odometry rate) and its joint
-    offset takes effect ``offset_delay`` periods later: through the nodes in lockstep the controller has
-    already answered the state the odometry came with when the guidance node's answer arrives."""
+    offset takes effect ``offset_delay`` periods later: through the nodes in lockstep the controller waits
+    for the stamped answer to each odometry and applies it from the next state (joint_offset_sync_period),
+    which is this schedule, so the nodes give this swim to rounding."""
     if not (t_max > 0 and math.isfinite(t_max)):
         raise ValueError(f"t_max must be a positive number, got {t_max}")
     if guidance_decimation < 1:

@@ -29,6 +29,10 @@ TOPIC_MARKERS = "/snake/markers"
 # in W. Published with the pose; the energy monitor's exact source (energy_source: applied_work).
 TOPIC_APPLIED_WORK = "/snake/applied_work"
 TOPIC_JOINT_OFFSET = "/snake/joint_offset"  # std_msgs/Float64, rad: the heading controller's phi_0
+# sensor_msgs/JointState, name ["joint_offset"], position [phi_0]: the same offset stamped with the
+# odometry it answers, so a lockstep controller can wait for it (joint_offset_sync_period)
+TOPIC_JOINT_OFFSET_STAMPED = "/snake/joint_offset_stamped"
+JOINT_OFFSET_NAME = "joint_offset"
 TOPIC_PATH = "/snake/path"  # nav_msgs/Path: waypoints for the guidance node
 TOPIC_GUIDANCE = "/snake/guidance"  # diagnostic_msgs/DiagnosticArray: cross-track error, segment, ...
 APPLIED_WORK_NAME = "applied_work"

@@ -34,6 +34,19 @@ def env_for(domain: int) -> dict:
 
 
 @contextmanager
+def cpu_load(processes: int = 2, seconds: float = 120.0):
+    """Busy loops on this machine's cores for the block (each also stops by itself after ``seconds``)."""
+    spin = f"import time\nend = time.monotonic() + {seconds!r}\nwhile time.monotonic() < end: pass"
+    procs = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(processes)]
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+@contextmanager
 def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, composed: bool = False):
     """Run the named nodes with the default params file plus extra -p overrides (with ``composed``: all
     three in one process, snake_energy.composed); always stop them."""

@@ -135,7 +135,7 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     import subprocess
     import sys
 
-    from ros_helpers import env_for, fresh_domain
+    from ros_helpers import cpu_load, env_for, fresh_domain
 
     from snake_energy.path_swim import path_swim
 
@@ -143,21 +143,22 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     path.write_text("waypoints: [[0, 0], [6, 0]]\nguidance: ilos\nlookahead: 3.0\n")
     domain = fresh_domain()
     bag = tmp_path / "bag"
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--path", str(path), "--initial-pose", "0",
-                        "0.5", "0", "--composed", "--bag", str(bag), "--json", "--domain-id", str(domain)],
-                       env=env_for(domain), capture_output=True, text=True, timeout=300)
+    with cpu_load(processes=2, seconds=150.0):  # delivery timing must not matter: both cores busy
+        r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--path", str(path), "--initial-pose",
+                            "0", "0.5", "0", "--bag", str(bag), "--json", "--domain-id", str(domain)],
+                           env=env_for(domain), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert "no stamped joint offset" not in r.stderr  # the controller never gave up waiting
     nodes = json.loads(r.stdout.splitlines()[-1])
     ros_free = path_swim(gait_controller("lateral_undulation"), PathSpec(waypoints=((0, 0), (6, 0)), guidance="ilos",
                                                                          lookahead=3.0), initial_pose=(0.0, 0.5, 0.0))
     assert nodes["ended"] == "path complete" and ros_free.reached and nodes["waypoints_reached"] == 1
-    # In lockstep the offset reaches the controller after the guidance node's wall-clock latency, which
-    # is several simulated periods at a real-time factor of 3-4 and more under load: measured 0.25 %
-    # (idle) to 0.58 % (during the full suite) in energy. The issue asks for 0.5 %; see docs/guidance.md.
-    assert nodes["path_time"] == pytest.approx(ros_free.time, rel=5e-3)
-    assert nodes["energy"] == pytest.approx(ros_free.energy, rel=1e-2)
-    assert nodes["energy_per_meter"] == pytest.approx(ros_free.energy_per_meter, rel=1e-2)
-    assert nodes["cross_track_final"] == pytest.approx(ros_free.cross_track_final, abs=0.01)
+    # In lockstep the controller waits for the offset answering each odometry and applies it from the next
+    # state, as path_swim does: the same swim, to rounding (measured 7e-16 in energy).
+    assert nodes["path_time"] == pytest.approx(ros_free.time, rel=1e-9)
+    assert nodes["energy"] == pytest.approx(ros_free.energy, rel=1e-9)
+    assert nodes["energy_per_meter"] == pytest.approx(ros_free.energy_per_meter, rel=1e-9)
+    assert nodes["cross_track_final"] == pytest.approx(ros_free.cross_track_final, abs=1e-6)
     analysis = nodes["analysis"]  # the bag analysis reads the same from /snake/guidance and custom_data
     assert analysis["waypoints_reached"] == 1 and analysis["path_complete"]
     assert analysis["cross_track_final"] == pytest.approx(nodes["cross_track_final"], abs=1e-6)
@@ -187,3 +188,57 @@ def test_a_custom_study_sweeps_gaits_along_a_path_with_a_current(tmp_path):
     (tmp_path / "bad.yaml").write_text("path: nowhere.yaml\n")
     with pytest.raises(GridError, match="nowhere.yaml"):
         custom_cases(tmp_path / "bad.yaml")
+
+
+@pytest.mark.slow
+def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_gives_up_loudly():
+    import math
+    import time
+
+    from ros_helpers import DEEP, fresh_domain, listener, nodes, spin_until
+    from sensor_msgs.msg import JointState
+
+    from snake_sim import ros_interface as ros
+
+    domain = fresh_domain()
+    names = ros.joint_names(10)
+    sync = ["joint_offset_sync_period:=0.02", "joint_offset_wait:=1.0", "joint_offset_rate:=100.0"]
+    with nodes(domain, {"controller": sync}) as procs, listener(domain) as (node, ex):
+        commands = []
+        node.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, lambda m: commands.append(m), DEEP)
+        states = node.create_publisher(JointState, ros.TOPIC_JOINT_STATES, ros.QOS_STREAM)
+        offsets = node.create_publisher(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
+        assert spin_until(ex, lambda: states.get_subscription_count() and offsets.get_subscription_count(), 20)
+
+        def state(t):
+            msg = JointState(name=names, position=[0.0] * 9, velocity=[0.0] * 9)
+            msg.header.stamp = ros.to_stamp(round(t * 1e9))
+            states.publish(msg)
+
+        def offset(t, value):
+            msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[value])
+            msg.header.stamp = ros.to_stamp(round(t * 1e9))
+            offsets.publish(msg)
+
+        state(0.0)  # no odometry before t = 0: answered at once, no offset
+        assert spin_until(ex, lambda: len(commands) == 1, 10)
+        state(0.001)  # needs the answer to the odometry at 0
+        assert not spin_until(ex, lambda: len(commands) == 2, 0.4)
+        offset(0.0, 0.05)
+        assert spin_until(ex, lambda: len(commands) == 2, 10)
+        reference_0 = np.array(commands[0].position)
+        shift = np.array(commands[1].position) - reference_0  # offset 0.05 in force (slew 100 rad/s x 1 ms > 0.05)
+        gait_change = np.array(commands[1].position) - reference_0 - 0.05
+        assert np.all(np.abs(gait_change) < 0.01) and shift.mean() == pytest.approx(0.05, abs=0.01)
+        offset(0.02, 0.35)  # answers the odometry at 0.02: acts from the state after it, not at it
+        state(0.02)
+        assert spin_until(ex, lambda: len(commands) == 3, 10)
+        step = lambda a, b: float(np.mean(np.array(commands[b].position) - np.array(commands[a].position)))  # noqa: E731
+        assert abs(step(1, 2)) < 0.05  # the gait alone (0.35 when the offset acted)
+        start = time.monotonic()
+        state(0.041)  # the odometry at 0.04 is never answered: held for joint_offset_wait, then answered
+        assert spin_until(ex, lambda: len(commands) == 4, 10)
+        assert 0.9 <= time.monotonic() - start < 5.0
+        assert step(2, 3) == pytest.approx(0.3, abs=0.05) and math.isfinite(commands[3].effort[0])
+    err = procs[0].stderr.read()
+    assert "no stamped joint offset for the state at t = 0.041 s" in err
