@@ -6,7 +6,7 @@ node suite reproduces it to 1e-9) over the gait cycles up to the one in which th
 reaches 4 m, and prints the relative error of that cycle's v_bar and P_avg (P_avg both from the
 simulator's exact per-period work and from the energy monitor's estimate from the topics).
 
-    .venv/bin/python benchmarks/fidelity_table.py [--periods 0.25 0.5 1 2 5]
+    .venv/bin/python benchmarks/fidelity_table.py [--periods 0.25 0.5 1 2 5] [--n 10] [--substeps auto]
 """
 
 from __future__ import annotations
@@ -57,10 +57,12 @@ def applied_work_p_avg(run, period: float, cycle: int, total_mass: float, decima
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 5.0], help="ms")
-    parser.add_argument("--effort-periods", type=float, nargs="+", default=[0.05, 0.1, 0.25], help="ms")
+    parser.add_argument("--effort-periods", type=float, nargs="*", default=[0.05, 0.1, 0.25], help="ms (none: skip)")
     parser.add_argument("--integrators", nargs="+", default=["rosenbrock", "rk4"], choices=INTEGRATORS)
+    parser.add_argument("--n", type=int, default=10, help="links (the paper's robot: 10)")
+    parser.add_argument("--substeps", default="auto", help="substeps per period (default: the simulator's choice)")
     args = parser.parse_args()
-    n = 10
+    n = args.n
     model = SnakeModel(load_preset("paper", n=n))
     controller = GaitController(Gait.from_degrees(n, 20, 70, 20), JointPD.create(n - 1))
     ref = swim(model, controller, SwimOptions(rtol=1e-10, atol=1e-10, dense_output=True))
@@ -72,12 +74,13 @@ def main() -> None:
     print(f"{'integrator':10s} {'mode':10s} {'dt [ms]':>8s} {'|lambda| dt':>11s} {'substeps':>8s} "
           f"{'v_bar err':>10s} {'P_avg err (exact work)':>22s} {'P_avg err (monitor)':>19s} "
           f"{'(applied work, 50 Hz)':>21s}")
-    effort_periods = sorted(set(args.effort_periods + args.periods))
+    effort_periods = sorted(set(args.effort_periods + args.periods)) if args.effort_periods else []
     jobs = [(name, "impedance", p) for name in args.integrators for p in args.periods]
     jobs += [(name, "effort", p) for name in args.integrators for p in effort_periods]
     for name, mode, dt_ms in jobs:
         dt = dt_ms * 1e-3
-        integrator = FixedStepIntegrator(model, integrator=name, mode=mode)
+        integrator = FixedStepIntegrator(model, integrator=name, mode=mode,
+                                         substeps=args.substeps if args.substeps == "auto" else int(args.substeps))
         kd = controller.pd.kd
         ratio = integrator.effort_mode_stability(x0, dt, kd)
         substeps = integrator.substep_count(x0, dt, kd)

@@ -45,11 +45,20 @@ def accelerations(x, u, scal, K, Kt, V, D):  # pragma: no cover - compiled
 def cholesky_solve(A, b):  # pragma: no cover - compiled
     """Solve A z = b in place for a symmetric positive definite A (the mass matrix): b becomes z, A its
     Cholesky factor. At sizes 7-22 plain loops beat LAPACK's call overhead."""
+    cholesky_factor(A)
+    cholesky_substitute(A, b)
+
+
+@njit(cache=True)
+def cholesky_factor(A):  # pragma: no cover - compiled
+    """A = L L^T in place (L in the lower triangle) for a symmetric positive definite A; False if it is not."""
     m = A.shape[0]
     for j in range(m):
         d = A[j, j]
         for k in range(j):
             d -= A[j, k] * A[j, k]
+        if not d > 0.0:
+            return False
         d = math.sqrt(d)
         A[j, j] = d
         for i in range(j + 1, m):
@@ -57,6 +66,13 @@ def cholesky_solve(A, b):  # pragma: no cover - compiled
             for k in range(j):
                 v -= A[i, k] * A[j, k]
             A[i, j] = v / d
+    return True
+
+
+@njit(cache=True)
+def cholesky_substitute(A, b):  # pragma: no cover - compiled
+    """Solve L L^T z = b in place with cholesky_factor's A: b becomes z."""
+    m = A.shape[0]
     for i in range(m):
         v = b[i]
         for k in range(i):
@@ -299,8 +315,7 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
     f0 = np.empty(m)
     M1 = np.empty((m, m))
     f1 = np.empty(m)
-    piv_a = np.empty(m, dtype=np.int64)
-    piv_m = np.empty(m, dtype=np.int64)
+    A = np.empty((m, m))
     y = x.copy()
     y1 = np.empty(size)
     work = 0.0
@@ -308,26 +323,31 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
         tau = tau0 + i * h
         u0, phid0 = _servo_torque(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
         mass_matrix_and_forces(y, u0, scal, K, Kt, V, D, M0, f0)
-        A = M0 + gh * Bd + (gh * gh) * Bp
+        for r in range(m):
+            for c in range(m):
+                A[r, c] = M0[r, c] + gh * Bd[r, c] + (gh * gh) * Bp[r, c]
         v0 = y[rates:]
-        # One LU of A serves both stages (LAPACK's solve per call cost more than the factorisation).
-        if not lu_factor(A, piv_a):
+        # A is symmetric positive definite (M is, D^T Kd D and D^T Kp D are semidefinite): one Cholesky
+        # factorisation serves both stages, half an LU's work, and M1's solve is one too.
+        if not cholesky_factor(A):
             y[:] = np.nan
             break
         # Stage 1: r = f(y) (tau' = 1); with M r_v = f0 no solve with M is needed.
-        k1v = lu_solve(A, piv_a, f0 - gh * (Bp @ v0) + gh * btau)
+        k1v = f0 - gh * (Bp @ v0) + gh * btau
+        cholesky_substitute(A, k1v)
         k1q = v0 + gh * k1v
         y1[:rates] = y[:rates] + h * k1q
         y1[rates:] = v0 + h * k1v
         u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
         mass_matrix_and_forces(y1, u1, scal, K, Kt, V, D, M1, f1)
-        if not lu_factor(M1, piv_m):
+        if not cholesky_factor(M1):
             y[:] = np.nan
             break
-        z1 = lu_solve(M1, piv_m, f1)
+        cholesky_substitute(M1, f1)  # f1 becomes z1, the accelerations at the stage point
         # Stage 2: r = f(y + h k1) - 2 k1 (tau' = 1 - 2).
         rq = y1[rates:] - 2.0 * k1q
-        k2v = lu_solve(A, piv_a, M0 @ (z1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
+        k2v = M0 @ (f1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau
+        cholesky_substitute(A, k2v)
         k2q = rq + gh * k2v
         y[:rates] += h * (1.5 * k1q + 0.5 * k2q)
         y[rates:] += h * (1.5 * k1v + 0.5 * k2v)
