@@ -218,3 +218,9 @@ def test_snake_study_cli_writes_csv_figures_and_report(tmp_path):
     assert (tmp_path / "out" / "report.md").read_text().startswith("# Study custom")
     with pytest.raises(SystemExit):
         main(["custom", "--out", str(tmp_path / "x")])  # no --grid
+    assert main(["custom", "--grid", str(grid), "--out", str(tmp_path / "trbdf2"), "--jobs", "1", "--no-progress",
+                 "--method", "TR-BDF2"]) == 0
+    assert "(TR-BDF2)" in (tmp_path / "trbdf2" / "report.md").read_text()
+    for engine, method in (("reference", "TR-BDF2"), ("fast", "LSODA")):  # each engine's own methods only
+        with pytest.raises(SystemExit):
+            main(["custom", "--grid", str(grid), "--engine", engine, "--method", method])
