@@ -230,7 +230,7 @@ def check_scheduling(priority: int | None, cpus: set[int] | None) -> None:
                           "limit (ulimit -r); see docs/ros.md") from None
 
 
-def parse_cpus(text: str) -> set[int]:
+def parse_cpus(text: str, flag: str = "--cpus") -> set[int]:
     """'1' or '0,1' or '0-3' -> {CPU numbers}; ValueError names what is wrong."""
     cpus: set[int] = set()
     for part in text.split(","):
@@ -238,8 +238,22 @@ def parse_cpus(text: str) -> set[int]:
         cpus |= set(range(int(lo), int(hi or lo) + 1))
     allowed = os.sched_getaffinity(0)
     if not cpus or not cpus <= allowed:
-        raise ValueError(f"--cpus {text!r}: this process may use CPUs {sorted(allowed)}")
+        raise ValueError(f"{flag} {text!r}: this process may use CPUs {sorted(allowed)}")
     return cpus
+
+
+def simulator_placement(text: str) -> tuple[set[int], set[int]]:
+    """--simulator-cpus: (the simulator's CPUs, every other process's: the rest of this process's)."""
+    try:
+        mine = parse_cpus(text, "--simulator-cpus")
+    except ValueError as exc:
+        raise LaunchError(str(exc) if "may use" in str(exc) else f"--simulator-cpus {text!r} is not a CPU list") \
+            from None
+    rest = os.sched_getaffinity(0) - mine
+    if not rest:
+        raise LaunchError(f"--simulator-cpus {text!r} leaves no CPU for the other nodes (this process may use "
+                          f"{sorted(os.sched_getaffinity(0))})")
+    return mine, rest
 
 
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
@@ -483,6 +497,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "needs CAP_SYS_NICE)")
     parser.add_argument("--cpus", default=None, metavar="LIST",
                         help="pin the simulator and controller to these CPUs (e.g. 1 or 0,1 or 0-1)")
+    parser.add_argument("--simulator-cpus", default=None, metavar="LIST",
+                        help="the simulator alone on these CPUs, every other node, the recorder and this launcher "
+                             "on the rest (no privilege needed; realtime at 1 ms: p99 lateness 0.5-0.7 ms instead "
+                             "of 1.5-2, docs/ros.md)")
     args = parser.parse_args(argv)
     if not (args.distance > 0 and math.isfinite(args.distance)):
         parser.error("--distance must be > 0")
@@ -517,6 +535,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_scheduling(args.realtime_priority, cpus)
         except LaunchError as exc:
             parser.error(str(exc))
+    placement = None
+    if args.simulator_cpus is not None:
+        if cpus:
+            parser.error("--cpus and --simulator-cpus both place the simulator: give one")
+        try:
+            placement = simulator_placement(args.simulator_cpus)
+            check_scheduling(None, placement[0])
+        except LaunchError as exc:
+            parser.error(str(exc))
     loop_scheduling = scheduling(args.realtime_priority, cpus)
 
     def loop_preexec(owned, name: str):
@@ -524,6 +551,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             owned()
             if name in LOOP_NODES:
                 loop_scheduling()
+            if placement is not None:
+                os.sched_setaffinity(0, placement[0] if name in ("simulator", "composed") else placement[1])
 
         return preexec
 
@@ -588,7 +617,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             out = (args.log_dir / "recorder.log").open("w+") if args.log_dir else tempfile.TemporaryFile("w+")
             recorder_log = out
             procs["recorder"] = subprocess.Popen(recorder_command(bag, custom), stdout=out, stderr=subprocess.STDOUT,
-                                                 start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
+                                                 start_new_session=True, env=os.environ.copy(),
+                                                 preexec_fn=loop_preexec(owned, "recorder"))
         if args.composed:
             # The recorder stays a process of its own, on the other core: with it inside, the composed
             # main command ran at a real-time factor of 1.61-1.70; beside it, 1.78-1.97 (docs/ros.md).
@@ -608,7 +638,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             out = (args.log_dir / "guidance.log").open("w") if args.log_dir else subprocess.DEVNULL
             procs["guidance"] = subprocess.Popen(node_command("guidance", params_file, overrides["guidance"]),
                                                  stdout=out, stderr=subprocess.STDOUT if args.log_dir else None,
-                                                 start_new_session=True, env=os.environ.copy(), preexec_fn=owned)
+                                                 start_new_session=True, env=os.environ.copy(),
+                                                 preexec_fn=loop_preexec(owned, "guidance"))
+        if placement is not None:
+            os.sched_setaffinity(0, placement[1])  # the launcher follows progress beside the other nodes
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None,
                         duration=args.duration, path=path)
     except KeyboardInterrupt:

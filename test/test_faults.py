@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -265,7 +266,11 @@ def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
 
 @pytest.mark.parametrize(("option", "message"), [(["--realtime-priority", "200"], "--realtime-priority must be 1-98"),
                                                  (["--cpus", "99"], "may use CPUs"),
-                                                 (["--cpus", "a,b"], "is not a CPU list")])
+                                                 (["--cpus", "a,b"], "is not a CPU list"),
+                                                 (["--simulator-cpus", "99"], "may use CPUs"),
+                                                 (["--simulator-cpus", "0-511"], "may use CPUs"),
+                                                 (["--simulator-cpus", "x"], "is not a CPU list"),
+                                                 (["--simulator-cpus", "0", "--cpus", "0"], "give one")])
 def test_impossible_scheduling_options_are_refused_in_one_line(option, message):
     r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", *option], capture_output=True,
                        text=True, timeout=60, env=env_for(fresh_domain()))
@@ -304,3 +309,42 @@ def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
             swim.kill()
     assert policies["simulator_node"] == (os.SCHED_FIFO, {0}) and policies["controller_node"] == (os.SCHED_FIFO, {0})
     assert policies["monitor_node"][0] == os.SCHED_OTHER
+
+
+def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest():
+    allowed = os.sched_getaffinity(0)
+    if len(allowed) < 2:
+        pytest.skip("needs two CPUs")
+    mine = max(allowed)
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", "--simulator-cpus",
+                        ",".join(str(c) for c in sorted(allowed))], capture_output=True, text=True, timeout=60,
+                       env=env_for(fresh_domain()))
+    assert r.returncode == 2 and "leaves no CPU for the other nodes" in r.stderr, r.stderr
+    domain = fresh_domain()
+    bag = Path(tempfile.mkdtemp()) / "bag"
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
+                             "--bag", str(bag), "--simulator-cpus", str(mine), "--domain-id", str(domain)],
+                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    found: dict[str, set[int]] = {}
+    names = ("simulator_node", "controller_node", "monitor_node", "recorder_node")
+    try:
+        deadline = time.monotonic() + 60
+        while len(found) < len(names) and time.monotonic() < deadline and swim.poll() is None:
+            for entry in Path("/proc").iterdir():
+                try:
+                    parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                    if parent != swim.pid:
+                        continue
+                    cmdline = (entry / "cmdline").read_bytes().decode()
+                    name = next(n for n in names if n in cmdline)
+                    found[name] = os.sched_getaffinity(int(entry.name))
+                except (OSError, ValueError, IndexError, StopIteration):
+                    continue
+            time.sleep(0.2)
+        assert swim.wait(timeout=120) == 0
+    finally:
+        if swim.poll() is None:
+            swim.kill()
+    rest = allowed - {mine}
+    assert found["simulator_node"] == {mine}
+    assert all(found[n] == rest for n in ("controller_node", "monitor_node", "recorder_node")), found
