@@ -160,6 +160,8 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     assert nodes["energy_per_meter"] == pytest.approx(ros_free.energy_per_meter, rel=1e-9)
     assert nodes["cross_track_final"] == pytest.approx(ros_free.cross_track_final, abs=1e-6)
     analysis = nodes["analysis"]  # the bag analysis reads the same from /snake/guidance and custom_data
+    for key in ("energy", "cot", "distance"):  # the live monitor under load equals the bag's analysis
+        assert analysis[key] == pytest.approx(analysis[f"monitor_{key}"], rel=1e-9), key
     assert analysis["waypoints_reached"] == 1 and analysis["path_complete"]
     assert analysis["cross_track_final"] == pytest.approx(nodes["cross_track_final"], abs=1e-6)
     assert analysis["path_length"] == pytest.approx(6.0)
