@@ -224,3 +224,17 @@ def test_snake_study_cli_writes_csv_figures_and_report(tmp_path):
     for engine, method in (("reference", "TR-BDF2"), ("fast", "LSODA")):  # each engine's own methods only
         with pytest.raises(SystemExit):
             main(["custom", "--grid", str(grid), "--engine", engine, "--method", method])
+
+
+def test_radau_constants_diagonalise_the_radau_iia_matrix():
+    from snake_energy import fast_swim as fs
+
+    s6 = math.sqrt(6.0)
+    A = np.array([[(88 - 7 * s6) / 360, (296 - 169 * s6) / 1800, (-2 + 3 * s6) / 225],
+                  [(296 + 169 * s6) / 1800, (88 + 7 * s6) / 360, (-2 - 3 * s6) / 225],
+                  [(16 - s6) / 36, (16 + s6) / 36, 1 / 9]])  # Hairer & Wanner, Table IV.5.6
+    assert np.allclose(A.sum(axis=1), fs.RADAU_C)
+    assert np.allclose(fs.RADAU_T @ fs.RADAU_TI, np.eye(3), atol=1e-14)
+    block = fs.RADAU_TI @ np.linalg.inv(A) @ fs.RADAU_T  # real eigenvalue, then the complex pair as a 2 x 2 block
+    mu = fs.RADAU_MU_COMPLEX
+    assert np.allclose(block, [[fs.RADAU_MU_REAL, 0, 0], [0, mu.real, -mu.imag], [0, mu.imag, mu.real]], atol=1e-12)
