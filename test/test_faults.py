@@ -277,6 +277,31 @@ def test_impossible_scheduling_options_are_refused_in_one_line(option, message):
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+def probe_children(swim: subprocess.Popen, names: tuple[str, ...], probe) -> dict:
+    """``probe(pid)`` of each named child process of a running swim (module name in its command line), read
+    while the swim runs; waits for the swim to end cleanly."""
+    found: dict = {}
+    try:
+        deadline = time.monotonic() + 60
+        while len(found) < len(names) and time.monotonic() < deadline and swim.poll() is None:
+            for entry in Path("/proc").iterdir():
+                try:
+                    parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                    if parent != swim.pid:
+                        continue
+                    cmdline = (entry / "cmdline").read_bytes().decode()
+                    name = next(n for n in names if n in cmdline)
+                    found[name] = probe(int(entry.name))
+                except (OSError, ValueError, IndexError, StopIteration):
+                    continue
+            time.sleep(0.2)
+        assert swim.wait(timeout=120) == 0
+    finally:
+        if swim.poll() is None:
+            swim.kill()
+    return found
+
+
 def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
     from snake_energy.launcher import LaunchError, check_scheduling
 
@@ -288,25 +313,8 @@ def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
     swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
                              "--no-bag", "--realtime-priority", "10", "--cpus", "0", "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    policies: dict[str, tuple[int, set[int]]] = {}
-    try:
-        deadline = time.monotonic() + 60
-        while len(policies) < 3 and time.monotonic() < deadline and swim.poll() is None:
-            for entry in Path("/proc").iterdir():
-                try:
-                    parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                    if parent != swim.pid:
-                        continue
-                    cmdline = (entry / "cmdline").read_bytes().decode()
-                    name = next(n for n in ("simulator_node", "controller_node", "monitor_node") if n in cmdline)
-                    policies[name] = (os.sched_getscheduler(int(entry.name)), os.sched_getaffinity(int(entry.name)))
-                except (OSError, ValueError, IndexError, StopIteration):
-                    continue
-            time.sleep(0.2)
-        assert swim.wait(timeout=120) == 0
-    finally:
-        if swim.poll() is None:
-            swim.kill()
+    policies = probe_children(swim, ("simulator_node", "controller_node", "monitor_node"),
+                              lambda pid: (os.sched_getscheduler(pid), os.sched_getaffinity(pid)))
     assert policies["simulator_node"] == (os.SCHED_FIFO, {0}) and policies["controller_node"] == (os.SCHED_FIFO, {0})
     assert policies["monitor_node"][0] == os.SCHED_OTHER
 
@@ -325,26 +333,8 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
                              "--bag", str(bag), "--simulator-cpus", str(mine), "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    found: dict[str, set[int]] = {}
-    names = ("simulator_node", "controller_node", "monitor_node", "recorder_node")
-    try:
-        deadline = time.monotonic() + 60
-        while len(found) < len(names) and time.monotonic() < deadline and swim.poll() is None:
-            for entry in Path("/proc").iterdir():
-                try:
-                    parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                    if parent != swim.pid:
-                        continue
-                    cmdline = (entry / "cmdline").read_bytes().decode()
-                    name = next(n for n in names if n in cmdline)
-                    found[name] = os.sched_getaffinity(int(entry.name))
-                except (OSError, ValueError, IndexError, StopIteration):
-                    continue
-            time.sleep(0.2)
-        assert swim.wait(timeout=120) == 0
-    finally:
-        if swim.poll() is None:
-            swim.kill()
+    found = probe_children(swim, ("simulator_node", "controller_node", "monitor_node", "recorder_node"),
+                           os.sched_getaffinity)
     rest = allowed - {mine}
     assert found["simulator_node"] == {mine}
     assert all(found[n] == rest for n in ("controller_node", "monitor_node", "recorder_node")), found
