@@ -133,6 +133,7 @@ RADAU_TI = np.array([[4.17871859155190428, 0.32768282076106237, 0.52337644549944
 RADAU_P = np.array([[13.0 / 3.0 + 7.0 * _S6 / 3.0, -23.0 / 3.0 - 22.0 * _S6 / 3.0, 10.0 / 3.0 + 5.0 * _S6],
                     [13.0 / 3.0 - 7.0 * _S6 / 3.0, -23.0 / 3.0 + 22.0 * _S6 / 3.0, 10.0 / 3.0 - 5.0 * _S6],
                     [1.0 / 3.0, -8.0 / 3.0, 10.0 / 3.0]])  # the collocation polynomial: Z^T P [s, s^2, s^3]
+RADAU_TI_COMPLEX = RADAU_TI[1] + 1j * RADAU_TI[2]  # the rows of the complex pair's system
 # Measured on 72 study swims against (6, 1e-3, no cap), scipy's choices: 22-28 % fewer right-hand sides.
 RADAU_NEWTON_ITERATIONS = 8
 RADAU_JACOBIAN_RATE = 0.3  # a new Jacobian after a step whose Newton contracted more slowly than this
@@ -207,9 +208,7 @@ def _radau_collocation(t, y, h, Z0, scale, newton_tol, Er, piv_r, Ec, piv_c, F, 
     Z = Z0.copy()
     rate = -1.0
     last = -1.0
-    ti_c = np.empty(3, dtype=np.complex128)
-    for i in range(3):
-        ti_c[i] = complex(RADAU_TI[1, i], RADAU_TI[2, i])
+    ti_c = RADAU_TI_COMPLEX
     f_c = np.empty(size, dtype=np.complex128)
     for k in range(RADAU_NEWTON_ITERATIONS):
         for i in range(3):
@@ -264,8 +263,7 @@ def integrate(method, y0, t_max, distance, rtol, atol, max_steps, stats, rhs_arg
     ``settle_tol`` in the error norm of the integrator (atol + rtol |z|); ``cycle_y`` / ``cycle_f``
     (2 rows) then hold the state and its rate at the start and end of the last cycle, which ends at
     ``t_end`` = settled_cycle * period."""
-    K = rhs_args[8]
-    n = K.shape[0]
+    n = rhs_args[-1].shape[1]  # D, the last of closed_loop_rhs's parameters, is (n - 1) x n
     size = y0.shape[0]
     pos, _, _, nx = fast.state_offsets(n)  # nx states feed back; E and s (at nx, nx + 1) are quadratures
     energy, forward = nx, nx + 1
