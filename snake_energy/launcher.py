@@ -44,6 +44,12 @@ RECORDED_BEFORE_START = ("/joint_states", "/joint_command", "/joint_command/gain
                          "/snake/energy/power", "/snake/energy/energy", "/snake/energy/cot",
                          "/snake/energy/distance", "/snake/energy/p_avg", "/snake/energy/v_bar")
 
+# The simulator's publishers whose first messages (t = 0) every subscriber must get.
+SIMULATOR_STATE_TOPICS = ("/joint_states", "/clock", "/snake/odom", "/snake/applied_work", "/snake/pose",
+                          "/snake/links", "/snake/markers")
+# What the energy monitor subscribes to, by its energy_source.
+MONITOR_INPUTS = {"applied_work": ("/snake/applied_work", "/snake/odom"),
+                  "joint_states": ("/joint_states", "/joint_command", "/snake/odom")}
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 # s of discovery before a domain counts as free: loopback discovery takes < 1 s on a quiet machine, but a
@@ -293,21 +299,54 @@ def recorder_command(bag: Path, custom: dict[str, str]) -> list[str]:
     return cmd
 
 
-def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool, timeout: float = 60.0) -> None:
+def unmatched_by_simulator(expected: dict[str, int], simulator_status: dict[str, str]) -> list[str]:
+    """The topics whose simulator publisher has matched fewer subscriptions than ``expected`` (topic ->
+    count seen in this process's graph), by the simulator's diagnostics; all of them before its first."""
+    from snake_sim import ros_interface as ros
+
+    def matched(topic: str) -> int:
+        try:
+            return int(simulator_status.get(ros.subscribers_key(topic), "-1"))
+        except ValueError:
+            return -1
+
+    return [t for t, count in expected.items() if matched(t) < count]
+
+
+def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool, simulator_status: dict[str, str],
+            energy_source: str = "applied_work", timeout: float = 60.0) -> None:
     """Unpause the simulator once the controller, the monitor, the guidance (if any) and (if recording) the
-    recorder listen."""
+    recorder listen, and the simulator's own publishers have matched every one of their subscriptions
+    (``simulator_status``: its diagnostics, kept up to date by the caller). Discovery is seen from each
+    side separately: a subscription this process sees may not be matched by the simulator yet, and a
+    message sent then is lost (a monitor that missed t = 0 counted its energy from the next pose)."""
     from std_srvs.srv import SetBool
 
-    def subscribers(topic: str) -> set[str]:
-        return {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+    def subscriptions(topic: str):
+        return node.get_subscriptions_info_by_topic(topic)
 
-    def ready() -> bool:
-        if "controller" not in subscribers("/joint_states") or "energy_monitor" not in subscribers("/snake/odom"):
+    def subscribers(topic: str) -> set[str]:
+        return {i.node_name for i in subscriptions(topic)}
+
+    ours = set(procs) | {"controller", "energy_monitor", "simulator", "guidance", "recorder", node.get_name()}
+
+    def listening() -> bool:
+        if "controller" not in subscribers("/joint_states"):
+            return False
+        if not all("energy_monitor" in subscribers(t) for t in MONITOR_INPUTS.get(energy_source, ("/snake/odom",))):
             return False
         if "guidance" in procs and ("guidance" not in subscribers("/snake/odom")
-                                    or "controller" not in subscribers("/snake/joint_offset")):
+                                    or "controller" not in subscribers("/snake/joint_offset")
+                                    or "controller" not in subscribers("/snake/joint_offset_stamped")):
             return False
         return not recording or all("recorder" in subscribers(t) for t in RECORDED_BEFORE_START)
+
+    def unmatched() -> list[str]:
+        expected = {t: sum(1 for i in subscriptions(t) if i.node_name in ours) for t in SIMULATOR_STATE_TOPICS}
+        return unmatched_by_simulator(expected, simulator_status)
+
+    def ready() -> bool:
+        return listening() and not unmatched()
 
     client = node.create_client(SetBool, "/simulator/pause")
     deadline = time.monotonic() + timeout
@@ -317,9 +356,13 @@ def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool,
         if dead:
             raise LaunchError(f"node(s) {', '.join(dead)} exited during start-up")
         if time.monotonic() > deadline:
+            waiting = unmatched()
             raise LaunchError("the nodes did not come up (no subscriptions / pause service) within "
-                              f"{timeout:g} s")
-    settle = time.monotonic() + 0.5  # matching completes on the publishers' side too
+                              f"{timeout:g} s" + (f"; the simulator has not matched {', '.join(waiting)}"
+                                                  if listening() and waiting else ""))
+    # The other nodes' publishers (controller, guidance, monitor) matched in the same discovery round;
+    # their first messages answer the simulator's, so a short margin covers their side.
+    settle = time.monotonic() + 0.5
     while time.monotonic() < settle:
         executor.spin_once(timeout_sec=0.05)
     future = client.call_async(SetBool.Request(data=False))
@@ -330,7 +373,8 @@ def release(node, executor, procs: dict[str, subprocess.Popen], recording: bool,
 
 
 def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen], quiet: bool,
-          recording: bool = False, duration: float | None = None, path=None) -> dict:
+          recording: bool = False, duration: float | None = None, path=None,
+          energy_source: str = "applied_work") -> dict:
     """Release the simulator, then follow the run from the energy monitor's topics until the distance,
     ``duration`` seconds of simulated time (the simulator is paused there) or the wall-time limit."""
     import rclpy
@@ -381,7 +425,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
             node.create_subscription(DiagnosticArray, ros.TOPIC_GUIDANCE, on_guidance, ros.QOS_DEEP)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        release(node, executor, procs, recording)
+        release(node, executor, procs, recording, sim_status, energy_source)
         pause = node.create_client(SetBool, "/simulator/pause")
         start = time.monotonic()
         reached_at = None
@@ -643,7 +687,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if placement is not None:
             os.sched_setaffinity(0, placement[1])  # the launcher follows progress beside the other nodes
         summary = watch(args.distance, args.time_limit, procs, quiet=args.json, recording=bag is not None,
-                        duration=args.duration, path=path)
+                        duration=args.duration, path=path, energy_source=monitor_energy_source(params_file))
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
         stop_all(procs)  # interrupted: no waiting for the recorder's backlog

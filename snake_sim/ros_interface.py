@@ -115,6 +115,11 @@ def declare_fields(node, config_class) -> dict:
     return values
 
 
+def subscribers_key(topic: str) -> str:
+    """The simulator's diagnostics key for how many subscriptions its publisher of ``topic`` has matched."""
+    return f"subscribers {topic}"
+
+
 def domain_conflict(node) -> str | None:
     """Why this ROS domain seems to hold more than one swim (their states and commands would mix), or None."""
     if node.count_publishers(TOPIC_JOINT_STATES) > 1:

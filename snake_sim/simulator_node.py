@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -38,19 +39,26 @@ class SimulatorNode(Node):
         self.model = self.session.model
         self.names = ros.joint_names(self.model.n)
         self.rejected = 0
-        self.pub_joints = self.create_publisher(JointState, ros.TOPIC_JOINT_STATES, ros.QOS_STREAM)
-        self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
-        self.pub_pose = self.create_publisher(PoseStamped, ros.TOPIC_POSE, 10)
-        self.pub_odom = self.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
-        self.pub_work = self.create_publisher(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
+        # Who each state topic reaches (this side's matches: a subscriber discovered elsewhere may not be
+        # matched here yet) is in the diagnostics, sent again at each change: a launcher releases the
+        # simulator only once every listener would get t = 0.
+        matched = PublisherEventCallbacks(matched=lambda _status: self.publish_diagnostics())
+        pub = lambda kind, topic, qos: self.create_publisher(kind, topic, qos, event_callbacks=matched)  # noqa: E731
+        self.pub_joints = pub(JointState, ros.TOPIC_JOINT_STATES, ros.QOS_STREAM)
+        self.pub_clock = pub(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
+        self.pub_pose = pub(PoseStamped, ros.TOPIC_POSE, 10)
+        self.pub_odom = pub(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
+        self.pub_work = pub(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
         self.work_msg = JointState(name=[ros.APPLIED_WORK_NAME], position=[0.0], velocity=[0.0])
         # Published every period: built once (a message's constructor costs more than filling it).
         self.joints_msg = JointState(name=self.names)
         self.clock_msg = Clock()
         self.body = BodyMessages(self.model)
-        self.pub_links = self.create_publisher(PoseArray, ros.TOPIC_LINKS, 10)
-        self.pub_markers = self.create_publisher(MarkerArray, ros.TOPIC_MARKERS, 10)
+        self.pub_links = pub(PoseArray, ros.TOPIC_LINKS, 10)
+        self.pub_markers = pub(MarkerArray, ros.TOPIC_MARKERS, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
+        self.state_publishers = (self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work,
+                                 self.pub_links, self.pub_markers)
         self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_STREAM)
         self.create_subscription(Float64MultiArray, ros.TOPIC_GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -187,6 +195,8 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
+        values.update({ros.subscribers_key(p.topic_name): str(p.get_subscription_count())
+                       for p in self.state_publishers})
         level, message = DIAGNOSTIC_LEVELS[d.level], d.message
         if (crowd := ros.domain_conflict(self)) is not None:
             level, message = DiagnosticStatus.ERROR, crowd

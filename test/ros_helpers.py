@@ -109,10 +109,21 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
     """Release a simulator started with start_paused:=true once our subscriptions are matched."""
     from std_srvs.srv import SetBool
 
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from snake_energy.launcher import SIMULATOR_STATE_TOPICS, unmatched_by_simulator
+
+    diags: list = []
+    watch = node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     client = node.create_client(SetBool, "/simulator/pause")
     assert client.wait_for_service(timeout_sec=timeout), "simulator did not come up"
     spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in ("/joint_states",)), timeout)
-    spin_until(ex, lambda: False, 0.5)  # let the matching settle on both sides
+    spin_until(ex, lambda: False, 0.5)  # the other processes' subscriptions show up in this graph
+    # ... and the simulator has matched every one of them (its diagnostics say), so all get t = 0.
+    assert spin_until(ex, lambda: not unmatched_by_simulator(
+        {t: node.count_subscribers(t) for t in SIMULATOR_STATE_TOPICS}, simulator_status(diags)), timeout), \
+        f"the simulator did not match every subscription: {simulator_status(diags)}"
+    node.destroy_subscription(watch)
     future = client.call_async(SetBool.Request(data=False))
     assert spin_until(ex, future.done, timeout), "pause service did not answer"
 

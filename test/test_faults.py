@@ -338,3 +338,22 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     rest = allowed - {mine}
     assert found["simulator_node"] == {mine}
     assert all(found[n] == rest for n in ("controller_node", "monitor_node", "recorder_node")), found
+
+
+def test_a_paused_simulator_reports_which_subscriptions_it_has_matched():
+    # What the launcher waits for before the release: a subscriber this process sees is not yet one the
+    # simulator will send t = 0 to (a monitor that missed it counted its energy from the second pose).
+    from snake_energy.launcher import unmatched_by_simulator
+
+    domain = fresh_domain()
+    diags = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        with nodes(domain, {"simulator": ["start_paused:=true"]}):
+            assert spin_until(ex, lambda: simulator_status(diags).get("subscribers /snake/applied_work") == "0", 60)
+            node.create_subscription(JointState, "/snake/applied_work", lambda m: None, DEEP)
+            assert spin_until(ex, lambda: simulator_status(diags).get("subscribers /snake/applied_work") == "1", 30)
+            assert not unmatched_by_simulator({"/snake/applied_work": 1, "/joint_states": 0}, simulator_status(diags))
+    assert unmatched_by_simulator({"/snake/applied_work": 2}, simulator_status(diags)) == ["/snake/applied_work"]
+    assert unmatched_by_simulator({"/snake/odom": 0}, {}) == ["/snake/odom"]  # no report yet: wait for one
+    assert unmatched_by_simulator({"/snake/odom": 1}, {"subscribers /snake/odom": "?"}) == ["/snake/odom"]
