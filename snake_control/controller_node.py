@@ -162,6 +162,8 @@ class ControllerNode(Node):
                 self.joint_offset_target = value
             return
         stamp = ros.time_seconds(msg.header.stamp)
+        if stamp <= self.answered_until:
+            return  # a repeat (the guidance resends its last answer while the loop is quiet)
         self.answers.append((stamp, value if valid else None))  # a rejected value still answers its odometry
         self.answered_until = max(self.answered_until, stamp)
         if self.held is not None and self.offset_ready(ros.time_seconds(self.held.header.stamp)):

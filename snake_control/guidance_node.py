@@ -18,6 +18,7 @@ publishes /snake/joint_offset.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import yaml
@@ -32,6 +33,7 @@ from snake_sim import ros_interface as ros
 
 from .guidance import GuidanceError, PathFollower, PathSpec
 
+RESEND_AFTER = 0.2  # s without odometry after which the last stamped answer is sent again
 DEFAULTS = PathSpec(waypoints=((0.0, 0.0), (1.0, 0.0)))
 
 
@@ -68,6 +70,8 @@ class GuidanceNode(Node):
         self.create_subscription(PathMsg, ros.TOPIC_PATH, self.on_path, ros.QOS_LATCHED)
         self.offset_msg = Float64()
         self.offset_stamped_msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[0.0])
+        self.answered_at: float | None = None  # wall time of the last stamped answer
+        self.create_timer(RESEND_AFTER, self.resend_answer)
         self.get_logger().info(f"guidance: {self.spec.guidance}, {len(self.spec.waypoints)} waypoints, "
                                f"{self.spec.length:.3f} m")
 
@@ -95,6 +99,7 @@ class GuidanceNode(Node):
         self.offset_stamped_msg.header.stamp = msg.header.stamp
         self.offset_stamped_msg.position = [float(state.offset)]
         self.pub_offset_stamped.publish(self.offset_stamped_msg)
+        self.answered_at = time.monotonic()
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="guidance", hardware_id="underwater_snake",
                                   message="path complete" if state.complete else f"segment {state.segment}")
         status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in (
@@ -106,6 +111,14 @@ class GuidanceNode(Node):
         out = DiagnosticArray(status=[status])
         out.header.stamp = msg.header.stamp
         self.pub_status.publish(out)
+
+    def resend_answer(self) -> None:
+        # A lockstep controller holds the swim until this answer arrives; one sent before the
+        # controller's subscription was matched here is lost, so a quiet loop gets it again (a repeat
+        # of an answer already taken changes nothing).
+        if self.answered_at is not None and time.monotonic() - self.answered_at >= RESEND_AFTER:
+            self.pub_offset_stamped.publish(self.offset_stamped_msg)
+            self.answered_at = time.monotonic()
 
 
 def main(args=None) -> None:

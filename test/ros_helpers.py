@@ -107,9 +107,8 @@ DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
 
 def unpause(node, ex, timeout: float = 30.0) -> None:
     """Release a simulator started with start_paused:=true once our subscriptions are matched."""
-    from std_srvs.srv import SetBool
-
     from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import SetBool
 
     from snake_energy.launcher import SIMULATOR_STATE_TOPICS, unmatched_by_simulator
 

@@ -244,3 +244,39 @@ def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_giv
         assert step(2, 3) == pytest.approx(0.3, abs=0.05) and math.isfinite(commands[3].effort[0])
     err = procs[0].stderr.read()
     assert "no stamped joint offset for the state at t = 0.041 s" in err
+
+
+@pytest.mark.slow
+def test_a_quiet_loop_gets_the_guidance_answer_again():
+    # An answer sent before the lockstep controller's subscription was matched would otherwise hold the
+    # swim for joint_offset_wait and then give up the deterministic schedule.
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from ros_helpers import DEEP, fresh_domain, spin_until
+    from sensor_msgs.msg import JointState
+
+    from snake_control.guidance_node import RESEND_AFTER, GuidanceNode
+    from snake_sim import ros_interface as ros
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain())
+    try:
+        guidance = GuidanceNode(context=ctx)
+        node = rclpy.create_node("test_odometry", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(guidance)
+        ex.add_node(node)
+        answers = []
+        node.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, answers.append, DEEP)
+        odom = node.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_DEEP)
+        assert spin_until(ex, lambda: odom.get_subscription_count() > 0, 10)
+        assert not spin_until(ex, lambda: answers, 3 * RESEND_AFTER)  # nothing to answer, nothing resent
+        msg = Odometry()
+        msg.header.stamp = ros.to_stamp(20_000_000)
+        msg.pose.pose.orientation.w = 1.0
+        odom.publish(msg)
+        assert spin_until(ex, lambda: len(answers) >= 3, 10 * RESEND_AFTER)
+        assert {ros.stamp_ns(a.header.stamp) for a in answers} == {20_000_000}
+        assert len({a.position[0] for a in answers}) == 1
+    finally:
+        rclpy.shutdown(context=ctx)
