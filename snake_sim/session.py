@@ -13,8 +13,9 @@ Timing modes:
   session one period (:meth:`offer`); any other stamp is stale.
 - ``realtime``: :meth:`tick` advances as many periods as the clock says are due, under the newest
   command held; a command answers a state already passed, so it is anchored at that state
-  (:class:`~snake_sim.servo.CommandAnchor`). More than ``MAX_CATCH_UP`` periods behind, the rest are
-  dropped and simulated time slips.
+  (:class:`~snake_sim.servo.CommandAnchor`). Behind schedule (a stalled machine), each tick catches
+  up at most ``MAX_CATCH_UP`` periods, so commands and services are served in between; more than
+  ``MAX_BEHIND`` seconds behind, the rest are dropped and simulated time slips.
 
 The session tells its owner what happened through a listener called with a :class:`Event`.
 """
@@ -40,7 +41,10 @@ from .stamps import stamp_seconds
 Array = NDArray[np.float64]
 MODES = ("lockstep", "realtime")
 HISTORY_PERIODS = 2000  # states kept to anchor late real-time commands (2 s at 1 ms)
-MAX_CATCH_UP = 10  # periods one real-time tick may advance before it drops the rest
+MAX_CATCH_UP = 10  # periods one real-time tick may advance (the next tick, due at once, goes on)
+# s a real-time run may fall behind its schedule and still catch up every period: this VM stalls whole
+# for 20-80 ms a few times a minute, and 10 periods (the earlier bound) dropped the rest of each.
+MAX_BEHIND = 0.25
 LATENESS_WINDOW = 60_000  # ticks whose lateness the percentiles cover (a minute at 1 kHz)
 RESEND_AFTER = 0.2  # s: lockstep resends the state a command has not answered (a late controller)
 
@@ -215,7 +219,8 @@ class SimulationSession:
         self.held, self.held_answers = JointCommand.pure_torque(effort), None
 
     def tick(self) -> int:
-        """Real time: advance the periods now due (at most MAX_CATCH_UP); returns how many were advanced."""
+        """Real time: advance the periods now due (at most MAX_CATCH_UP; more than MAX_BEHIND behind, the
+        excess is dropped); returns how many were advanced."""
         if self.paused or self.failed:
             return 0
         elapsed = self.clock() - self.wall_start
@@ -230,6 +235,11 @@ class SimulationSession:
         self.lateness.append(max(lateness, 0.0))
         if behind > 1:
             c.late_ticks += 1
+        owed = max(1, int(MAX_BEHIND / self.dt))
+        if behind > owed:
+            c.dropped_periods += behind - owed
+            self.wall_start += (behind - owed) * self.dt  # simulated time slips
+            behind = owed
         command = self.held or self.zero_command
         advanced = 0
         for _ in range(min(behind, MAX_CATCH_UP)):
@@ -238,9 +248,6 @@ class SimulationSession:
             if self.step(command, self.held_answers) is Event.FAILED:
                 return advanced
             advanced += 1
-        if behind > MAX_CATCH_UP:
-            c.dropped_periods += behind - MAX_CATCH_UP
-            self.wall_start += (behind - MAX_CATCH_UP) * self.dt  # simulated time slips
         return advanced
 
     def watchdog(self) -> float | None:

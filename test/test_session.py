@@ -8,7 +8,7 @@ from conftest import make
 from snake_energy.swim import initial_state
 from snake_sim.fixed_step import FixedStepIntegrator
 from snake_sim.servo import CommandAnchor, JointCommand
-from snake_sim.session import MAX_CATCH_UP, Event, SimulationSession, run_sampled
+from snake_sim.session import MAX_BEHIND, MAX_CATCH_UP, Event, SimulationSession, run_sampled
 from snake_sim.simulator_config import SimulatorConfig
 
 DT_NS = 1_000_000
@@ -116,15 +116,24 @@ def test_realtime_tick_advances_what_is_due_and_counts_late_ticks(robot):
     assert float(d["lateness_p99_s"]) == pytest.approx(0.0021, abs=1e-4) and float(d["lateness_p50_s"]) < 0.0021
 
 
-def test_realtime_drops_what_it_cannot_catch_up_and_lets_sim_time_slip(robot):
+def test_realtime_catches_up_a_stall_over_several_ticks_without_dropping(robot):
     s, _, clock = session_for(robot, mode="realtime")
-    clock.now += 0.0255  # 25 periods due
+    clock.now += 0.0255  # a 25 ms stall: 25 periods due
+    assert [s.tick(), s.tick(), s.tick(), s.tick()] == [MAX_CATCH_UP, MAX_CATCH_UP, 5, 0]
+    assert s.k == 25 and s.counters.dropped_periods == 0 and s.counters.late_ticks == 3
+
+
+def test_realtime_drops_what_is_more_than_max_behind_and_lets_sim_time_slip(robot):
+    s, _, clock = session_for(robot, mode="realtime")
+    owed = int(MAX_BEHIND / s.dt)
+    clock.now += MAX_BEHIND + 0.0305  # 30 periods more than it may owe
     assert s.tick() == MAX_CATCH_UP
-    assert s.counters.dropped_periods == 25 - MAX_CATCH_UP
-    clock.now += 0.0
-    assert s.tick() == 0  # the dropped periods are not owed any more
+    assert s.counters.dropped_periods == 30
+    while s.tick():
+        pass
+    assert s.k == owed  # the dropped periods are not owed any more
     d = s.diagnose()
-    assert d.level == "warn" and d.values["dropped_periods"] == str(25 - MAX_CATCH_UP)
+    assert d.level == "warn" and d.values["dropped_periods"] == "30"
 
 
 def test_a_late_realtime_command_is_anchored_at_the_state_it_answers(robot):
