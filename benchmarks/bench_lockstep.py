@@ -10,6 +10,7 @@ topic, and the same with the three nodes composed in one process (`swim --compos
 lockstep with the recorder >= 0.7 of the ping-pong rate.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
+        [--simulator-param NAME:=VALUE ...]
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ def pingpong(domain: int, seconds: float) -> float:
     return float(json.loads(out.strip().splitlines()[-1])["round_trips_per_s"])
 
 
-def lockstep(domain: int, seconds: float, recording: bool, composed: bool = False) -> dict:
+def lockstep(domain: int, seconds: float, recording: bool, composed: bool = False,
+             simulator_params: tuple[str, ...] = ()) -> dict:
     """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step."""
     status: dict[str, str] = {}
 
@@ -85,7 +87,8 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                                          "--all"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL)
         try:
-            with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []},
+            with nodes(domain, {"simulator": ["start_paused:=true", *simulator_params], "controller": [],
+                                "energy_monitor": []},
                        composed=composed) as procs:
                 if recorder is not None:
                     def recorder_listens() -> bool:
@@ -119,12 +122,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--executor", choices=("events", "single"), default="events")
     parser.add_argument("--json", action="store_true", help="one JSON object on the last line")
+    parser.add_argument("--simulator-param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="a simulator parameter for every lockstep run (repeatable), e.g. clock_decimation:=1")
     args = parser.parse_args()
     os.environ["SNAKE_EXECUTOR"] = args.executor
+    extra = tuple(args.simulator_param)
     ceiling = pingpong(fresh_domain(), args.seconds)
-    plain = lockstep(fresh_domain(), args.seconds, recording=False)
-    recorded = lockstep(fresh_domain(), args.seconds, recording=True)
-    composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True)
+    plain = lockstep(fresh_domain(), args.seconds, recording=False, simulator_params=extra)
+    recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra)
+    composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra)
     result = {"pingpong_round_trips_per_s": ceiling, "steps_per_s": plain["steps_per_s"],
               "steps_per_s_recording": recorded["steps_per_s"], "ratio": plain["steps_per_s"] / ceiling,
               "ratio_recording": recorded["steps_per_s"] / ceiling, "physics_us_per_step": plain["physics_us"],

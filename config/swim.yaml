@@ -13,6 +13,7 @@ simulator:
     substeps: 0               # 0 = automatic (rk4: from the closed-loop stiffness)
     control_period: 0.001     # s
     publish_decimation: 20    # pose/odom/links/markers every 20 periods
+    clock_decimation: 10      # /clock every 10 periods (100 Hz); 1: every period
     command_timeout: 1.0      # s without a command: WARN
     stall_error_after: 10.0   # s without a command: ERROR (stalled)
     current: [0.0, 0.0]       # m/s

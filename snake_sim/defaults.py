@@ -37,4 +37,7 @@ CONTROL_PERIOD = 0.001  # s
 # references) go out every this many control periods: 50 Hz at 1 ms. Each 1 kHz message costs every
 # node that receives it (the recorder too) about 60 us of CPU (docs/ros.md).
 TOPIC_DECIMATION = 20
+# /clock every this many periods (100 Hz at 1 ms): every message carries its stamp, and only nodes
+# with use_sim_time read /clock (gazebo_ros publishes it at 10 Hz by default).
+CLOCK_DECIMATION = 10
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far

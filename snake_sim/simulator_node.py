@@ -1,8 +1,8 @@
 """``simulator`` node: the robot's physics behind ROS topics (lockstep or real time).
 
-Publishes /joint_states every control period (+ /clock), and at a decimated rate /snake/pose,
-/snake/odom, /snake/links, /snake/markers, /snake/applied_work (the exact joint work so far),
-/diagnostics. The stepping, its timing and its
+Publishes /joint_states every control period, /clock every ``clock_decimation``-th period, and at
+a decimated rate /snake/pose, /snake/odom, /snake/links, /snake/markers, /snake/applied_work (the
+exact joint work so far), /diagnostics. The stepping, its timing and its
 bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
 on it and its events into messages.
 """
@@ -175,9 +175,10 @@ class SimulatorNode(Node):
         js = self.joints_msg
         js.header.stamp = stamp
         js.position, js.velocity, js.effort = phi.tolist(), phid.tolist(), s.effort.tolist()
-        self.clock_msg.clock = stamp
-        self.pub_clock.publish(self.clock_msg)
         self.pub_joints.publish(js)
+        if resend or s.k % self.config.clock_decimation == 0:
+            self.clock_msg.clock = stamp
+            self.pub_clock.publish(self.clock_msg)
         if resend or s.k % self.config.publish_decimation == 0:
             self.publish_body(stamp)
 

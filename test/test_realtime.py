@@ -27,16 +27,15 @@ def realtime_bag(tmp_path_factory):
 def test_the_recorder_keeps_up_with_every_topic_at_1_khz_for_60_s(realtime_bag):
     _bag, summary, topics = realtime_bag
     assert summary["mode"] == "realtime" and summary["sim_time"] >= 60.0
-    for topic in ("/joint_states", "/joint_command", "/clock"):
-        if topic == "/clock":
-            stamps = {m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in topics[topic]}
-        else:
-            stamps = {ns(m) for _, m in topics[topic]}
+    for topic in ("/joint_states", "/joint_command"):
+        stamps = {ns(m) for _, m in topics[topic]}
         expected = set(range(0, max(stamps) + 1, 1_000_000))
         if topic == "/joint_command":  # a real-time controller may skip a state it was late for
             assert len(stamps) >= 0.999 * len(expected), topic
         else:
             assert stamps == expected, (topic, len(expected - stamps))  # every period, none lost
+    clock = {m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in topics["/clock"]}
+    assert set(range(0, max(clock) + 1, 10_000_000)) <= clock  # every 10th period (clock_decimation)
     work = [ns(m) for _, m in topics["/snake/applied_work"]]
     assert work == sorted(work) and set(range(0, max(work) + 1, 20_000_000)) <= set(work)
 
