@@ -57,6 +57,7 @@ class EnergyMonitorNode(Node):
         self.rejected = 0
         self.cycles_published = 0
         self.cot_published = None
+        self.energy_published = math.nan
         pub = lambda name: self.create_publisher(Float64, f"{ros.ENERGY_PREFIX}/{name}", ros.QOS_STREAM)  # noqa: E731
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
@@ -90,7 +91,7 @@ class EnergyMonitorNode(Node):
         self.samples += 1
         if self.samples % self.decimation == 0:
             self.pub_power.publish(Float64(data=self.book.power))
-            self.pub_energy.publish(Float64(data=self.book.energy))
+            self._publish_energy(self.book.energy)
         self._publish_new_results()
 
     def on_applied_work(self, msg: JointState) -> None:
@@ -102,8 +103,13 @@ class EnergyMonitorNode(Node):
         if not self.book.add_applied_work(ros.time_seconds(msg.header.stamp), work, power):
             return
         self.pub_power.publish(Float64(data=power))
-        self.pub_energy.publish(Float64(data=self.book.energy))
+        self._publish_energy(self.book.energy)
         self._publish_new_results()
+
+    def _publish_energy(self, energy: float) -> None:
+        if energy != self.energy_published:  # the pose's E(t) is often the value just sent
+            self.energy_published = energy
+            self.pub_energy.publish(Float64(data=energy))
 
     def on_command(self, msg: JointState) -> None:
         # u_k, in force just after the stamp: removes the torque-jump bias of joint states alone.
@@ -123,7 +129,7 @@ class EnergyMonitorNode(Node):
         sample = self.book.cot_sample
         if sample is not None and sample is not self.cot_published:
             self.cot_published = sample
-            self.pub_energy.publish(Float64(data=sample[1]))  # E and COT at the pose's stamp
+            self._publish_energy(sample[1])  # E and COT at the pose's stamp
             self.pub_cot.publish(Float64(data=sample[2]))
 
     def on_odom(self, msg: Odometry) -> None:
