@@ -54,8 +54,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2  # the finally below still closes the bag
         for node in nodes:
             executor.add_node(node)
-        while stop["signal"] is None and rclpy.ok() and (recorder is None or recorder.write_error is None):
-            executor.spin_once(timeout_sec=0.1)
+        simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
+        ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
+                 and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
         if recorder is not None:
             recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
     finally:

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -169,6 +170,28 @@ def make_executor(preferred: str = "events"):
     return EventsExecutor()
 
 
+class Ticks(NamedTuple):
+    """A node's periodic work, run by :func:`spin` at its deadlines."""
+
+    seconds_until_due: Callable[[], float | None]  # <= 0: due now; None: nothing scheduled
+    on_due: Callable[[], object]
+
+
+def spin(executor, keep_going: Callable[[], bool], ticks: Ticks | None = None) -> None:
+    """``executor.spin_once`` in bounded waits while ``keep_going()``; with ``ticks``, their work runs from
+    this loop at each deadline, the wait ending there. A 1 kHz rclpy timer cost the realtime simulator
+    more: the EventsExecutor wakes a timer thread and hands the event over every period."""
+    while keep_going():
+        wait = 0.1  # s: signals are checked at least this often
+        left = None if ticks is None else ticks.seconds_until_due()
+        if left is not None and left <= 0:
+            ticks.on_due()
+            wait = 0.0  # serve what came in (commands, services) before the next period
+        elif left is not None:
+            wait = min(wait, left)
+        executor.spin_once(timeout_sec=wait)
+
+
 def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
 
@@ -190,8 +213,8 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
         executor = make_executor(executor_kind)
         executor.add_node(node)
         # Bounded waits: the EventsExecutor of these wheels never wakes for timers in a blocking spin().
-        while rclpy.ok() and stop["signal"] is None:
-            executor.spin_once(timeout_sec=0.1)
+        take_over = getattr(node, "take_over_ticks", None)
+        spin(executor, lambda: rclpy.ok() and stop["signal"] is None, take_over() if take_over else None)
     except ValueError as exc:
         print(f"{node_class.__name__}: invalid parameters: {exc}", file=sys.stderr)
         sys.exit(2)

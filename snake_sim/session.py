@@ -250,6 +250,13 @@ class SimulationSession:
             advanced += 1
         return advanced
 
+    def seconds_until_due(self) -> float | None:
+        """Real time: wall seconds until the next period is due (<= 0: due now); None when nothing is
+        scheduled (lockstep, paused, failed)."""
+        if self.mode != "realtime" or self.paused or self.failed:
+            return None
+        return self.wall_start + (self.k + 1) * self.dt - self.clock()
+
     def watchdog(self) -> float | None:
         """Lockstep: seconds waited for a command when over the timeout (counted), else None; resends
         the state a command has not answered every RESEND_AFTER (a controller that started late)."""

@@ -78,6 +78,17 @@ class SimulatorNode(Node):
             f"{integrator.substep_count(self.session.x, self.session.dt, self.session.kd)} substeps")
         self.publish_state()
 
+    def take_over_ticks(self) -> ros.Ticks | None:
+        """Realtime: the periodic stepping for the caller's spin loop to run at its deadlines
+        (:func:`ros_interface.spin`), instead of the 1 kHz rclpy timer; None in lockstep. Same schedule,
+        less CPU: bench_realtime, default scheduling, 20 s runs: simulator 433-458 us per period
+        against 467-469, p99 lateness 1.03-1.20 ms against 1.42-1.43."""
+        if self.tick_timer is None:
+            return None
+        self.destroy_timer(self.tick_timer)
+        self.tick_timer = None
+        return ros.Ticks(self.session.seconds_until_due, self.session.tick)
+
     # --- inputs -----------------------------------------------------------------------------------
     def _reject(self, what: str, reason: str) -> None:
         self.rejected += 1

@@ -253,3 +253,31 @@ def test_only_runtime_parameters_change_while_the_simulator_runs():
                             ({"publish_decimation": 0}, "publish_decimation")):
         with pytest.raises(ValueError, match=message):
             config.changed(change)
+
+
+def test_realtime_deadlines_drive_the_spin_loop_on_schedule(robot):
+    # ros_interface.spin runs the ticks at their deadlines (no 1 kHz rclpy timer) and waits no longer
+    # than until the next one.
+    from snake_sim.ros_interface import Ticks, spin
+
+    s, _, clock = session_for(robot, mode="realtime")
+    lockstep, _, _ = session_for(robot)
+    assert lockstep.seconds_until_due() is None
+    assert s.seconds_until_due() == pytest.approx(s.dt)
+
+    class FakeExecutor:
+        def __init__(self) -> None:
+            self.waits: list[float] = []
+
+        def spin_once(self, timeout_sec: float) -> None:
+            self.waits.append(timeout_sec)
+            clock.now += timeout_sec if timeout_sec > 0 else 1e-5  # nothing arrives: the wait runs out
+
+    ex = FakeExecutor()
+    spin(ex, lambda: s.k < 50, Ticks(s.seconds_until_due, s.tick))
+    assert s.k == 50 and s.counters.late_ticks == 0 and s.counters.dropped_periods == 0
+    assert max(ex.waits) <= s.dt + 1e-12
+    s.set_paused(True)
+    assert s.seconds_until_due() is None
+    spin(ex, lambda: len(ex.waits) < 200, Ticks(s.seconds_until_due, s.tick))
+    assert ex.waits[-1] == 0.1 and s.k == 50  # paused: only the signal check bounds the wait
