@@ -186,9 +186,10 @@ def spin(executor, keep_going: Callable[[], bool], ticks: Ticks | None = None) -
         left = None if ticks is None else ticks.seconds_until_due()
         if left is not None and left <= 0:
             ticks.on_due()
-            wait = 0.0  # serve what came in (commands, services) before the next period
-        elif left is not None:
-            wait = min(wait, left)
+            left = ticks.seconds_until_due()
+        if left is not None:
+            # Still due: a tick catches up a bounded number of periods; serve what came in, then go on.
+            wait = max(0.0, min(wait, left))
         executor.spin_once(timeout_sec=wait)
 
 
