@@ -246,11 +246,13 @@ def test_gains_an_integrator_cannot_follow_are_refused_and_extreme_torques_fail_
 def test_only_runtime_parameters_change_while_the_simulator_runs():
     config = SimulatorConfig()
     assert config.changed({"stop_distance": 2.0, "use_sim_time": True}).stop_distance == 2.0
+    assert config.clock_decimation == 10 and config.changed({"clock_decimation": 1}).clock_decimation == 1
     for change, message in (({"control_period": -0.001}, "control_period cannot change"),
                             ({"n": 3}, "n cannot change"), ({"mode": "warp"}, "mode cannot change"),
                             ({"stop_distance": -1.0}, "stop_distance must be"),
                             ({"command_timeout": 20.0}, "command_timeout <= stall_error_after"),
-                            ({"publish_decimation": 0}, "publish_decimation")):
+                            ({"publish_decimation": 0}, "publish_decimation"),
+                            ({"clock_decimation": 0}, "clock_decimation must be >= 1")):
         with pytest.raises(ValueError, match=message):
             config.changed(change)
 
