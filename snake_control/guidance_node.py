@@ -11,8 +11,9 @@ The laws are :mod:`snake_control.guidance`; this node converts messages and call
 
 Parameters: ``path_file`` (a path YAML, docs/guidance.md) or ``waypoints`` ([x0, y0, x1, y1, ...], m) with
 ``guidance`` (los | ilos), ``lookahead``, ``sigma``, ``acceptance_radius``, ``heading_gain`` and
-``max_offset`` (rad), ``max_rate`` (rad/s); a path file's values win. Replaceable by any node that
-publishes /snake/joint_offset.
+``max_offset`` (rad), ``max_rate`` (rad/s); a path file's values win. ``pause_on_complete`` (swim
+--path sets it) pauses the simulator at the odometry that completes the path, before answering it.
+Replaceable by any node that publishes /snake/joint_offset.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
 
 from snake_sim import ros_interface as ros
 
@@ -72,6 +74,12 @@ class GuidanceNode(Node):
         self.offset_stamped_msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[0.0])
         self.answered_at: float | None = None  # wall time of the last stamped answer
         self.create_timer(RESEND_AFTER, self.resend_answer)
+        # With pause_on_complete the simulator is paused at the odometry that completes the path before
+        # that odometry is answered: a lockstep controller holds the next state until the answer, so the
+        # swim ends exactly there (what path_swim reports), however late anyone else hears of it.
+        self.pause_on_complete = bool(d("pause_on_complete", False).value)
+        self.pause_client = self.create_client(SetBool, "/simulator/pause") if self.pause_on_complete else None
+        self.pause_requested = False
         self.get_logger().info(f"guidance: {self.spec.guidance}, {len(self.spec.waypoints)} waypoints, "
                                f"{self.spec.length:.3f} m")
 
@@ -94,12 +102,17 @@ class GuidanceNode(Node):
             self.get_logger().warn("rejected odometry with a non-finite position", throttle_duration_sec=1.0)
             return
         state = self.follower.update(ros.time_seconds(msg.header.stamp), (p.x, p.y), yaw(msg.pose.pose.orientation))
-        self.offset_msg.data = float(state.offset)
-        self.pub_offset.publish(self.offset_msg)
-        self.offset_stamped_msg.header.stamp = msg.header.stamp
-        self.offset_stamped_msg.position = [float(state.offset)]
-        self.pub_offset_stamped.publish(self.offset_stamped_msg)
-        self.answered_at = time.monotonic()
+        if state.complete and self.pause_client is not None and not self.pause_requested:
+            self.pause_requested = True
+            if self.pause_client.service_is_ready():
+                future = self.pause_client.call_async(SetBool.Request(data=True))
+                future.add_done_callback(lambda _f, stamp=msg.header.stamp, offset=state.offset:
+                                         self.answer(stamp, offset))
+            else:
+                self.get_logger().warn("path complete but no /simulator/pause service: not pausing")
+                self.answer(msg.header.stamp, state.offset)
+        else:
+            self.answer(msg.header.stamp, state.offset)
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="guidance", hardware_id="underwater_snake",
                                   message="path complete" if state.complete else f"segment {state.segment}")
         status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in (
@@ -111,6 +124,15 @@ class GuidanceNode(Node):
         out = DiagnosticArray(status=[status])
         out.header.stamp = msg.header.stamp
         self.pub_status.publish(out)
+
+    def answer(self, stamp, offset: float) -> None:
+        """The joint offset answering the odometry stamped ``stamp``, on both offset topics."""
+        self.offset_msg.data = float(offset)
+        self.pub_offset.publish(self.offset_msg)
+        self.offset_stamped_msg.header.stamp = stamp
+        self.offset_stamped_msg.position = [float(offset)]
+        self.pub_offset_stamped.publish(self.offset_stamped_msg)
+        self.answered_at = time.monotonic()
 
     def resend_answer(self) -> None:
         # A lockstep controller holds the swim until this answer arrives; one sent before the

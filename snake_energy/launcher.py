@@ -417,6 +417,8 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
         guidance: dict[str, str] = {}
 
         def on_guidance(msg: DiagnosticArray) -> None:
+            if guidance.get("complete") == "True":
+                return  # the path ended at the first complete status; later ones come from the run-out
             for st in msg.status:
                 guidance.update({kv.key: kv.value for kv in st.values})
                 guidance["sim_time"] = repr(ros.time_seconds(msg.header.stamp))
@@ -618,7 +620,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if path is not None:
         overrides["simulator"] = [o for o in overrides["simulator"] if not o.startswith("stop_distance")]
         overrides["simulator"].append("stop_distance:=0.0")  # the path decides when the swim ends
-        overrides["guidance"] = [f"path_file:={args.path.resolve()}"]
+        overrides["guidance"] = [f"path_file:={args.path.resolve()}", "pause_on_complete:=true"]
         if mode == "lockstep":  # the controller waits for each odometry's offset: deterministic, as path_swim
             overrides["controller"].append(f"joint_offset_sync_period:={odometry_period(params_file)!r}")
     bag = None

@@ -280,3 +280,52 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
         assert len({a.position[0] for a in answers}) == 1
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.slow
+def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_completes_the_path():
+    # A lockstep controller holds the next state until that answer, so the swim stops exactly there,
+    # however late the launcher hears of it.
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.parameter import Parameter
+    from ros_helpers import DEEP, fresh_domain, spin_until
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    from snake_control.guidance_node import GuidanceNode
+    from snake_sim import ros_interface as ros
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain())
+    try:
+        guidance = GuidanceNode(context=ctx, parameter_overrides=[
+            Parameter("waypoints", value=[0.0, 0.0, 10.0, 0.0]), Parameter("pause_on_complete", value=True)])
+        node = rclpy.create_node("simulator", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(guidance)
+        ex.add_node(node)
+        events = []
+        node.create_service(SetBool, "/simulator/pause", lambda req, res: (events.append(("pause", req.data)), res)[1])
+        node.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED,
+                                 lambda m: events.append(("answer", ros.stamp_ns(m.header.stamp))), DEEP)
+        odom = node.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_DEEP)
+        ready = lambda: odom.get_subscription_count() > 0 and guidance.pause_client.service_is_ready()  # noqa: E731
+        assert spin_until(ex, ready, 10)
+
+        def send(t_ns: int, x: float) -> None:
+            msg = Odometry()
+            msg.header.stamp = ros.to_stamp(t_ns)
+            msg.pose.pose.position.x = x
+            msg.pose.pose.orientation.w = 1.0
+            odom.publish(msg)
+
+        send(20_000_000, 1.0)
+        assert spin_until(ex, lambda: ("answer", 20_000_000) in events, 10)
+        assert not any(e[0] == "pause" for e in events)  # not complete yet: answered, no pause
+        send(40_000_000, 10.5)  # past the last waypoint: complete
+        assert spin_until(ex, lambda: ("answer", 40_000_000) in events, 10)
+        assert events.index(("pause", True)) < events.index(("answer", 40_000_000))
+        assert events.count(("pause", True)) == 1
+    finally:
+        rclpy.shutdown(context=ctx)
