@@ -34,7 +34,7 @@ from .errors import BagError
 from .ros_qos import qos_to_profile
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
-POLL_INTERVAL = 0.010  # s between looks at the subscriptions when nothing was waiting (100 Hz)
+POLL_INTERVAL = 0.020  # s between looks at the subscriptions when nothing was waiting (50 Hz)
 DRAIN_LIMIT = 30.0  # s: publishers still alive after the signal (a resending simulator) must not hold it forever
 
 
