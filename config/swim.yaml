@@ -14,6 +14,7 @@ simulator:
     control_period: 0.001     # s
     publish_decimation: 20    # pose/odom/links/markers every 20 periods
     clock_decimation: 10      # /clock every 10 periods (100 Hz); 1: every period
+    marker_decimation: 5      # /snake/markers with every 5th pose (10 Hz)
     command_timeout: 1.0      # s without a command: WARN
     stall_error_after: 10.0   # s without a command: ERROR (stalled)
     current: [0.0, 0.0]       # m/s

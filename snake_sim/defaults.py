@@ -40,4 +40,7 @@ TOPIC_DECIMATION = 20
 # /clock every this many periods (100 Hz at 1 ms): every message carries its stamp, and only nodes
 # with use_sim_time read /clock (gazebo_ros publishes it at 10 Hz by default).
 CLOCK_DECIMATION = 10
+# /snake/markers with every this many poses (10 Hz): publishing the ten-marker array cost the
+# simulator about 100 us each time, a late tick every 20 ms in real time (docs/ros.md).
+MARKER_DECIMATION = 5
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far

@@ -22,7 +22,7 @@ from .session import MODES, Event, SimulationSession
 
 # What may change while the simulator runs; the rest defines the robot, its state or its clock.
 RUNTIME_PARAMETERS = ("stop_distance", "command_timeout", "stall_error_after", "publish_decimation",
-                      "clock_decimation")
+                      "clock_decimation", "marker_decimation")
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,7 @@ class SimulatorConfig:
     command_mode: str = "impedance"  # impedance | effort
     publish_decimation: int = defaults.TOPIC_DECIMATION  # pose, odometry, links, markers: every k-th period
     clock_decimation: int = defaults.CLOCK_DECIMATION  # /clock: every k-th period (and at each resend)
+    marker_decimation: int = defaults.MARKER_DECIMATION  # /snake/markers: with every k-th pose
     command_timeout: float = 1.0  # s without a command before lockstep warns
     stall_error_after: float = 10.0  # s without a command before lockstep reports an ERROR (stalled)
     default_kp: float = defaults.KP  # servo gains until /joint_command/gains says otherwise
@@ -61,7 +62,7 @@ class SimulatorConfig:
         if not (math.isfinite(new.stall_error_after) and 0 < new.command_timeout <= new.stall_error_after):
             raise ValueError(f"need 0 < command_timeout <= stall_error_after, got {new.command_timeout}, "
                              f"{new.stall_error_after}")
-        for name in ("publish_decimation", "clock_decimation"):
+        for name in ("publish_decimation", "clock_decimation", "marker_decimation"):
             if getattr(new, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(new, name)}")
         return new
@@ -79,9 +80,10 @@ class SimulatorConfig:
                 raise ValueError(f"{name} must be one of {choices}, got {value!r}")
         if not (self.control_period > 0 and math.isfinite(self.control_period)):
             raise ValueError(f"control_period must be > 0 s, got {self.control_period}")
-        if self.substeps < 0 or min(self.publish_decimation, self.clock_decimation) < 1 or not self.command_timeout > 0:
-            raise ValueError("substeps must be >= 0 (0 = auto), publish_decimation and clock_decimation >= 1, "
-                             "command_timeout > 0")
+        if (self.substeps < 0 or min(self.publish_decimation, self.clock_decimation, self.marker_decimation) < 1
+                or not self.command_timeout > 0):
+            raise ValueError("substeps must be >= 0 (0 = auto), publish_decimation, clock_decimation and "
+                             "marker_decimation >= 1, command_timeout > 0")
         pose = finite_floats(self.initial_pose, "initial_pose")
         if len(pose) != 3:
             raise ValueError(f"initial_pose must be [x, y, yaw], got {pose}")

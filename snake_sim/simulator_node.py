@@ -1,8 +1,8 @@
 """``simulator`` node: the robot's physics behind ROS topics (lockstep or real time).
 
 Publishes /joint_states every control period, /clock every ``clock_decimation``-th period, and at
-a decimated rate /snake/pose, /snake/odom, /snake/links, /snake/markers, /snake/applied_work (the
-exact joint work so far), /diagnostics. The stepping, its timing and its
+a decimated rate /snake/pose, /snake/odom, /snake/links, /snake/applied_work (the exact joint work
+so far), /snake/markers (with every ``marker_decimation``-th pose), /diagnostics. The stepping, its timing and its
 bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
 on it and its events into messages.
 """
@@ -191,18 +191,20 @@ class SimulatorNode(Node):
             self.clock_msg.clock = stamp
             self.pub_clock.publish(self.clock_msg)
         if resend or s.k % self.config.publish_decimation == 0:
-            self.publish_body(stamp)
+            markers = resend or (s.k // self.config.publish_decimation) % self.config.marker_decimation == 0
+            self.publish_body(stamp, markers)
 
-    def publish_body(self, stamp) -> None:
+    def publish_body(self, stamp, markers: bool = True) -> None:
         work = self.work_msg
         work.header.stamp = stamp
         work.position[0], work.velocity[0] = self.session.applied_work, self.session.power()
         self.pub_work.publish(work)
-        pose, odom, links, markers = self.body.update(self.session.x, stamp)
+        pose, odom, links, marker_array = self.body.update(self.session.x, stamp)
         self.pub_pose.publish(pose)
         self.pub_odom.publish(odom)
         self.pub_links.publish(links)
-        self.pub_markers.publish(markers)
+        if markers:
+            self.pub_markers.publish(marker_array)
 
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()

@@ -252,7 +252,8 @@ def test_only_runtime_parameters_change_while_the_simulator_runs():
                             ({"stop_distance": -1.0}, "stop_distance must be"),
                             ({"command_timeout": 20.0}, "command_timeout <= stall_error_after"),
                             ({"publish_decimation": 0}, "publish_decimation"),
-                            ({"clock_decimation": 0}, "clock_decimation must be >= 1")):
+                            ({"clock_decimation": 0}, "clock_decimation must be >= 1"),
+                            ({"marker_decimation": 0}, "marker_decimation must be >= 1")):
         with pytest.raises(ValueError, match=message):
             config.changed(change)
 
