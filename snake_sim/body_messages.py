@@ -32,12 +32,16 @@ class BodyMessages:
         self.pose.header.frame_id = FRAME
         self.odom = Odometry(child_frame_id=CHILD_FRAME)
         self.odom.header.frame_id = FRAME
+        self.odom.pose.pose = self.pose.pose  # shared, as the markers below
         self.links = PoseArray(poses=[Pose() for _ in range(model.n)])
         self.links.header.frame_id = FRAME
         self.markers = MarkerArray()
         for i in range(model.n):
             marker = Marker(ns="links", id=i, type=Marker.CUBE, action=Marker.ADD)
-            marker.header.frame_id = FRAME
+            # Shared, not copied: a message field holds the object it is given, so each marker follows
+            # its link's pose and the links' stamp with no work per update.
+            marker.header = self.links.header
+            marker.pose = self.links.poses[i]
             marker.scale.x, marker.scale.y, marker.scale.z = 2 * model.params.l * 0.95, 0.06, 0.06
             marker.color.r, marker.color.g, marker.color.b, marker.color.a = (
                 HEAD_COLOUR if i == model.n - 1 else BODY_COLOUR)
@@ -51,15 +55,12 @@ class BodyMessages:
         pose.position.x, pose.position.y = float(p[0]), float(p[1])
         set_yaw(pose.orientation, heading)
         self.pose.header.stamp = self.odom.header.stamp = self.links.header.stamp = stamp
-        self.odom.pose.pose = pose
         twist = self.odom.twist.twist
         twist.linear.x = model.forward_velocity(x)
         twist.linear.y = float(-pd[0] * math.sin(heading) + pd[1] * math.cos(heading))
         twist.angular.z = float(np.mean(thd))
         X, Y = model.link_positions(x)
-        for i, (link, marker) in enumerate(zip(self.links.poses, self.markers.markers, strict=True)):
+        for i, link in enumerate(self.links.poses):
             link.position.x, link.position.y = float(X[i]), float(Y[i])
             set_yaw(link.orientation, float(theta[i]))
-            marker.pose = link
-            marker.header.stamp = stamp
         return self.pose, self.odom, self.links, self.markers

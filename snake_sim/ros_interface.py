@@ -186,9 +186,8 @@ def spin(executor, keep_going: Callable[[], bool], ticks: Ticks | None = None) -
         left = None if ticks is None else ticks.seconds_until_due()
         if left is not None and left <= 0:
             ticks.on_due()
-            left = ticks.seconds_until_due()
+            left = ticks.seconds_until_due()  # still <= 0 while catching up: serve what came in, go on
         if left is not None:
-            # Still due: a tick catches up a bounded number of periods; serve what came in, then go on.
             wait = max(0.0, min(wait, left))
         executor.spin_once(timeout_sec=wait)
 

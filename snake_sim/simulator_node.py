@@ -2,8 +2,8 @@
 
 Publishes /joint_states every control period, /clock every ``clock_decimation``-th period, and at
 a decimated rate /snake/pose, /snake/odom, /snake/links, /snake/applied_work (the exact joint work
-so far), /snake/markers (with every ``marker_decimation``-th pose), /diagnostics. The stepping, its timing and its
-bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
+so far), /snake/markers (with every ``marker_decimation``-th pose), /diagnostics. The stepping, its
+timing and its bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
 on it and its events into messages.
 """
 
@@ -80,9 +80,8 @@ class SimulatorNode(Node):
 
     def take_over_ticks(self) -> ros.Ticks | None:
         """Realtime: the periodic stepping for the caller's spin loop to run at its deadlines
-        (:func:`ros_interface.spin`), instead of the 1 kHz rclpy timer; None in lockstep. Same schedule,
-        less CPU: bench_realtime, default scheduling, 20 s runs: simulator 433-458 us per period
-        against 467-469, p99 lateness 1.03-1.20 ms against 1.42-1.43."""
+        (:func:`ros_interface.spin`) instead of the 1 kHz rclpy timer, which cost more CPU and lateness
+        (docs/ros.md); None in lockstep."""
         if self.tick_timer is None:
             return None
         self.destroy_timer(self.tick_timer)
