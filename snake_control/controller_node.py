@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from snake_sim import defaults
+from snake_sim import cdr, defaults, stamps
 from snake_sim import ros_interface as ros
 from snake_sim.params import float_list
 
@@ -69,12 +69,17 @@ class ControllerNode(Node):
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
         self.names = ros.joint_names(self.n)
-        self.command_msg = JointState(name=self.names)  # built once, filled every period
+        # States come in and commands go out as CDR bytes: rclpy's conversion to and from message
+        # objects was half the cost of each message (snake_sim.cdr).
+        joints = self.n - 1
+        self.state_decoder = cdr.JointStateDecoder(self.names)
+        self.command_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
+        self.reference_encoder = cdr.JointStateEncoder(self.names, joints, joints, 0)
         self.rejected = 0
         self.pub_cmd = self.create_publisher(JointState, ros.TOPIC_JOINT_COMMAND, ros.QOS_STREAM)
         self.pub_gains = self.create_publisher(Float64MultiArray, ros.TOPIC_GAINS, ros.QOS_LATCHED)
         self.pub_ref = self.create_publisher(JointState, ros.TOPIC_REFERENCE, ros.QOS_STREAM)
-        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_state, ros.QOS_STREAM)
+        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
         self.joint_offset = 0.0  # in force
         self.joint_offset_target = 0.0  # the latest one received
         self.joint_offset_rate = float(d("joint_offset_rate", JOINT_OFFSET_RATE,
@@ -90,7 +95,7 @@ class ControllerNode(Node):
             raise ValueError(f"joint_offset_wait must be > 0 s, got {self.sync_wait}")
         self.answered_until = -math.inf  # stamp (s) of the latest odometry the guidance has answered
         self.answers: deque[tuple[float, float | None]] = deque()  # (odometry stamp, offset or None: rejected)
-        self.held: JointState | None = None  # the state waiting for its offset
+        self.held: cdr.JointStateData | None = None  # the state waiting for its offset
         self.held_since = 0.0
         self.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
                                  ros.QOS_DEEP)
@@ -166,7 +171,7 @@ class ControllerNode(Node):
             return  # a repeat (the guidance resends its last answer while the loop is quiet)
         self.answers.append((stamp, value if valid else None))  # a rejected value still answers its odometry
         self.answered_until = max(self.answered_until, stamp)
-        if self.held is not None and self.offset_ready(ros.time_seconds(self.held.header.stamp)):
+        if self.held is not None and self.offset_ready(stamps.stamp_seconds(self.held.stamp_ns)):
             held, self.held = self.held, None
             self.answer(held)
 
@@ -180,7 +185,7 @@ class ControllerNode(Node):
     def check_held(self) -> None:
         if self.held is None or time.monotonic() - self.held_since < self.sync_wait:
             return
-        t = ros.time_seconds(self.held.header.stamp)
+        t = stamps.stamp_seconds(self.held.stamp_ns)
         self.get_logger().error(f"no stamped joint offset for the state at t = {t:.3f} s within {self.sync_wait:g} s: "
                                 "applying joint offsets as they arrive from now on")
         self.sync_period = 0.0
@@ -191,22 +196,31 @@ class ControllerNode(Node):
         held, self.held = self.held, None
         self.answer(held)
 
-    def on_state(self, msg: JointState) -> None:
-        if self.sync_period > 0 and not self.offset_ready(ros.time_seconds(msg.header.stamp)):
+    def on_state(self, data: bytes) -> None:
+        """A /joint_states (sensor_msgs/JointState as CDR bytes)."""
+        try:
+            msg = self.state_decoder(data)
+        except cdr.CdrError as exc:
+            self.reject_state(exc)
+            return
+        if self.sync_period > 0 and not self.offset_ready(stamps.stamp_seconds(msg.stamp_ns)):
             if self.held is None:
                 self.held_since = time.monotonic()
             self.held = msg  # lockstep: one state at a time (a resent state replaces itself)
             return
         self.answer(msg)
 
-    def answer(self, msg: JointState) -> None:
+    def reject_state(self, reason: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warn(f"rejected joint state: {reason} ({self.rejected} so far)", throttle_duration_sec=1.0)
+
+    def answer(self, msg: cdr.JointStateData) -> None:
         try:
             phi, phid = ros.joint_arrays(msg, self.names, ("position", "velocity"))
         except ros.MessageRejected as exc:
-            self.rejected += 1
-            self.get_logger().warn(f"rejected joint state: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
+            self.reject_state(exc)
             return
-        t = ros.time_seconds(msg.header.stamp)
+        t = stamps.stamp_seconds(msg.stamp_ns)
         while self.answers and self.answers[0][0] < t:  # an offset acts from the first state after its odometry
             value = self.answers.popleft()[1]
             if value is not None:
@@ -214,20 +228,11 @@ class ControllerNode(Node):
         self.joint_offset = slew(self.joint_offset, self.joint_offset_target, self.joint_offset_rate, t - self.last_t)
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=self.joint_offset)
-        out = self.command_msg
-        out.header.stamp = msg.header.stamp
-        out.position = cmd.position.tolist()
-        out.velocity = cmd.velocity.tolist()
-        out.effort = cmd.effort.tolist()
-        self.pub_cmd.publish(out)
+        self.pub_cmd.publish(self.command_encoder.encode(msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort))
         self.states_answered += 1
         if (self.states_answered - 1) % self.reference_decimation == 0:
             # The command carries the same references every period; this topic is for watching.
-            ref = JointState()
-            ref.header.stamp = msg.header.stamp
-            ref.name = self.names
-            ref.position, ref.velocity = out.position, out.velocity
-            self.pub_ref.publish(ref)
+            self.pub_ref.publish(self.reference_encoder.encode(msg.stamp_ns, cmd.position, cmd.velocity))
 
 
 def main(args=None) -> None:

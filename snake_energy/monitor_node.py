@@ -23,7 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from snake_sim import defaults
+from snake_sim import cdr, defaults, stamps
 from snake_sim import ros_interface as ros
 from snake_sim.params import ParameterError, load_preset
 
@@ -67,8 +67,10 @@ class EnergyMonitorNode(Node):
         if source == "applied_work":
             self.create_subscription(JointState, ros.TOPIC_APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP)
         else:
-            self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP)
-            self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP)
+            # Two 1 kHz streams: read as CDR bytes, without rclpy's message objects (snake_sim.cdr).
+            self.decoder = cdr.JointStateDecoder(self.names)
+            self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True)
+            self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True)
         self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
         self.guidance = GuidanceTrack()
         self.pub_per_meter, self.pub_cot_path = pub("energy_per_meter"), pub("cot_path")
@@ -80,13 +82,15 @@ class EnergyMonitorNode(Node):
         self.rejected += 1
         self.get_logger().warn(f"rejected {what}: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
 
-    def on_joints(self, msg: JointState) -> None:
+    def on_joints(self, data: bytes) -> None:
+        """A /joint_states (CDR bytes)."""
         try:
+            msg = self.decoder(data)
             phid, u = ros.joint_arrays(msg, self.names, ("velocity", "effort"))
-        except ros.MessageRejected as exc:
+        except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("joint state", exc)
             return
-        if not self.book.add_joint_sample(ros.time_seconds(msg.header.stamp), u, phid):
+        if not self.book.add_joint_sample(stamps.stamp_seconds(msg.stamp_ns), u, phid):
             return
         self.samples += 1
         if self.samples % self.decimation == 0:
@@ -111,14 +115,16 @@ class EnergyMonitorNode(Node):
             self.energy_published = energy
             self.pub_energy.publish(Float64(data=energy))
 
-    def on_command(self, msg: JointState) -> None:
-        # u_k, in force just after the stamp: removes the torque-jump bias of joint states alone.
+    def on_command(self, data: bytes) -> None:
+        """A /joint_command (CDR bytes): u_k, in force just after the stamp; removes the torque-jump bias of
+        joint states alone."""
         try:
+            msg = self.decoder(data)
             (u,) = ros.joint_arrays(msg, self.names, ("effort",))
-        except ros.MessageRejected as exc:
+        except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("joint command", exc)
             return
-        self.book.add_command(ros.time_seconds(msg.header.stamp), u)
+        self.book.add_command(stamps.stamp_seconds(msg.stamp_ns), u)
         self._publish_new_results()
 
     def _publish_new_results(self) -> None:

@@ -22,6 +22,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from . import cdr
 from . import ros_interface as ros
 from .body_messages import BodyMessages
 from .servo import JointCommand
@@ -50,16 +51,18 @@ class SimulatorNode(Node):
         self.pub_odom = pub(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
         self.pub_work = pub(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
         self.work_msg = JointState(name=[ros.APPLIED_WORK_NAME], position=[0.0], velocity=[0.0])
-        # Published every period: built once (a message's constructor costs more than filling it).
-        self.joints_msg = JointState(name=self.names)
-        self.clock_msg = Clock()
+        # Every period's messages go out as CDR bytes and the commands come in as bytes: rclpy's
+        # conversion to and from message objects was half the cost of each (snake_sim.cdr).
+        joints = self.model.n - 1
+        self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
+        self.command_decoder = cdr.JointStateDecoder(self.names)
         self.body = BodyMessages(self.model)
         self.pub_links = pub(PoseArray, ros.TOPIC_LINKS, 10)
         self.pub_markers = pub(MarkerArray, ros.TOPIC_MARKERS, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
         self.state_publishers = (self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work,
                                  self.pub_links, self.pub_markers)
-        self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_STREAM)
+        self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
         self.create_subscription(Float64MultiArray, ros.TOPIC_GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -88,28 +91,29 @@ class SimulatorNode(Node):
         self.tick_timer = None
         return ros.Ticks(self.session.seconds_until_due, self.session.tick)
 
-    # --- inputs -----------------------------------------------------------------------------------
     def _reject(self, what: str, reason: str) -> None:
         self.rejected += 1
         self.get_logger().warn(f"rejected {what}: {reason} ({self.rejected} rejected so far)",
                                throttle_duration_sec=1.0)
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, data: bytes) -> None:
+        """A /joint_command (sensor_msgs/JointState as CDR bytes)."""
         joints = self.model.n - 1
         impedance = self.session.integrator.mode == "impedance"
         try:
+            msg = self.command_decoder(data)
             ros.check_names(msg.name, self.names)
             effort = ros.checked_array("effort", msg.effort, joints)
             position, velocity = (ros.checked_array(field, values, joints, allow_empty=not impedance)
                                   for field, values in (("position", msg.position), ("velocity", msg.velocity)))
-        except ros.MessageRejected as exc:
+        except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("joint command", str(exc))
             return
         zeros = np.zeros(joints)
         command = JointCommand(effort=effort, position=zeros if position is None else position,
                                velocity=zeros if velocity is None else velocity,
                                kp=self.session.kp, kd=self.session.kd)
-        self.session.offer(command, ros.stamp_ns(msg.header.stamp))
+        self.session.offer(command, msg.stamp_ns)
 
     def on_gains(self, msg: Float64MultiArray) -> None:
         joints = self.model.n - 1
@@ -180,18 +184,13 @@ class SimulatorNode(Node):
 
     def publish_state(self, resend: bool = False) -> None:
         s = self.session
-        stamp = ros.to_stamp(s.stamp_ns)
         phi, phid = s.joints()
-        js = self.joints_msg
-        js.header.stamp = stamp
-        js.position, js.velocity, js.effort = phi.tolist(), phid.tolist(), s.effort.tolist()
-        self.pub_joints.publish(js)
+        self.pub_joints.publish(self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort))
         if resend or s.k % self.config.clock_decimation == 0:
-            self.clock_msg.clock = stamp
-            self.pub_clock.publish(self.clock_msg)
+            self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         if resend or s.k % self.config.publish_decimation == 0:
             markers = resend or (s.k // self.config.publish_decimation) % self.config.marker_decimation == 0
-            self.publish_body(stamp, markers)
+            self.publish_body(ros.to_stamp(s.stamp_ns), markers)
 
     def publish_body(self, stamp, markers: bool = True) -> None:
         work = self.work_msg

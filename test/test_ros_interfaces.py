@@ -13,6 +13,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from snake_control.gait import Gait
+from snake_sim.cdr import JointStateEncoder, decode_joint_state
 from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
 
 pytestmark = pytest.mark.slow  # every test here starts processes
@@ -175,3 +176,38 @@ def test_simulator_refuses_parameters_that_cannot_change_at_runtime_and_applies_
             values = call(node, ex, GetParameters, "/simulator/get_parameters",
                           GetParameters.Request(names=["control_period", "stop_distance"])).values
     assert [v.double_value for v in values] == [0.001, 2.5]
+
+
+def test_the_controller_rejects_bytes_that_are_no_joint_state_and_answers_the_next_good_one():
+    domain = fresh_domain()
+    answers, raw_answers = [], []
+    names = joint_names(N)
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, "/joint_command", answers.append, DEEP)
+        node.create_subscription(JointState, "/joint_command", raw_answers.append, DEEP, raw=True)
+        states = node.create_publisher(JointState, "/joint_states", DEEP)
+        with nodes(domain, {"controller": []}) as (controller,):
+            assert spin_until(ex, lambda: states.get_subscription_count() > 0, timeout=60)
+            spin_until(ex, lambda: False, timeout=0.5)
+            good = JointState(name=names, position=[0.1] * (N - 1), velocity=[0.0] * (N - 1))
+            good.header.stamp = to_stamp(3_000_000)
+            for garbage in (b"\x00\x01\x00\x00" + b"\xff" * 64, b"\x01", JointStateEncoder(
+                    names, N - 1, N - 1, 0).encode(1_000_000, [0.1] * (N - 1), [0.0] * (N - 1))[:-8]):
+                states.publish(garbage)
+            states.publish(good)
+            assert spin_until(ex, lambda: len(answers) >= 1 and len(raw_answers) >= 1, timeout=10)
+            spin_until(ex, lambda: False, timeout=0.3)
+            assert controller.poll() is None
+        assert [stamp_ns(m.header.stamp) for m in answers] == [3_000_000]  # only the good state was answered
+        command = answers[0]
+        # The controller's own bytes are what a typed publisher of the same message sends.
+        expected = JointState(name=names, position=command.position, velocity=command.velocity, effort=command.effort)
+        expected.header.stamp = command.header.stamp
+        echo = []
+        node.create_subscription(JointState, "/cdr_check", echo.append, DEEP, raw=True)
+        check = node.create_publisher(JointState, "/cdr_check", DEEP)
+        assert spin_until(ex, lambda: check.get_subscription_count() > 0, timeout=10)
+        check.publish(expected)
+        assert spin_until(ex, lambda: bool(echo), timeout=10)
+        assert echo[0] == raw_answers[0]
+        assert decode_joint_state(raw_answers[0]).name == tuple(names)

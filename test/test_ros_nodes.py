@@ -13,6 +13,7 @@ from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
 from snake_energy.swim import SwimOptions, initial_state, swim
+from snake_sim.cdr import JointStateEncoder
 from snake_sim.fixed_step import FixedStepIntegrator
 from snake_sim.model import SnakeModel
 from snake_sim.params import load_preset
@@ -184,12 +185,16 @@ def test_bad_commands_are_rejected_and_the_simulation_continues():
             for bad in (cmd(effort=[0.0] * 3), cmd(name=[f"j{i}" for i in range(N - 1)]),
                         cmd(effort=[math.nan] + [0.0] * (N - 2)), cmd(position=[math.inf] * (N - 1))):
                 pub.publish(bad)
+            # Bytes that are no JointState at all: the simulator reads its commands' CDR itself.
+            good = JointStateEncoder(names, N - 1, N - 1, N - 1).encode(0, *[[0.0] * (N - 1)] * 3)
+            for garbage in (good[:-5], b"\x00\x01\x00\x00" + b"\xff" * 40, b"\x07" * 3):
+                pub.publish(garbage)
             spin_until(ex, lambda: False, timeout=0.5)
             assert all(stamp_ns(s.header.stamp) == 0 for s in states)  # nothing advanced on bad input
             pub.publish(cmd())
             assert spin_until(ex, lambda: any(stamp_ns(s.header.stamp) == 1_000_000 for s in states), timeout=10)
             assert spin_until(ex, lambda: simulator_status(diags).get(
-                "rejected_commands") == "4", timeout=5)
+                "rejected_commands") == "7", timeout=5)
 
 
 def test_invalid_parameters_are_refused_with_a_reason():

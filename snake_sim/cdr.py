@@ -1,0 +1,201 @@
+"""The lockstep hot path's messages as CDR bytes: sensor_msgs/JointState and rosgraph_msgs/Clock.
+
+rclpy turns every message it takes or publishes into a Python message object and back (JointState:
+its names, three arrays, a nested header). In a two-process ping-pong that conversion is half the
+CPU of a round trip (about 170 against 95 us per message, docs/ros.md), so the simulator and the
+controller subscribe raw and publish bytes, which these functions read and write. The wire is
+unchanged: any ROS 2 node, recorder or bag reader sees ordinary JointState messages.
+
+The format is OMG XCDR1 plain CDR as Fast DDS writes it (checked byte for byte against its raw
+bytes in test_ros_interfaces): a 4-byte encapsulation header (00 01 = little endian, 00 00 = big),
+then the fields, each aligned to its own size counted from the end of that header; a sequence is a
+uint32 count and its elements, an empty double sequence has no alignment padding, a string is a
+uint32 length including the terminating NUL. Nothing here imports rclpy.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+ENCAPSULATION_LE = b"\x00\x01\x00\x00"
+ENCAPSULATION_BE = b"\x00\x00\x00\x00"
+_HEADER = 4  # bytes of encapsulation before the aligned payload
+_NS = 1_000_000_000
+JOINT_STATE_ARRAYS = ("position", "velocity", "effort")
+
+
+class CdrError(ValueError):
+    """Bytes that are not the message they should be; the text says where and why."""
+
+
+@dataclass(frozen=True)
+class JointStateData:
+    """A decoded sensor_msgs/JointState: the stamp in ns, names, and native float64 arrays."""
+
+    stamp_ns: int
+    frame_id: str
+    name: tuple[str, ...]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    effort: NDArray[np.float64]
+
+
+def _pad(offset: int, size: int) -> int:
+    """Bytes of padding before a field of ``size`` bytes at payload ``offset``."""
+    return -offset % size
+
+
+def _encode_string(text: str) -> bytes:
+    """A CDR string at a 4-aligned offset; the padding after it belongs to the next field."""
+    raw = text.encode() + b"\x00"
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _encode_strings(texts: Sequence[str], offset: int) -> bytes:
+    out = bytearray(b"\x00" * _pad(offset, 4) + struct.pack("<I", len(texts)))
+    for text in texts:
+        out += b"\x00" * _pad(offset + len(out), 4)
+        out += _encode_string(text)
+    return bytes(out)
+
+
+def _split_stamp(stamp_ns: int) -> tuple[int, int]:
+    sec, nanosec = divmod(int(stamp_ns), _NS)
+    if not -2**31 <= sec < 2**31:
+        raise CdrError(f"stamp {stamp_ns} ns does not fit builtin_interfaces/Time (int32 seconds)")
+    return sec, nanosec
+
+
+class JointStateEncoder:
+    """Little-endian JointState bytes for fixed names, frame and array lengths: the layout is computed
+    once, and each :meth:`encode` writes the stamp and the values into it (no Python loop per element)."""
+
+    def __init__(self, names: Sequence[str], position: int, velocity: int, effort: int, frame_id: str = "") -> None:
+        self.lengths = {"position": position, "velocity": velocity, "effort": effort}
+        payload = bytearray(8)  # stamp: int32 sec, uint32 nanosec
+        payload += _encode_string(frame_id)
+        payload += _encode_strings(list(names), len(payload))
+        self._arrays = []
+        for field in JOINT_STATE_ARRAYS:
+            count = self.lengths[field]
+            if count < 0:
+                raise ValueError(f"{field} length must be >= 0, got {count}")
+            payload += b"\x00" * _pad(len(payload), 4) + struct.pack("<I", count)
+            if count:
+                payload += b"\x00" * _pad(len(payload), 8)
+                self._arrays.append((field, _HEADER + len(payload), count))
+                payload += b"\x00" * (8 * count)
+        self._buffer = bytearray(ENCAPSULATION_LE + payload)
+        self._views = [np.frombuffer(self._buffer, "<f8", count, offset) for _, offset, count in self._arrays]
+
+    def encode(self, stamp_ns: int, position: Sequence[float] = (), velocity: Sequence[float] = (),
+               effort: Sequence[float] = ()) -> bytes:
+        """The message bytes; each array must have the length given at construction (ValueError)."""
+        struct.pack_into("<iI", self._buffer, _HEADER, *_split_stamp(stamp_ns))
+        values = {"position": position, "velocity": velocity, "effort": effort}
+        for (field, _, count), view in zip(self._arrays, self._views, strict=True):
+            try:
+                view[:] = values[field]
+            except ValueError:
+                raise ValueError(f"{field} needs {count} values, got {np.size(values[field])}") from None
+        for field, count in self.lengths.items():
+            if count == 0 and np.size(values[field]) != 0:
+                raise ValueError(f"{field} needs 0 values, got {np.size(values[field])}")
+        return bytes(self._buffer)
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/Clock bytes."""
+    return ENCAPSULATION_LE + struct.pack("<iI", *_split_stamp(stamp_ns))
+
+
+class _Reader:
+    """Bounds-checked reads from CDR bytes; every failure is a CdrError naming the field."""
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < _HEADER:
+            raise CdrError(f"{len(data)} bytes: shorter than the CDR encapsulation header")
+        head = bytes(data[:2])
+        if head == ENCAPSULATION_LE[:2]:
+            self.order = "<"
+        elif head == ENCAPSULATION_BE[:2]:
+            self.order = ">"
+        else:
+            raise CdrError(f"encapsulation {head.hex()} is not plain CDR (0001 or 0000)")
+        self.data, self.offset = data, _HEADER
+
+    def _take(self, size: int, align: int, what: str) -> int:
+        start = self.offset + _pad(self.offset - _HEADER, align)
+        if start + size > len(self.data):
+            raise CdrError(f"{what}: needs {size} bytes at {start}, the message has {len(self.data)}")
+        self.offset = start + size
+        return start
+
+    def uint32(self, what: str) -> int:
+        return struct.unpack_from(self.order + "I", self.data, self._take(4, 4, what))[0]
+
+    def int32(self, what: str) -> int:
+        return struct.unpack_from(self.order + "i", self.data, self._take(4, 4, what))[0]
+
+    def string(self, what: str) -> str:
+        size = self.uint32(what)
+        start = self._take(size, 1, what)
+        if size == 0 or self.data[start + size - 1] != 0:
+            raise CdrError(f"{what}: a string without its terminating NUL")
+        try:
+            return bytes(self.data[start:start + size - 1]).decode()
+        except UnicodeDecodeError as exc:
+            raise CdrError(f"{what}: not UTF-8 ({exc.reason})") from None
+
+    def float64s(self, what: str) -> NDArray[np.float64]:
+        count = self.uint32(what)
+        if count == 0:
+            return np.empty(0)
+        start = self._take(8 * count, 8, what)
+        # A copy: native, aligned and writable, whatever the buffer (numba and numpy want all three).
+        return np.frombuffer(self.data, self.order + "f8", count, start).astype(np.float64)
+
+    def skip_names(self, block: bytes) -> bool:
+        """Whether ``block`` (an encoded name sequence) comes next; if so, skip it."""
+        start = self.offset + _pad(self.offset - _HEADER, 4)
+        if self.data[start:start + len(block)] != block:
+            return False
+        self.offset = start + len(block)
+        return True
+
+
+class JointStateDecoder:
+    """sensor_msgs/JointState bytes -> :class:`JointStateData`. With ``expected_names`` the usual name list
+    (the robot's joints, little endian) is recognised in one comparison instead of parsed string by string."""
+
+    def __init__(self, expected_names: Sequence[str] = ()) -> None:
+        self.expected = tuple(expected_names)
+        self._block = _encode_strings(self.expected, 0) if self.expected else None
+
+    def __call__(self, data: bytes) -> JointStateData:
+        r = _Reader(data)
+        sec = r.int32("header.stamp.sec")
+        nanosec = r.uint32("header.stamp.nanosec")
+        frame_id = r.string("header.frame_id")
+        if self._block is not None and r.order == "<" and r.skip_names(self._block):
+            names = self.expected
+        else:
+            count = r.uint32("name")
+            if 4 * count > len(data):
+                raise CdrError(f"name: {count} strings cannot fit in {len(data)} bytes")
+            names = tuple(r.string(f"name[{i}]") for i in range(count))
+        # Bytes after the last field are ignored, as rclpy's own deserializer does (its serialize_message
+        # leaves 8 there after an empty array).
+        position, velocity, effort = (r.float64s(field) for field in JOINT_STATE_ARRAYS)
+        return JointStateData(stamp_ns=sec * _NS + nanosec, frame_id=frame_id, name=names,
+                              position=position, velocity=velocity, effort=effort)
+
+
+def decode_joint_state(data: bytes) -> JointStateData:
+    """One JointState's bytes, whatever its names (:class:`JointStateDecoder` for the hot path)."""
+    return JointStateDecoder()(data)

@@ -1,0 +1,164 @@
+"""snake_sim.cdr against the bytes Fast DDS itself sends, against rosbags' strict decoder, and against
+every way a message can be broken."""
+
+import random
+import struct
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from snake_sim import cdr
+from snake_sim.ros_interface import joint_names
+
+# Received by a raw rclpy subscription from a typed publisher (rclpy 7.1.6, rmw_fastrtps_cpp 8.4.3):
+# (names, position, velocity, effort, frame_id, stamp_ns) -> bytes.
+FAST_DDS = [
+    ((["joint_1", "j2x"], [1.0, 2.0], [3.0, 4.0], [], "", 3_000_000_007),
+     "000100000300000007000000010000000000000002000000080000006a6f696e745f3100040000006a32780002000000000000"
+     "00000000000000f03f000000000000004002000000000000000000000000000840000000000000104000000000"),
+    ((["ab"], [1.5], [], [2.5], "odomx", 0),
+     "000100000000000000000000060000006f646f6d780000000100000003000000616200000100000000000000000000000000f8"
+     "3f00000000010000000000000000000440"),
+    (([], [], [], [], "", 0), "000100000000000000000000010000000000000000000000000000000000000000000000"),
+]
+TYPES = get_typestore(Stores.ROS2_JAZZY)
+
+
+def encoded(names, position, velocity, effort, frame_id="", stamp_ns=0) -> bytes:
+    encoder = cdr.JointStateEncoder(names, len(position), len(velocity), len(effort), frame_id=frame_id)
+    return encoder.encode(stamp_ns, position, velocity, effort)
+
+
+@pytest.mark.parametrize(("fields", "wire"), FAST_DDS)
+def test_the_encoder_writes_exactly_what_fast_dds_sends(fields, wire):
+    assert encoded(*fields).hex() == wire
+
+
+@pytest.mark.parametrize(("fields", "wire"), FAST_DDS)
+def test_the_decoder_reads_what_fast_dds_sends(fields, wire):
+    names, position, velocity, effort, frame_id, stamp_ns = fields
+    for decode in (cdr.decode_joint_state, cdr.JointStateDecoder(names)):
+        msg = decode(bytes.fromhex(wire))
+        assert (msg.name, msg.frame_id, msg.stamp_ns) == (tuple(names), frame_id, stamp_ns)
+        for got, want in ((msg.position, position), (msg.velocity, velocity), (msg.effort, effort)):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_rosbags_strict_decoder_reads_the_robots_messages():
+    names, rng = joint_names(20), np.random.default_rng(1)
+    for frame_id in ("", "o", "od", "odo", "odom"):  # every padding after the frame
+        values = rng.normal(size=(3, 19))
+        msg = TYPES.deserialize_cdr(encoded(names, *values, frame_id=frame_id, stamp_ns=12_345_678_901),
+                                    "sensor_msgs/msg/JointState")
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (12, 345_678_901, frame_id)
+        assert list(msg.name) == names
+        np.testing.assert_array_equal(np.array([msg.position, msg.velocity, msg.effort]), values)
+
+
+def test_rosbags_bytes_and_big_endian_bytes_decode_alike():
+    names = ["a", "bb", "ccc"]
+    little = TYPES.serialize_cdr(TYPES.types["sensor_msgs/msg/JointState"](
+        header=TYPES.types["std_msgs/msg/Header"](stamp=TYPES.types["builtin_interfaces/msg/Time"](sec=4, nanosec=5),
+                                                  frame_id="x"),
+        name=names, position=np.array([1.0, 2.0, 3.0]), velocity=np.array([]), effort=np.array([7.0, 8.0, 9.0])),
+        "sensor_msgs/msg/JointState")
+    decoder = cdr.JointStateDecoder(names)
+    msg = decoder(little)
+    assert msg.name == tuple(names) and msg.stamp_ns == 4_000_000_005
+    np.testing.assert_array_equal(msg.effort, [7.0, 8.0, 9.0])
+    swapped = big_endian_joint_state(4_000_000_005, "x", names, [1.0, 2.0, 3.0], [], [7.0, 8.0, 9.0])
+    msg_be = decoder(swapped)
+    assert (msg_be.stamp_ns, msg_be.frame_id, msg_be.name) == (msg.stamp_ns, msg.frame_id, msg.name)
+    for a, b in ((msg.position, msg_be.position), (msg.velocity, msg_be.velocity), (msg.effort, msg_be.effort)):
+        np.testing.assert_array_equal(a, b)
+        assert b.dtype.isnative and b.flags.aligned and b.flags.writeable
+
+
+def big_endian_joint_state(stamp_ns, frame_id, names, position, velocity, effort) -> bytes:
+    """A hand-written big-endian writer (rclpy and rosbags only write little endian)."""
+    out = bytearray(b"\x00\x00\x00\x00")
+
+    def align(size):
+        out.extend(b"\x00" * (-(len(out) - 4) % size))
+
+    def string(text):
+        align(4)
+        raw = text.encode() + b"\x00"
+        out.extend(struct.pack(">I", len(raw)) + raw)
+
+    out.extend(struct.pack(">iI", *divmod(stamp_ns, 1_000_000_000)))
+    string(frame_id)
+    align(4)
+    out.extend(struct.pack(">I", len(names)))
+    for name in names:
+        string(name)
+    for values in (position, velocity, effort):
+        align(4)
+        out.extend(struct.pack(">I", len(values)))
+        if values:
+            align(8)
+            out.extend(struct.pack(f">{len(values)}d", *values))
+    return bytes(out)
+
+
+def test_names_are_read_string_by_string_when_they_are_not_the_expected_ones():
+    decoder = cdr.JointStateDecoder(joint_names(10))
+    other = encoded(joint_names(9), [0.0] * 8, [0.0] * 8, [0.0] * 8)
+    assert decoder(other).name == tuple(joint_names(9))
+    # The expected names after a frame id: the block sits elsewhere but is still recognised or parsed.
+    shifted = encoded(joint_names(10), [0.5] * 9, [], [], frame_id="abc")
+    assert decoder(shifted).name == tuple(joint_names(10)) and decoder(shifted).frame_id == "abc"
+
+
+def test_every_truncation_and_random_damage_is_a_cdr_error():
+    good = encoded(joint_names(10), [0.1] * 9, [0.2] * 9, [0.3] * 9, frame_id="odom", stamp_ns=7)
+    decoder = cdr.JointStateDecoder(joint_names(10))
+    for end in range(len(good) - 4):  # the last effort value's bytes gone, and every shorter prefix
+        with pytest.raises(cdr.CdrError):
+            decoder(good[:end])
+    rng = random.Random(3)
+    for _ in range(2000):
+        damaged = bytearray(good)
+        for _ in range(rng.randint(1, 4)):
+            damaged[rng.randrange(len(damaged))] = rng.randrange(256)
+        try:
+            msg = decoder(bytes(damaged))
+        except cdr.CdrError:
+            continue
+        assert isinstance(msg, cdr.JointStateData)  # damage in a value or name byte can still decode
+
+
+@pytest.mark.parametrize(("data", "needle"), [
+    (b"\x00\x01", "shorter than the CDR encapsulation header"),
+    (b"\x00\x07\x00\x00" + bytes(40), "not plain CDR"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 0xFFFFFFFF), "header.frame_id"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 1) + b"\x00\x00\x00\x00" + struct.pack("<I", 0x7FFFFFFF),
+     "cannot fit"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 2) + b"ab\x00\x00", "terminating NUL"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 2) + b"\xff\x00\x00\x00", "not UTF-8"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 1) + b"\x00\x00\x00\x00" + struct.pack("<II", 0, 1000) + bytes(16),
+     "position"),
+])
+def test_malformed_bytes_say_what_is_wrong(data, needle):
+    with pytest.raises(cdr.CdrError, match=needle):
+        cdr.decode_joint_state(data)
+
+
+def test_the_encoder_refuses_wrong_lengths_and_stamps_out_of_range():
+    encoder = cdr.JointStateEncoder(joint_names(4), 3, 3, 0)
+    with pytest.raises(ValueError, match="position needs 3 values, got 2"):
+        encoder.encode(0, [0.0, 1.0], [0.0] * 3)
+    with pytest.raises(ValueError, match="effort needs 0 values, got 1"):
+        encoder.encode(0, [0.0] * 3, [0.0] * 3, [1.0])
+    with pytest.raises(cdr.CdrError, match="int32 seconds"):
+        encoder.encode(2**31 * 1_000_000_000, [0.0] * 3, [0.0] * 3)
+    # A refused call leaves the encoder as it was.
+    assert cdr.decode_joint_state(encoder.encode(5, [1.0] * 3, [2.0] * 3)).position.tolist() == [1.0] * 3
+
+
+def test_the_clock_is_its_stamp():
+    data = cdr.encode_clock(5_000_000_009)
+    assert data.hex() == "000100000500000009000000"  # as Fast DDS sends rosgraph_msgs/Clock
+    msg = TYPES.deserialize_cdr(data, "rosgraph_msgs/msg/Clock")
+    assert (msg.clock.sec, msg.clock.nanosec) == (5, 9)
