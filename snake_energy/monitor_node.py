@@ -65,13 +65,14 @@ class EnergyMonitorNode(Node):
         # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
         # reader histories are slow in these wheels (docs/ros.md).
         if source == "applied_work":
-            self.create_subscription(JointState, ros.TOPIC_APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP)
+            self.work_decoder = cdr.JointStateDecoder([ros.APPLIED_WORK_NAME])
+            self.create_subscription(JointState, ros.TOPIC_APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
         else:
             # Two 1 kHz streams: read as CDR bytes, without rclpy's message objects (snake_sim.cdr).
             self.decoder = cdr.JointStateDecoder(self.names)
             self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True)
             self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True)
-        self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
+        self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP, raw=True)
         self.guidance = GuidanceTrack()
         self.pub_per_meter, self.pub_cot_path = pub("energy_per_meter"), pub("cot_path")
         self.pub_cross_track_rms = pub("cross_track_rms")
@@ -94,26 +95,28 @@ class EnergyMonitorNode(Node):
             return
         self.samples += 1
         if self.samples % self.decimation == 0:
-            self.pub_power.publish(Float64(data=self.book.power))
+            self.pub_power.publish(cdr.encode_float64(self.book.power))
             self._publish_energy(self.book.energy)
         self._publish_new_results()
 
-    def on_applied_work(self, msg: JointState) -> None:
+    def on_applied_work(self, data: bytes) -> None:
+        """A /snake/applied_work (CDR bytes)."""
         try:
+            msg = self.work_decoder(data)
             work, power = ros.applied_work(msg)
-        except ros.MessageRejected as exc:
+        except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("applied work", exc)
             return
-        if not self.book.add_applied_work(ros.time_seconds(msg.header.stamp), work, power):
+        if not self.book.add_applied_work(stamps.stamp_seconds(msg.stamp_ns), work, power):
             return
-        self.pub_power.publish(Float64(data=power))
+        self.pub_power.publish(cdr.encode_float64(power))
         self._publish_energy(self.book.energy)
         self._publish_new_results()
 
     def _publish_energy(self, energy: float) -> None:
         if energy != self.energy_published:  # the pose's E(t) is often the value just sent
             self.energy_published = energy
-            self.pub_energy.publish(Float64(data=energy))
+            self.pub_energy.publish(cdr.encode_float64(energy))
 
     def on_command(self, data: bytes) -> None:
         """A /joint_command (CDR bytes): u_k, in force just after the stamp; removes the torque-jump bias of
@@ -131,24 +134,29 @@ class EnergyMonitorNode(Node):
         completed = len(self.book.energy_integral.completed)
         if completed > self.cycles_published:
             self.cycles_published = completed
-            self.pub_p_avg.publish(Float64(data=self.book.p_avg))
+            self.pub_p_avg.publish(cdr.encode_float64(self.book.p_avg))
         sample = self.book.cot_sample
         if sample is not None and sample is not self.cot_published:
             self.cot_published = sample
             self._publish_energy(sample[1])  # E and COT at the pose's stamp
-            self.pub_cot.publish(Float64(data=sample[2]))
+            self.pub_cot.publish(cdr.encode_float64(sample[2]))
 
-    def on_odom(self, msg: Odometry) -> None:
-        pos = msg.pose.pose.position
-        v = msg.twist.twist.linear.x
-        if not all(math.isfinite(a) for a in (pos.x, pos.y, v)):
+    def on_odom(self, data: bytes) -> None:
+        """A /snake/odom (CDR bytes)."""
+        try:
+            msg = cdr.decode_odometry(data)
+        except cdr.CdrError as exc:
+            self._reject("odometry", exc)
+            return
+        (x, y, _), v = msg.position, float(msg.linear[0])
+        if not all(math.isfinite(a) for a in (x, y, v)):
             self._reject("odometry", ValueError("NaN or inf"))
             return
         before = len(self.book.forward_integral.completed)
-        if self.book.add_pose_sample(ros.time_seconds(msg.header.stamp), pos.x, pos.y, v):
-            self.pub_distance.publish(Float64(data=self.book.distance))
+        if self.book.add_pose_sample(stamps.stamp_seconds(msg.stamp_ns), float(x), float(y), v):
+            self.pub_distance.publish(cdr.encode_float64(self.book.distance))
             if len(self.book.forward_integral.completed) > before:
-                self.pub_v_bar.publish(Float64(data=self.book.v_bar))
+                self.pub_v_bar.publish(cdr.encode_float64(self.book.v_bar))
             self._publish_new_results()
 
     def on_guidance(self, msg: DiagnosticArray) -> None:
@@ -157,9 +165,9 @@ class EnergyMonitorNode(Node):
         g = self.guidance
         if g.samples % self.decimation == 0 or g.last.get("complete") == "True":
             per_meter = g.energy_per_meter(self.book.energy)
-            self.pub_per_meter.publish(Float64(data=per_meter))
-            self.pub_cot_path.publish(Float64(data=per_meter / (self.book.total_mass * self.book.g)))
-            self.pub_cross_track_rms.publish(Float64(data=g.summary()["cross_track_rms"]))
+            self.pub_per_meter.publish(cdr.encode_float64(per_meter))
+            self.pub_cot_path.publish(cdr.encode_float64(per_meter / (self.book.total_mass * self.book.g)))
+            self.pub_cross_track_rms.publish(cdr.encode_float64(g.summary()["cross_track_rms"]))
 
     def publish_diagnostics(self) -> None:
         b = self.book

@@ -6,61 +6,82 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .cdr import MessageTemplate
 from .model import SnakeModel
 
 HEAD_COLOUR, BODY_COLOUR = (0.9, 0.5, 0.1, 1.0), (0.2, 0.5, 0.9, 1.0)
 FRAME, CHILD_FRAME = "odom", "base_link"
+_PLANAR_POSE = ("position.x", "position.y", "orientation.z", "orientation.w")  # the rest stays 0
 
 
-def set_yaw(q: Quaternion, yaw: float) -> None:
-    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+def planar_poses(x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Rows of (x, y, qz, qw): a pose in the plane, rotated by yaw about z."""
+    return np.column_stack([x, y, np.sin(0.5 * yaw), np.cos(0.5 * yaw)])
 
 
 class BodyMessages:
     """Pose (CM, heading theta_bar), odometry (forward and sideways velocity, mean link rate), link poses
-    and link markers of a state. The messages are built once and refilled by :meth:`update`: at 50 Hz
-    building ten markers and poses each time cost the simulator more than its physics."""
+    and link markers of a state, as CDR bytes. Each message is laid out once
+    (:class:`snake_sim.cdr.MessageTemplate`) and :meth:`update` writes only its numbers and stamps: at
+    50 Hz rclpy's conversion of these message objects cost the simulator more than its physics and made
+    every 20th realtime tick the late one (docs/ros.md)."""
 
     def __init__(self, model: SnakeModel) -> None:
         self.model = model
-        self.pose = PoseStamped()
-        self.pose.header.frame_id = FRAME
-        self.odom = Odometry(child_frame_id=CHILD_FRAME)
-        self.odom.header.frame_id = FRAME
-        self.odom.pose.pose = self.pose.pose  # shared, as the markers below
-        self.links = PoseArray(poses=[Pose() for _ in range(model.n)])
-        self.links.header.frame_id = FRAME
-        self.markers = MarkerArray()
-        for i in range(model.n):
+        n = model.n
+        pose = PoseStamped()
+        pose.header.frame_id = FRAME
+        odom = Odometry(child_frame_id=CHILD_FRAME)
+        odom.header.frame_id = FRAME
+        links = PoseArray(poses=[Pose() for _ in range(n)])
+        links.header.frame_id = FRAME
+        markers = MarkerArray()
+        for i in range(n):
             marker = Marker(ns="links", id=i, type=Marker.CUBE, action=Marker.ADD)
-            # Shared, not copied: a message field holds the object it is given, so each marker follows
-            # its link's pose and the links' stamp with no work per update.
-            marker.header = self.links.header
-            marker.pose = self.links.poses[i]
+            marker.header.frame_id = FRAME
+            marker.pose.orientation.w = 1.0
             marker.scale.x, marker.scale.y, marker.scale.z = 2 * model.params.l * 0.95, 0.06, 0.06
             marker.color.r, marker.color.g, marker.color.b, marker.color.a = (
-                HEAD_COLOUR if i == model.n - 1 else BODY_COLOUR)
-            self.markers.markers.append(marker)
+                HEAD_COLOUR if i == n - 1 else BODY_COLOUR)
+            markers.markers.append(marker)
+        self.pose, self.odom = MessageTemplate(pose), MessageTemplate(odom)
+        self.links, self.markers = MessageTemplate(links), MessageTemplate(markers)
+        self._pose_at = [self.pose.index(f"pose.{leaf}") for leaf in _PLANAR_POSE]
+        self._odom_at = [self.odom.index(f"pose.pose.{leaf}") for leaf in _PLANAR_POSE] + [
+            self.odom.index(f"twist.twist.{leaf}") for leaf in ("linear.x", "linear.y", "angular.z")]
+        self._links_at = np.array([[self.links.index(f"poses[{i}].{leaf}") for leaf in _PLANAR_POSE] for i in range(n)])
+        self._markers_at = np.array([[self.markers.index(f"markers[{i}].pose.{leaf}") for leaf in _PLANAR_POSE]
+                                     for i in range(n)])
+        self._stamps = [(t, t.stamp_offset("header.stamp")) for t in (self.pose, self.odom, self.links)]
+        self._marker_stamps = [self.markers.stamp_offset(f"markers[{i}].header.stamp") for i in range(n)]
+        self._link_poses = planar_poses(np.zeros(n), np.zeros(n), np.zeros(n))
+        self._stamp_ns = 0
 
-    def update(self, x: np.ndarray, stamp: Time) -> tuple[PoseStamped, Odometry, PoseArray, MarkerArray]:
+    def update(self, x: np.ndarray, stamp_ns: int) -> tuple[bytes, bytes, bytes]:
+        """/snake/pose, /snake/odom and /snake/links of state ``x`` at ``stamp_ns``; :meth:`marker_bytes`
+        gives the markers of the same state."""
         model = self.model
         theta, p, thd, pd = model.split(x)
         heading = model.heading(x)
-        pose = self.pose.pose
-        pose.position.x, pose.position.y = float(p[0]), float(p[1])
-        set_yaw(pose.orientation, heading)
-        self.pose.header.stamp = self.odom.header.stamp = self.links.header.stamp = stamp
-        twist = self.odom.twist.twist
-        twist.linear.x = model.forward_velocity(x)
-        twist.linear.y = float(-pd[0] * math.sin(heading) + pd[1] * math.cos(heading))
-        twist.angular.z = float(np.mean(thd))
+        cm = planar_poses(p[0], p[1], heading)[0]
+        self.pose.doubles[self._pose_at] = cm
+        lateral = -pd[0] * math.sin(heading) + pd[1] * math.cos(heading)
+        self.odom.doubles[self._odom_at] = np.concatenate([cm, [model.forward_velocity(x), lateral, np.mean(thd)]])
         X, Y = model.link_positions(x)
-        for i, link in enumerate(self.links.poses):
-            link.position.x, link.position.y = float(X[i]), float(Y[i])
-            set_yaw(link.orientation, float(theta[i]))
-        return self.pose, self.odom, self.links, self.markers
+        self._link_poses = planar_poses(X, Y, theta)
+        self.links.doubles[self._links_at] = self._link_poses
+        for template, offset in self._stamps:
+            template.set_stamp(offset, stamp_ns)
+        self._stamp_ns = stamp_ns
+        return self.pose.encode(), self.odom.encode(), self.links.encode()
+
+    def marker_bytes(self) -> bytes:
+        """/snake/markers: a box per link at the pose of the last :meth:`update` (the head in orange)."""
+        self.markers.doubles[self._markers_at] = self._link_poses
+        for offset in self._marker_stamps:
+            self.markers.set_stamp(offset, self._stamp_ns)
+        return self.markers.encode()

@@ -1,4 +1,5 @@
-"""The lockstep hot path's messages as CDR bytes: sensor_msgs/JointState and rosgraph_msgs/Clock.
+"""The per-period messages as CDR bytes: sensor_msgs/JointState, rosgraph_msgs/Clock, std_msgs/Float64
+and the fields of nav_msgs/Odometry the energy monitor reads.
 
 rclpy turns every message it takes or publishes into a Python message object and back (JointState:
 its names, three arrays, a nested header). In a two-process ping-pong that conversion is half the
@@ -114,6 +115,24 @@ def encode_clock(stamp_ns: int) -> bytes:
     return ENCAPSULATION_LE + struct.pack("<iI", *_split_stamp(stamp_ns))
 
 
+def encode_float64(value: float) -> bytes:
+    """std_msgs/Float64 bytes."""
+    return ENCAPSULATION_LE + struct.pack("<d", value)
+
+
+def decode_float64(data: bytes) -> float:
+    """std_msgs/Float64 bytes -> its value."""
+    r = _Reader(data)
+    return struct.unpack_from(r.order + "d", data, r._take(8, 8, "data"))[0]
+
+
+def decode_header_stamp(data: bytes) -> int:
+    """The header stamp (ns) of any message whose first field is a std_msgs/Header (PoseStamped, ...)."""
+    r = _Reader(data)
+    sec = r.int32("header.stamp.sec")
+    return sec * _NS + r.uint32("header.stamp.nanosec")
+
+
 class _Reader:
     """Bounds-checked reads from CDR bytes; every failure is a CdrError naming the field."""
 
@@ -160,6 +179,11 @@ class _Reader:
         # A copy: native, aligned and writable, whatever the buffer (numba and numpy want all three).
         return np.frombuffer(self.data, self.order + "f8", count, start).astype(np.float64)
 
+    def float64_array(self, count: int, what: str) -> NDArray[np.float64]:
+        """A fixed-size double[count] (no count on the wire)."""
+        start = self._take(8 * count, 8, what)
+        return np.frombuffer(self.data, self.order + "f8", count, start).astype(np.float64)
+
     def skip_names(self, block: bytes) -> bool:
         """Whether ``block`` (an encoded name sequence) comes next; if so, skip it."""
         start = self.offset + _pad(self.offset - _HEADER, 4)
@@ -199,3 +223,101 @@ class JointStateDecoder:
 def decode_joint_state(data: bytes) -> JointStateData:
     """One JointState's bytes, whatever its names (:class:`JointStateDecoder` for the hot path)."""
     return JointStateDecoder()(data)
+
+
+@dataclass(frozen=True)
+class OdometryData:
+    """What a nav_msgs/Odometry says of the motion (the covariances are checked for length, not kept)."""
+
+    stamp_ns: int
+    frame_id: str
+    child_frame_id: str
+    position: NDArray[np.float64]  # x, y, z
+    orientation: NDArray[np.float64]  # quaternion x, y, z, w
+    linear: NDArray[np.float64]  # twist, in child_frame_id
+    angular: NDArray[np.float64]
+
+
+def decode_odometry(data: bytes) -> OdometryData:
+    """nav_msgs/Odometry bytes -> :class:`OdometryData`; CdrError if they cannot be one."""
+    r = _Reader(data)
+    sec = r.int32("header.stamp.sec")
+    nanosec = r.uint32("header.stamp.nanosec")
+    frame_id = r.string("header.frame_id")
+    child_frame_id = r.string("child_frame_id")
+    pose = r.float64_array(7, "pose.pose")
+    r.float64_array(36, "pose.covariance")
+    twist = r.float64_array(6, "twist.twist")
+    r.float64_array(36, "twist.covariance")
+    return OdometryData(stamp_ns=sec * _NS + nanosec, frame_id=frame_id, child_frame_id=child_frame_id,
+                        position=pose[:3], orientation=pose[3:], linear=twist[:3], angular=twist[3:])
+
+
+_BASIC = {"boolean": "?", "octet": "B", "char": "B", "uint8": "B", "int8": "b", "uint16": "H", "int16": "h",
+          "uint32": "I", "int32": "i", "uint64": "Q", "int64": "q", "float": "f", "double": "d"}
+
+
+class MessageTemplate:
+    """The CDR bytes of one ROS message whose strings and sequence lengths stay fixed, with its double
+    fields writable in place by path ("pose.position.x", "poses[3].orientation.w"). Built from a
+    generated rclpy message through its type description (``SLOT_TYPES``), so it serves any message type;
+    for the decimated body messages, whose numbers change and whose layout does not."""
+
+    def __init__(self, msg) -> None:
+        self.buffer = bytearray(ENCAPSULATION_LE)
+        self._leaves: dict[str, tuple[int, str]] = {}  # path -> (offset in the buffer, struct format)
+        self._write_message(msg, "")
+        # Every double sits at a payload offset that is a multiple of 8, so one view covers them all.
+        self.doubles = np.frombuffer(self.buffer, "<f8", (len(self.buffer) - _HEADER) // 8, _HEADER)
+
+    def _align(self, size: int) -> None:
+        self.buffer += b"\x00" * _pad(len(self.buffer) - _HEADER, size)
+
+    def _write_message(self, msg, prefix: str) -> None:
+        for name, slot in zip(msg.get_fields_and_field_types(), type(msg).SLOT_TYPES, strict=True):
+            self._write_value(getattr(msg, name), slot, prefix + name)
+
+    def _write_value(self, value, slot, path: str) -> None:
+        from rosidl_parser import definition as d
+
+        if isinstance(slot, d.BasicType):
+            fmt = _BASIC.get(slot.typename)
+            if fmt is None:
+                raise TypeError(f"{path}: CDR of {slot.typename} is not written here")
+            size = struct.calcsize(fmt)
+            self._align(size)
+            self._leaves[path] = (len(self.buffer), fmt)
+            self.buffer += struct.pack("<" + fmt, ord(value) if isinstance(value, bytes | str) else value)
+        elif isinstance(slot, d.AbstractString) and not isinstance(slot, d.AbstractWString):
+            self._align(4)
+            self.buffer += _encode_string(value)
+        elif isinstance(slot, d.NamespacedType):
+            self._write_message(value, path + ".")
+        elif isinstance(slot, d.Array | d.AbstractSequence):
+            if isinstance(slot, d.AbstractSequence):
+                self._align(4)
+                self.buffer += struct.pack("<I", len(value))
+            for i, item in enumerate(value):
+                self._write_value(item, slot.value_type, f"{path}[{i}]")
+        else:
+            raise TypeError(f"{path}: CDR of {type(slot).__name__} is not written here")
+
+    def index(self, path: str) -> int:
+        """Where the double field ``path`` is in :attr:`doubles`."""
+        offset, fmt = self._leaves[path]
+        if fmt != "d":
+            raise TypeError(f"{path} is not a double")
+        return (offset - _HEADER) // 8
+
+    def stamp_offset(self, path: str) -> int:
+        """Byte offset of the builtin_interfaces/Time at ``path`` (for :meth:`set_stamp`)."""
+        offset, fmt = self._leaves[path + ".sec"]
+        if fmt != "i" or self._leaves[path + ".nanosec"] != (offset + 4, "I"):
+            raise TypeError(f"{path} is not a builtin_interfaces/Time")
+        return offset
+
+    def set_stamp(self, offset: int, stamp_ns: int) -> None:
+        struct.pack_into("<iI", self.buffer, offset, *_split_stamp(stamp_ns))
+
+    def encode(self) -> bytes:
+        return bytes(self.buffer)

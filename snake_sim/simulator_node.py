@@ -50,7 +50,7 @@ class SimulatorNode(Node):
         self.pub_pose = pub(PoseStamped, ros.TOPIC_POSE, 10)
         self.pub_odom = pub(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
         self.pub_work = pub(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
-        self.work_msg = JointState(name=[ros.APPLIED_WORK_NAME], position=[0.0], velocity=[0.0])
+        self.work_encoder = cdr.JointStateEncoder([ros.APPLIED_WORK_NAME], 1, 1, 0)
         # Every period's messages go out as CDR bytes and the commands come in as bytes: rclpy's
         # conversion to and from message objects was half the cost of each (snake_sim.cdr).
         joints = self.model.n - 1
@@ -190,19 +190,17 @@ class SimulatorNode(Node):
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         if resend or s.k % self.config.publish_decimation == 0:
             markers = resend or (s.k // self.config.publish_decimation) % self.config.marker_decimation == 0
-            self.publish_body(ros.to_stamp(s.stamp_ns), markers)
+            self.publish_body(s.stamp_ns, markers)
 
-    def publish_body(self, stamp, markers: bool = True) -> None:
-        work = self.work_msg
-        work.header.stamp = stamp
-        work.position[0], work.velocity[0] = self.session.applied_work, self.session.power()
-        self.pub_work.publish(work)
-        pose, odom, links, marker_array = self.body.update(self.session.x, stamp)
+    def publish_body(self, stamp_ns: int, markers: bool = True) -> None:
+        s = self.session
+        self.pub_work.publish(self.work_encoder.encode(stamp_ns, [s.applied_work], [s.power()]))
+        pose, odom, links = self.body.update(s.x, stamp_ns)
         self.pub_pose.publish(pose)
         self.pub_odom.publish(odom)
         self.pub_links.publish(links)
         if markers:
-            self.pub_markers.publish(marker_array)
+            self.pub_markers.publish(self.body.marker_bytes())
 
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()

@@ -162,3 +162,84 @@ def test_the_clock_is_its_stamp():
     assert data.hex() == "000100000500000009000000"  # as Fast DDS sends rosgraph_msgs/Clock
     msg = TYPES.deserialize_cdr(data, "rosgraph_msgs/msg/Clock")
     assert (msg.clock.sec, msg.clock.nanosec) == (5, 9)
+
+
+def body_messages():
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+    from nav_msgs.msg import Odometry
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    pose = PoseStamped()
+    pose.header.stamp, pose.header.frame_id = Time(sec=1, nanosec=2), "odom"
+    pose.pose.position.x, pose.pose.orientation.w = 0.5, 1.0
+    odom = Odometry(child_frame_id="base_link")
+    odom.pose.covariance[7], odom.twist.twist.angular.z = 0.25, -3.0
+    links = PoseArray(poses=[Pose() for _ in range(3)])
+    links.poses[2].position.y = 7.0
+    marker = Marker(ns="links", id=4, type=Marker.CUBE, text="head", frame_locked=True)
+    marker.color.r, marker.scale.x = 0.25, 0.3
+    return [pose, odom, links, MarkerArray(markers=[marker, Marker(ns="x")])]
+
+
+@pytest.mark.parametrize("msg", body_messages(), ids=lambda m: type(m).__name__)
+def test_a_message_template_is_the_message_for_rclpy_and_rosbags(msg):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    data = cdr.MessageTemplate(msg).encode()
+    assert deserialize_message(data, type(msg)) == deserialize_message(serialize_message(msg), type(msg))
+    name = type(msg).__module__.split(".")[0] + "/msg/" + type(msg).__name__
+    TYPES.deserialize_cdr(data, name)  # strict: sizes and padding
+
+
+def test_a_message_template_writes_doubles_and_stamps_in_place():
+    from rclpy.serialization import deserialize_message
+
+    pose = body_messages()[0]
+    template = cdr.MessageTemplate(pose)
+    template.doubles[template.index("pose.position.y")] = -1.25
+    template.set_stamp(template.stamp_offset("header.stamp"), 9_000_000_008)
+    back = deserialize_message(template.encode(), type(pose))
+    assert (back.pose.position.x, back.pose.position.y) == (0.5, -1.25)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (9, 8)
+    with pytest.raises(TypeError, match="not a double"):
+        template.index("header.stamp.sec")
+    with pytest.raises(KeyError):
+        template.index("pose.position.w")
+
+
+def test_a_joint_state_template_is_what_the_joint_state_encoder_writes():
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=["a", "bcd"], position=[1.0, 2.0], velocity=[], effort=[3.0, 4.0])
+    msg.header.stamp.sec = 6
+    assert cdr.MessageTemplate(msg).encode() == encoded(["a", "bcd"], [1.0, 2.0], [], [3.0, 4.0], stamp_ns=6 * 10**9)
+
+
+def test_the_body_messages_show_the_model_state():
+    from snake_sim.body_messages import BodyMessages
+    from snake_sim.model import SnakeModel
+    from snake_sim.params import load_preset
+
+    model = SnakeModel(load_preset("paper"))
+    body = BodyMessages(model)
+    x = np.random.default_rng(4).normal(size=2 * (model.n + 2)) * 0.3
+    pose, odom, links = (TYPES.deserialize_cdr(data, name) for data, name in zip(
+        body.update(x, 2_500_000_000), ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry",
+                                        "geometry_msgs/msg/PoseArray"), strict=True))
+    markers = TYPES.deserialize_cdr(body.marker_bytes(), "visualization_msgs/msg/MarkerArray")
+    theta, p, thd, _ = model.split(x)
+    heading = model.heading(x)
+    for stamped in (pose, odom, links, *markers.markers):
+        assert (stamped.header.stamp.sec, stamped.header.stamp.nanosec, stamped.header.frame_id) == (2, 5e8, "odom")
+    for q, yaw in ((pose.pose.orientation, heading), (odom.pose.pose.orientation, heading)):
+        assert (q.x, q.y) == (0.0, 0.0) and 2 * np.arctan2(q.z, q.w) == pytest.approx(yaw)
+    assert (pose.pose.position.x, pose.pose.position.y) == (p[0], p[1])
+    assert odom.twist.twist.linear.x == pytest.approx(model.forward_velocity(x))
+    assert odom.twist.twist.angular.z == pytest.approx(np.mean(thd))
+    X, Y = model.link_positions(x)
+    for i, (link, marker) in enumerate(zip(links.poses, markers.markers, strict=True)):
+        assert (link.position.x, link.position.y) == (X[i], Y[i])
+        assert 2 * np.arctan2(link.orientation.z, link.orientation.w) == pytest.approx(theta[i])
+        assert marker.pose == link and marker.id == i and marker.scale.x == pytest.approx(2 * model.params.l * 0.95)
+    assert markers.markers[-1].color.r == pytest.approx(0.9)  # the head
