@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import functools
 import json
 import math
 import os
@@ -383,6 +384,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
     from std_msgs.msg import Float64
     from std_srvs.srv import SetBool
 
+    from snake_sim import cdr, stamps
     from snake_sim import ros_interface as ros
 
     latest: dict[str, float] = {}
@@ -398,13 +400,27 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
     rclpy.init(context=context)
     node = rclpy.create_node("swim_launcher", context=context)
     try:
+        # Raw bytes on the EventsExecutor: the launcher takes about 10 messages per pose (50 Hz), and as
+        # message objects on the classic executor they cost it 78 us of CPU per realtime period, in bursts
+        # that delayed the simulator's ticks (docs/ros.md).
+        def on_raw(name: str, decode, data: bytes) -> None:
+            try:
+                value = decode(data)
+            except cdr.CdrError as exc:
+                node.get_logger().warn(f"ignored a malformed {name} message: {exc}", throttle_duration_sec=5.0)
+                return
+            if name == "sim_time":
+                latest[name] = stamps.stamp_seconds(value)
+            else:
+                on_energy(name, value)
+
         for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
-            node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}",
-                                     lambda m, k=name: on_energy(k, m.data), ros.QOS_STREAM)
+            node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}", functools.partial(
+                on_raw, name, cdr.decode_float64), ros.QOS_STREAM, raw=True)
         # Progress from the decimated pose (50 Hz; its last one is stamped at the stop), never from the
         # 1 kHz /clock: following that cost the launcher about a third of a core.
-        node.create_subscription(PoseStamped, ros.TOPIC_POSE, lambda m: latest.__setitem__(
-            "sim_time", ros.time_seconds(m.header.stamp)), 10)
+        node.create_subscription(PoseStamped, ros.TOPIC_POSE, functools.partial(
+            on_raw, "sim_time", cdr.decode_header_stamp), 10, raw=True)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
@@ -425,7 +441,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
 
         if path is not None:
             node.create_subscription(DiagnosticArray, ros.TOPIC_GUIDANCE, on_guidance, ros.QOS_DEEP)
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor = ros.make_executor(context=context)
         executor.add_node(node)
         release(node, executor, procs, recording, sim_status, energy_source)
         pause = node.create_client(SetBool, "/simulator/pause")

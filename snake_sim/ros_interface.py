@@ -157,17 +157,18 @@ def stop_on_signals(exit_after: float | None = None) -> dict:
     return flag
 
 
-def make_executor(preferred: str = "events"):
+def make_executor(preferred: str = "events", context=None):
     """``events``: rclpy's EventsExecutor (experimental in Jazzy; a quarter of the per-callback overhead
     of the SingleThreadedExecutor, which bounds the lockstep rate); ``single``: the classic one, for
-    nodes that must take every message of a burst (docs/ros.md). SNAKE_EXECUTOR overrides both."""
+    nodes that must take every message of a burst (docs/ros.md). SNAKE_EXECUTOR overrides both.
+    ``context``: the rclpy context of the nodes it will serve (default: the global one)."""
     from rclpy.executors import SingleThreadedExecutor
 
     if os.environ.get("SNAKE_EXECUTOR", preferred) == "single":
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 class Ticks(NamedTuple):
