@@ -243,3 +243,28 @@ def test_the_body_messages_show_the_model_state():
         assert 2 * np.arctan2(link.orientation.z, link.orientation.w) == pytest.approx(theta[i])
         assert marker.pose == link and marker.id == i and marker.scale.x == pytest.approx(2 * model.params.l * 0.95)
     assert markers.markers[-1].color.r == pytest.approx(0.9)  # the head
+
+
+def test_float64_and_header_stamps_read_back():
+    for value in (0.0, -2.5, 1e300, float("inf")):
+        data = cdr.encode_float64(value)
+        assert TYPES.deserialize_cdr(data, "std_msgs/msg/Float64").data == value
+        assert cdr.decode_float64(data) == value
+    assert np.isnan(cdr.decode_float64(cdr.encode_float64(float("nan"))))
+    assert cdr.decode_float64(b"\x00\x00\x00\x00" + struct.pack(">d", 3.25)) == 3.25  # big endian
+    pose = body_messages()[0]
+    assert cdr.decode_header_stamp(cdr.MessageTemplate(pose).encode()) == 1_000_000_002
+    for short in (b"", b"\x00\x01\x00\x00\x01", cdr.encode_float64(1.0)[:-1]):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_float64(short)
+
+
+def test_odometry_reads_back_and_truncated_odometry_is_a_cdr_error():
+    odom = body_messages()[1]
+    odom.pose.pose.position.x, odom.twist.twist.linear.x = 1.5, 0.125
+    data = cdr.MessageTemplate(odom).encode()
+    msg = cdr.decode_odometry(data)
+    assert (msg.child_frame_id, msg.position[0], msg.linear[0], msg.angular[2]) == ("base_link", 1.5, 0.125, -3.0)
+    for end in range(0, len(data), 7):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_odometry(data[:end])
