@@ -5,9 +5,11 @@ wall time, and prints the step rate and where the time goes: per-process CPU tim
 /proc), the simulator's own physics time per step (its diagnostics), and the in-process cost of
 (de)serializing the messages one step moves. What is left of the wall time per step is the
 cross-process round trip (executor wake-ups, DDS transport). In the same run: the bare two-process
-ping-pong (benchmarks/pingpong.py, the transport ceiling), lockstep with the recorder on every
-topic, and the same with the three nodes composed in one process (`swim --composed`). Target:
-lockstep with the recorder >= 0.7 of the ping-pong rate.
+ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an rclpy node takes
+them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
+exchange them since session 8), lockstep with the recorder on every topic, and the same with the
+three nodes composed in one process (`swim --composed`). Target: lockstep with the recorder >= 0.7
+of the ping-pong rate.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
         [--simulator-param NAME:=VALUE ...]
@@ -56,13 +58,14 @@ def serialization_cost(n: int = 10, repeats: int = 20000) -> tuple[float, float]
     return (t1 - t0) / repeats, (t2 - t1) / repeats
 
 
-def pingpong(domain: int, seconds: float) -> float:
-    """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py)."""
+def pingpong(domain: int, seconds: float, raw: bool = False) -> float:
+    """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py; ``raw``: CDR bytes)."""
     script = [sys.executable, str(ROOT / "benchmarks" / "pingpong.py")]
-    pong = subprocess.Popen([*script, "pong"], env=env_for(domain), start_new_session=True)
+    flags = ["--raw"] if raw else []
+    pong = subprocess.Popen([*script, "pong", *flags], env=env_for(domain), start_new_session=True)
     try:
-        out = subprocess.run([*script, "ping", "--seconds", str(seconds)], env=env_for(domain), capture_output=True,
-                             text=True, timeout=120 + seconds, check=True).stdout
+        out = subprocess.run([*script, "ping", "--seconds", str(seconds), *flags], env=env_for(domain),
+                             capture_output=True, text=True, timeout=120 + seconds, check=True).stdout
     finally:
         pong.terminate()
         pong.wait(timeout=10)
@@ -128,10 +131,12 @@ def main() -> None:
     os.environ["SNAKE_EXECUTOR"] = args.executor
     extra = tuple(args.simulator_param)
     ceiling = pingpong(fresh_domain(), args.seconds)
+    ceiling_raw = pingpong(fresh_domain(), args.seconds, raw=True)
     plain = lockstep(fresh_domain(), args.seconds, recording=False, simulator_params=extra)
     recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra)
     composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra)
-    result = {"pingpong_round_trips_per_s": ceiling, "steps_per_s": plain["steps_per_s"],
+    result = {"pingpong_round_trips_per_s": ceiling, "pingpong_raw_round_trips_per_s": ceiling_raw,
+              "ratio_recording_raw": recorded["steps_per_s"] / ceiling_raw, "steps_per_s": plain["steps_per_s"],
               "steps_per_s_recording": recorded["steps_per_s"], "ratio": plain["steps_per_s"] / ceiling,
               "ratio_recording": recorded["steps_per_s"] / ceiling, "physics_us_per_step": plain["physics_us"],
               "cpu_us_per_step": plain["cpu_us_per_step"],
@@ -140,6 +145,8 @@ def main() -> None:
               "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor}
     ser, de = serialization_cost()
     print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
+    print(f"  the same with CDR bytes, as the simulator and controller exchange them: {ceiling_raw:.0f} round trips/s; "
+          f"lockstep + recorder = {recorded['steps_per_s'] / ceiling_raw:.2f} of that")
     for label, run in (("lockstep", plain), ("lockstep + recorder", recorded), ("composed + recorder", composed)):
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
               f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")
