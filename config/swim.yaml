@@ -12,7 +12,7 @@ simulator:
     integrator: rosenbrock    # rosenbrock (W-method, 3 substeps per ms) | rk4 | stable_pd
     substeps: 0               # 0 = automatic (rk4: from the closed-loop stiffness)
     control_period: 0.001     # s
-    publish_decimation: 20    # pose/odom/links/markers every 20 periods
+    publish_decimation: 20    # odom and applied work every 20 periods, pose/links/markers 10 periods later
     clock_decimation: 10      # /clock every 10 periods (100 Hz); 1: every period
     marker_decimation: 5      # /snake/markers with every 5th pose (10 Hz)
     command_timeout: 1.0      # s without a command: WARN

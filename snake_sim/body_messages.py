@@ -56,31 +56,39 @@ class BodyMessages:
         self._links_at = np.array([[self.links.index(f"poses[{i}].{leaf}") for leaf in _PLANAR_POSE] for i in range(n)])
         self._markers_at = np.array([[self.markers.index(f"markers[{i}].pose.{leaf}") for leaf in _PLANAR_POSE]
                                      for i in range(n)])
-        self._stamps = [(t, t.stamp_offset("header.stamp")) for t in (self.pose, self.odom, self.links)]
+        self._pose_stamp, self._odom_stamp, self._links_stamp = (
+            t.stamp_offset("header.stamp") for t in (self.pose, self.odom, self.links))
         self._marker_stamps = [self.markers.stamp_offset(f"markers[{i}].header.stamp") for i in range(n)]
         self._link_poses = planar_poses(np.zeros(n), np.zeros(n), np.zeros(n))
         self._stamp_ns = 0
 
-    def update(self, x: np.ndarray, stamp_ns: int) -> tuple[bytes, bytes, bytes]:
-        """/snake/pose, /snake/odom and /snake/links of state ``x`` at ``stamp_ns``; :meth:`marker_bytes`
-        gives the markers of the same state."""
+    def odometry(self, x: np.ndarray, stamp_ns: int) -> bytes:
+        """/snake/odom of state ``x`` at ``stamp_ns``."""
         model = self.model
-        theta, p, thd, pd = model.split(x)
+        _, p, thd, pd = model.split(x)
         heading = model.heading(x)
-        cm = planar_poses(p[0], p[1], heading)[0]
-        self.pose.doubles[self._pose_at] = cm
         lateral = -pd[0] * math.sin(heading) + pd[1] * math.cos(heading)
-        self.odom.doubles[self._odom_at] = np.concatenate([cm, [model.forward_velocity(x), lateral, np.mean(thd)]])
+        self.odom.doubles[self._odom_at] = np.concatenate([planar_poses(p[0], p[1], heading)[0],
+                                                           [model.forward_velocity(x), lateral, np.mean(thd)]])
+        self.odom.set_stamp(self._odom_stamp, stamp_ns)
+        return self.odom.encode()
+
+    def view(self, x: np.ndarray, stamp_ns: int) -> tuple[bytes, bytes]:
+        """/snake/pose and /snake/links of state ``x`` at ``stamp_ns``; :meth:`marker_bytes` gives the
+        markers of the same state."""
+        model = self.model
+        theta, p, _, _ = model.split(x)
+        self.pose.doubles[self._pose_at] = planar_poses(p[0], p[1], model.heading(x))[0]
         X, Y = model.link_positions(x)
         self._link_poses = planar_poses(X, Y, theta)
         self.links.doubles[self._links_at] = self._link_poses
-        for template, offset in self._stamps:
-            template.set_stamp(offset, stamp_ns)
+        self.pose.set_stamp(self._pose_stamp, stamp_ns)
+        self.links.set_stamp(self._links_stamp, stamp_ns)
         self._stamp_ns = stamp_ns
-        return self.pose.encode(), self.odom.encode(), self.links.encode()
+        return self.pose.encode(), self.links.encode()
 
     def marker_bytes(self) -> bytes:
-        """/snake/markers: a box per link at the pose of the last :meth:`update` (the head in orange)."""
+        """/snake/markers: a box per link at the pose of the last :meth:`view` (the head in orange)."""
         self.markers.doubles[self._markers_at] = self._link_poses
         for offset in self._marker_stamps:
             self.markers.set_stamp(offset, self._stamp_ns)

@@ -1,8 +1,9 @@
 """``simulator`` node: the robot's physics behind ROS topics (lockstep or real time).
 
-Publishes /joint_states every control period, /clock every ``clock_decimation``-th period, and at
-a decimated rate /snake/pose, /snake/odom, /snake/links, /snake/applied_work (the exact joint work
-so far), /snake/markers (with every ``marker_decimation``-th pose), /diagnostics. The stepping, its
+Publishes /joint_states every control period, /clock every ``clock_decimation``-th period, and every
+``publish_decimation``-th period /snake/odom and /snake/applied_work (the exact joint work so far) at
+the periods k = 0, d, 2d, ... and /snake/pose, /snake/links and /snake/markers (with every
+``marker_decimation``-th pose) half a decimation later; /diagnostics once a second. The stepping, its
 timing and its bookkeeping are :class:`snake_sim.session.SimulationSession`; this node turns messages into calls
 on it and its events into messages.
 """
@@ -188,16 +189,26 @@ class SimulatorNode(Node):
         self.pub_joints.publish(self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort))
         if resend or s.k % self.config.clock_decimation == 0:
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
-        if resend or s.k % self.config.publish_decimation == 0:
-            markers = resend or (s.k // self.config.publish_decimation) % self.config.marker_decimation == 0
-            self.publish_body(s.stamp_ns, markers)
+        # The decimated topics in two halves, half a decimation apart: each one is a burst of messages
+        # for the monitor, the recorder and the launcher, and one burst every 20 ms set the realtime
+        # p99 lateness (docs/ros.md).
+        d = self.config.publish_decimation
+        if resend or s.k % d == 0:
+            self.publish_motion()
+        if resend or s.k % d == d // 2:
+            self.publish_view(markers=resend or (s.k // d) % self.config.marker_decimation == 0)
 
-    def publish_body(self, stamp_ns: int, markers: bool = True) -> None:
+    def publish_motion(self) -> None:
+        """/snake/applied_work and /snake/odom, at the same stamp: what the monitor and the guidance take."""
         s = self.session
-        self.pub_work.publish(self.work_encoder.encode(stamp_ns, [s.applied_work], [s.power()]))
-        pose, odom, links = self.body.update(s.x, stamp_ns)
+        self.pub_work.publish(self.work_encoder.encode(s.stamp_ns, [s.applied_work], [s.power()]))
+        self.pub_odom.publish(self.body.odometry(s.x, s.stamp_ns))
+
+    def publish_view(self, markers: bool) -> None:
+        """/snake/pose, /snake/links and (if ``markers``) /snake/markers: for watching and for the launcher."""
+        s = self.session
+        pose, links = self.body.view(s.x, s.stamp_ns)
         self.pub_pose.publish(pose)
-        self.pub_odom.publish(odom)
         self.pub_links.publish(links)
         if markers:
             self.pub_markers.publish(self.body.marker_bytes())

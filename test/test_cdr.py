@@ -224,9 +224,9 @@ def test_the_body_messages_show_the_model_state():
     model = SnakeModel(load_preset("paper"))
     body = BodyMessages(model)
     x = np.random.default_rng(4).normal(size=2 * (model.n + 2)) * 0.3
-    pose, odom, links = (TYPES.deserialize_cdr(data, name) for data, name in zip(
-        body.update(x, 2_500_000_000), ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry",
-                                        "geometry_msgs/msg/PoseArray"), strict=True))
+    pose, links = (TYPES.deserialize_cdr(data, name) for data, name in zip(
+        body.view(x, 2_500_000_000), ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseArray"), strict=True))
+    odom = TYPES.deserialize_cdr(body.odometry(x, 2_500_000_000), "nav_msgs/msg/Odometry")
     markers = TYPES.deserialize_cdr(body.marker_bytes(), "visualization_msgs/msg/MarkerArray")
     theta, p, thd, _ = model.split(x)
     heading = model.heading(x)
@@ -234,7 +234,8 @@ def test_the_body_messages_show_the_model_state():
         assert (stamped.header.stamp.sec, stamped.header.stamp.nanosec, stamped.header.frame_id) == (2, 5e8, "odom")
     for q, yaw in ((pose.pose.orientation, heading), (odom.pose.pose.orientation, heading)):
         assert (q.x, q.y) == (0.0, 0.0) and 2 * np.arctan2(q.z, q.w) == pytest.approx(yaw)
-    assert (pose.pose.position.x, pose.pose.position.y) == (p[0], p[1])
+    assert (pose.pose.position.x, pose.pose.position.y) == (p[0], p[1]) == (odom.pose.pose.position.x,
+                                                                            odom.pose.pose.position.y)
     assert odom.twist.twist.linear.x == pytest.approx(model.forward_velocity(x))
     assert odom.twist.twist.angular.z == pytest.approx(np.mean(thd))
     X, Y = model.link_positions(x)
