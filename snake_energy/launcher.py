@@ -403,24 +403,23 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
         # Raw bytes on the EventsExecutor: the launcher takes about 10 messages per pose (50 Hz), and as
         # message objects on the classic executor they cost it 78 us of CPU per realtime period, in bursts
         # that delayed the simulator's ticks (docs/ros.md).
-        def on_raw(name: str, decode, data: bytes) -> None:
+        def on_raw(topic: str, decode, handle, data: bytes) -> None:
             try:
                 value = decode(data)
             except cdr.CdrError as exc:
-                node.get_logger().warn(f"ignored a malformed {name} message: {exc}", throttle_duration_sec=5.0)
+                node.get_logger().warn(f"ignored a malformed {topic} message: {exc}", throttle_duration_sec=5.0)
                 return
-            if name == "sim_time":
-                latest[name] = stamps.stamp_seconds(value)
-            else:
-                on_energy(name, value)
+            handle(value)
 
         for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
-            node.create_subscription(Float64, f"{ros.ENERGY_PREFIX}/{name}", functools.partial(
-                on_raw, name, cdr.decode_float64), ros.QOS_STREAM, raw=True)
+            topic = f"{ros.ENERGY_PREFIX}/{name}"
+            node.create_subscription(Float64, topic, functools.partial(
+                on_raw, topic, cdr.decode_float64, functools.partial(on_energy, name)), ros.QOS_STREAM, raw=True)
         # Progress from the decimated pose (50 Hz; its last one is stamped at the stop), never from the
         # 1 kHz /clock: following that cost the launcher about a third of a core.
         node.create_subscription(PoseStamped, ros.TOPIC_POSE, functools.partial(
-            on_raw, "sim_time", cdr.decode_header_stamp), 10, raw=True)
+            on_raw, ros.TOPIC_POSE, cdr.decode_header_stamp,
+            lambda ns: latest.__setitem__("sim_time", stamps.stamp_seconds(ns))), 10, raw=True)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:

@@ -3,15 +3,17 @@ and the fields of nav_msgs/Odometry the energy monitor reads.
 
 rclpy turns every message it takes or publishes into a Python message object and back (JointState:
 its names, three arrays, a nested header). In a two-process ping-pong that conversion is half the
-CPU of a round trip (about 170 against 95 us per message, docs/ros.md), so the simulator and the
-controller subscribe raw and publish bytes, which these functions read and write. The wire is
-unchanged: any ROS 2 node, recorder or bag reader sees ordinary JointState messages.
+CPU of a round trip (about 170 against 95 us per message, docs/ros.md), so the simulator, the
+controller, the energy monitor and the launcher subscribe raw and publish bytes, which these
+functions read and write. The wire is unchanged: any ROS 2 node, recorder or bag reader sees
+ordinary messages.
 
-The format is OMG XCDR1 plain CDR as Fast DDS writes it (checked byte for byte against its raw
-bytes in test_ros_interfaces): a 4-byte encapsulation header (00 01 = little endian, 00 00 = big),
+The format is OMG XCDR1 plain CDR as Fast DDS writes it (checked byte for byte against its bytes in
+test_cdr, and live in test_ros_interfaces): a 4-byte encapsulation header (00 01 = little endian, 00 00 = big),
 then the fields, each aligned to its own size counted from the end of that header; a sequence is a
 uint32 count and its elements, an empty double sequence has no alignment padding, a string is a
-uint32 length including the terminating NUL. Nothing here imports rclpy.
+uint32 length including the terminating NUL. Nothing here imports rclpy (the encoders use the
+generated message classes' type descriptions only).
 """
 
 from __future__ import annotations
@@ -57,10 +59,11 @@ def _encode_string(text: str) -> bytes:
     return struct.pack("<I", len(raw)) + raw
 
 
-def _encode_strings(texts: Sequence[str], offset: int) -> bytes:
-    out = bytearray(b"\x00" * _pad(offset, 4) + struct.pack("<I", len(texts)))
+def _encode_strings(texts: Sequence[str]) -> bytes:
+    """A CDR string sequence at a 4-aligned offset."""
+    out = bytearray(struct.pack("<I", len(texts)))
     for text in texts:
-        out += b"\x00" * _pad(offset + len(out), 4)
+        out += b"\x00" * _pad(len(out), 4)
         out += _encode_string(text)
     return bytes(out)
 
@@ -73,41 +76,38 @@ def _split_stamp(stamp_ns: int) -> tuple[int, int]:
 
 
 class JointStateEncoder:
-    """Little-endian JointState bytes for fixed names, frame and array lengths: the layout is computed
-    once, and each :meth:`encode` writes the stamp and the values into it (no Python loop per element)."""
+    """Little-endian JointState bytes for fixed names, frame and array lengths: laid out once (a
+    :class:`MessageTemplate`), and each :meth:`encode` writes the stamp and the values into it (no Python
+    loop per element)."""
 
     def __init__(self, names: Sequence[str], position: int, velocity: int, effort: int, frame_id: str = "") -> None:
+        from sensor_msgs.msg import JointState
+
         self.lengths = {"position": position, "velocity": velocity, "effort": effort}
-        payload = bytearray(8)  # stamp: int32 sec, uint32 nanosec
-        payload += _encode_string(frame_id)
-        payload += _encode_strings(list(names), len(payload))
-        self._arrays = []
-        for field in JOINT_STATE_ARRAYS:
-            count = self.lengths[field]
+        for field, count in self.lengths.items():
             if count < 0:
                 raise ValueError(f"{field} length must be >= 0, got {count}")
-            payload += b"\x00" * _pad(len(payload), 4) + struct.pack("<I", count)
+        msg = JointState(name=list(names), **{field: [0.0] * count for field, count in self.lengths.items()})
+        msg.header.frame_id = frame_id
+        self._template = MessageTemplate(msg)
+        self._stamp = self._template.stamp_offset("header.stamp")
+        self._views = {}  # field -> its values inside the template (a sequence's doubles are contiguous)
+        for field, count in self.lengths.items():
             if count:
-                payload += b"\x00" * _pad(len(payload), 8)
-                self._arrays.append((field, _HEADER + len(payload), count))
-                payload += b"\x00" * (8 * count)
-        self._buffer = bytearray(ENCAPSULATION_LE + payload)
-        self._views = [np.frombuffer(self._buffer, "<f8", count, offset) for _, offset, count in self._arrays]
+                start = self._template.index(f"{field}[0]")
+                self._views[field] = self._template.doubles[start:start + count]
 
     def encode(self, stamp_ns: int, position: Sequence[float] = (), velocity: Sequence[float] = (),
                effort: Sequence[float] = ()) -> bytes:
         """The message bytes; each array must have the length given at construction (ValueError)."""
-        struct.pack_into("<iI", self._buffer, _HEADER, *_split_stamp(stamp_ns))
         values = {"position": position, "velocity": velocity, "effort": effort}
-        for (field, _, count), view in zip(self._arrays, self._views, strict=True):
-            try:
-                view[:] = values[field]
-            except ValueError:
-                raise ValueError(f"{field} needs {count} values, got {np.size(values[field])}") from None
         for field, count in self.lengths.items():
-            if count == 0 and np.size(values[field]) != 0:
-                raise ValueError(f"{field} needs 0 values, got {np.size(values[field])}")
-        return bytes(self._buffer)
+            if np.size(values[field]) != count:
+                raise ValueError(f"{field} needs {count} values, got {np.size(values[field])}")
+        self._template.set_stamp(self._stamp, stamp_ns)
+        for field, view in self._views.items():
+            view[:] = values[field]
+        return self._template.encode()
 
 
 def encode_clock(stamp_ns: int) -> bytes:
@@ -122,15 +122,12 @@ def encode_float64(value: float) -> bytes:
 
 def decode_float64(data: bytes) -> float:
     """std_msgs/Float64 bytes -> its value."""
-    r = _Reader(data)
-    return struct.unpack_from(r.order + "d", data, r._take(8, 8, "data"))[0]
+    return float(_Reader(data).float64_array(1, "data")[0])
 
 
 def decode_header_stamp(data: bytes) -> int:
     """The header stamp (ns) of any message whose first field is a std_msgs/Header (PoseStamped, ...)."""
-    r = _Reader(data)
-    sec = r.int32("header.stamp.sec")
-    return sec * _NS + r.uint32("header.stamp.nanosec")
+    return _Reader(data).stamp("header.stamp")
 
 
 class _Reader:
@@ -161,6 +158,11 @@ class _Reader:
     def int32(self, what: str) -> int:
         return struct.unpack_from(self.order + "i", self.data, self._take(4, 4, what))[0]
 
+    def stamp(self, what: str) -> int:
+        """A builtin_interfaces/Time, in ns."""
+        sec = self.int32(what + ".sec")
+        return sec * _NS + self.uint32(what + ".nanosec")
+
     def string(self, what: str) -> str:
         size = self.uint32(what)
         start = self._take(size, 1, what)
@@ -172,16 +174,14 @@ class _Reader:
             raise CdrError(f"{what}: not UTF-8 ({exc.reason})") from None
 
     def float64s(self, what: str) -> NDArray[np.float64]:
+        """A double sequence (its count, then the values; no alignment when it is empty)."""
         count = self.uint32(what)
-        if count == 0:
-            return np.empty(0)
-        start = self._take(8 * count, 8, what)
-        # A copy: native, aligned and writable, whatever the buffer (numba and numpy want all three).
-        return np.frombuffer(self.data, self.order + "f8", count, start).astype(np.float64)
+        return self.float64_array(count, what) if count else np.empty(0)
 
     def float64_array(self, count: int, what: str) -> NDArray[np.float64]:
         """A fixed-size double[count] (no count on the wire)."""
         start = self._take(8 * count, 8, what)
+        # A copy: native, aligned and writable, whatever the buffer (numba and numpy want all three).
         return np.frombuffer(self.data, self.order + "f8", count, start).astype(np.float64)
 
     def skip_names(self, block: bytes) -> bool:
@@ -199,12 +199,11 @@ class JointStateDecoder:
 
     def __init__(self, expected_names: Sequence[str] = ()) -> None:
         self.expected = tuple(expected_names)
-        self._block = _encode_strings(self.expected, 0) if self.expected else None
+        self._block = _encode_strings(self.expected) if self.expected else None
 
     def __call__(self, data: bytes) -> JointStateData:
         r = _Reader(data)
-        sec = r.int32("header.stamp.sec")
-        nanosec = r.uint32("header.stamp.nanosec")
+        stamp_ns = r.stamp("header.stamp")
         frame_id = r.string("header.frame_id")
         if self._block is not None and r.order == "<" and r.skip_names(self._block):
             names = self.expected
@@ -216,7 +215,7 @@ class JointStateDecoder:
         # Bytes after the last field are ignored, as rclpy's own deserializer does (its serialize_message
         # leaves 8 there after an empty array).
         position, velocity, effort = (r.float64s(field) for field in JOINT_STATE_ARRAYS)
-        return JointStateData(stamp_ns=sec * _NS + nanosec, frame_id=frame_id, name=names,
+        return JointStateData(stamp_ns=stamp_ns, frame_id=frame_id, name=names,
                               position=position, velocity=velocity, effort=effort)
 
 
@@ -241,15 +240,14 @@ class OdometryData:
 def decode_odometry(data: bytes) -> OdometryData:
     """nav_msgs/Odometry bytes -> :class:`OdometryData`; CdrError if they cannot be one."""
     r = _Reader(data)
-    sec = r.int32("header.stamp.sec")
-    nanosec = r.uint32("header.stamp.nanosec")
+    stamp_ns = r.stamp("header.stamp")
     frame_id = r.string("header.frame_id")
     child_frame_id = r.string("child_frame_id")
     pose = r.float64_array(7, "pose.pose")
     r.float64_array(36, "pose.covariance")
     twist = r.float64_array(6, "twist.twist")
     r.float64_array(36, "twist.covariance")
-    return OdometryData(stamp_ns=sec * _NS + nanosec, frame_id=frame_id, child_frame_id=child_frame_id,
+    return OdometryData(stamp_ns=stamp_ns, frame_id=frame_id, child_frame_id=child_frame_id,
                         position=pose[:3], orientation=pose[3:], linear=twist[:3], angular=twist[3:])
 
 
