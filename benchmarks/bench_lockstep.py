@@ -7,9 +7,10 @@ wall time, and prints the step rate and where the time goes: per-process CPU tim
 cross-process round trip (executor wake-ups, DDS transport). In the same run: the bare two-process
 ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an rclpy node takes
 them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
-exchange them since session 8), lockstep with the recorder on every topic, and the same with the
-three nodes composed in one process (`swim --composed`). Target: lockstep with the recorder >= 0.7
-of the ping-pong rate.
+exchange them since session 8), the same with the recorder taking both topics (what a recording
+costs the transport itself, before any node does any work), lockstep with the recorder on every
+topic, and the same with the three nodes composed in one process (`swim --composed`). Target:
+lockstep with the recorder >= 0.7 of the ping-pong rate.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
         [--simulator-param NAME:=VALUE ...]
@@ -32,6 +33,8 @@ sys.path.insert(0, str(ROOT))
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from ros_helpers import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
+
+from snake_sim.bag.reader import BagReader  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -58,17 +61,34 @@ def serialization_cost(n: int = 10, repeats: int = 20000) -> tuple[float, float]
     return (t1 - t0) / repeats, (t2 - t1) / repeats
 
 
-def pingpong(domain: int, seconds: float, raw: bool = False) -> float:
-    """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py; ``raw``: CDR bytes)."""
+def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = False) -> float:
+    """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py; ``raw``: CDR bytes;
+    ``recorded``: with the recorder taking both topics, as it takes /joint_states and /joint_command)."""
     script = [sys.executable, str(ROOT / "benchmarks" / "pingpong.py")]
     flags = ["--raw"] if raw else []
-    pong = subprocess.Popen([*script, "pong", *flags], env=env_for(domain), start_new_session=True)
-    try:
-        out = subprocess.run([*script, "ping", "--seconds", str(seconds), *flags], env=env_for(domain),
-                             capture_output=True, text=True, timeout=120 + seconds, check=True).stdout
-    finally:
-        pong.terminate()
-        pong.wait(timeout=10)
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = None
+        if recorded:
+            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
+                                         "/bench/ping", "/bench/pong"], env=env_for(domain), start_new_session=True,
+                                        stderr=subprocess.DEVNULL)
+        pong = subprocess.Popen([*script, "pong", *flags], env=env_for(domain), start_new_session=True)
+        try:
+            out = subprocess.run([*script, "ping", "--seconds", str(seconds), *flags,
+                                  "--subscribers", "2" if recorded else "1"], env=env_for(domain),
+                                 capture_output=True, text=True, timeout=120 + seconds, check=True).stdout
+        finally:
+            pong.terminate()
+            pong.wait(timeout=10)
+            if recorder is not None:
+                recorder.terminate()
+                recorder.wait(timeout=60)
+        if recorded:
+            with BagReader(f"{tmp}/bag") as bag:
+                counts = {t: bag.topics[t].message_count if t in bag.topics else 0
+                          for t in ("/bench/ping", "/bench/pong")}
+            if min(counts.values()) == 0:
+                raise RuntimeError(f"the recorder took no ping-pong messages: {counts}")
     return float(json.loads(out.strip().splitlines()[-1])["round_trips_per_s"])
 
 
@@ -132,11 +152,15 @@ def main() -> None:
     extra = tuple(args.simulator_param)
     ceiling = pingpong(fresh_domain(), args.seconds)
     ceiling_raw = pingpong(fresh_domain(), args.seconds, raw=True)
+    ceiling_recorded = pingpong(fresh_domain(), args.seconds, raw=True, recorded=True)
     plain = lockstep(fresh_domain(), args.seconds, recording=False, simulator_params=extra)
     recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra)
     composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra)
     result = {"pingpong_round_trips_per_s": ceiling, "pingpong_raw_round_trips_per_s": ceiling_raw,
-              "ratio_recording_raw": recorded["steps_per_s"] / ceiling_raw, "steps_per_s": plain["steps_per_s"],
+              "ratio_recording_raw": recorded["steps_per_s"] / ceiling_raw,
+              "pingpong_recorded_round_trips_per_s": ceiling_recorded,
+              "ratio_recording_recorded": recorded["steps_per_s"] / ceiling_recorded,
+              "steps_per_s": plain["steps_per_s"],
               "steps_per_s_recording": recorded["steps_per_s"], "ratio": plain["steps_per_s"] / ceiling,
               "ratio_recording": recorded["steps_per_s"] / ceiling, "physics_us_per_step": plain["physics_us"],
               "cpu_us_per_step": plain["cpu_us_per_step"],
@@ -147,6 +171,9 @@ def main() -> None:
     print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
     print(f"  the same with CDR bytes, as the simulator and controller exchange them: {ceiling_raw:.0f} round trips/s; "
           f"lockstep + recorder = {recorded['steps_per_s'] / ceiling_raw:.2f} of that")
+    print(f"  the same with the recorder taking both topics: {ceiling_recorded:.0f} round trips/s "
+          f"= {ceiling_recorded / ceiling:.2f} of the bare ping-pong; lockstep + recorder = "
+          f"{recorded['steps_per_s'] / ceiling_recorded:.2f} of that")
     for label, run in (("lockstep", plain), ("lockstep + recorder", recorded), ("composed + recorder", composed)):
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
               f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")

@@ -1,13 +1,14 @@
 """The transport ceiling for lockstep: a bare two-process rclpy JointState ping-pong.
 
     python benchmarks/pingpong.py pong [--raw]              # answers every /bench/ping on /bench/pong
-    python benchmarks/pingpong.py ping [--raw] --seconds S  # prints round trips per second (JSON)
+    python benchmarks/pingpong.py ping [--raw] --seconds S [--subscribers K]  # round trips per second (JSON)
 
 Both sides use what the nodes use: the stream QoS, ros_interface.make_executor(), n = 10 JointState
 messages. No physics, no control law: what is left is rclpy's executor and Fast DDS, which is what a
 lockstep step (state out, command back) cannot go below. Plain, each side takes and publishes
 message objects, as an rclpy node does by default; ``--raw``, CDR bytes (raw subscriptions, bytes
-published, snake_sim.cdr), as the simulator and the controller do.
+published, snake_sim.cdr), as the simulator and the controller do. ``--subscribers 2``: ping starts
+once a second subscriber (a recorder of both topics) listens to /bench/ping.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def pong(stop: dict, raw: bool) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-def ping(seconds: float, stop: dict, raw: bool) -> dict:
+def ping(seconds: float, stop: dict, raw: bool, subscribers: int = 1) -> dict:
     node = rclpy.create_node("bench_ping")
     pub = node.create_publisher(JointState, "/bench/ping", ros.QOS_STREAM)
     count = {"n": 0}
@@ -83,7 +84,8 @@ def ping(seconds: float, stop: dict, raw: bool) -> dict:
     executor = ros.make_executor()
     executor.add_node(node)
     deadline = time.monotonic() + 60
-    while (pub.get_subscription_count() == 0 or sub.get_publisher_count() == 0) and time.monotonic() < deadline:
+    while ((pub.get_subscription_count() < subscribers or sub.get_publisher_count() == 0)
+           and time.monotonic() < deadline):
         executor.spin_once(timeout_sec=0.05)
     end = time.monotonic() + 0.5
     while time.monotonic() < end:  # matching settles on the other side too
@@ -103,6 +105,7 @@ def main() -> None:
     parser.add_argument("role", choices=("ping", "pong"))
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--raw", action="store_true", help="CDR bytes instead of message objects")
+    parser.add_argument("--subscribers", type=int, default=1, help="ping: wait for this many on /bench/ping")
     args = parser.parse_args()
     ros.ensure_localhost_discovery()
     stop = ros.stop_on_signals(exit_after=5.0)
@@ -111,7 +114,7 @@ def main() -> None:
         if args.role == "pong":
             pong(stop, args.raw)
         else:
-            print(json.dumps(ping(args.seconds, stop, args.raw)))
+            print(json.dumps(ping(args.seconds, stop, args.raw, args.subscribers)))
     finally:
         rclpy.try_shutdown()
 
