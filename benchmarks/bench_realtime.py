@@ -2,8 +2,9 @@
 
 Runs `swim --mode realtime --duration S` (default 60 s of simulated time, recording every topic), the
 default separate processes, and prints the simulator's timing figures (from its diagnostics), each
-process's CPU per control period (sampled from /proc while it runs) and what the bag lost: every
-/joint_states and /joint_command stamp from 0 to the end must be there.
+process's CPU per control period (sampled from /proc while it runs; the launcher, which follows the
+run, is one of them) and what the bag lost: every /joint_states and /joint_command stamp from 0 to
+the end must be there.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration 60] [--json] [swim options ...]
 
@@ -29,7 +30,7 @@ from ros_helpers import env_for, fresh_domain  # noqa: E402
 
 from snake_sim.bag.reader import BagReader  # noqa: E402
 
-SETTLE = 5.0  # s after a node appears before its CPU is counted
+SETTLE = 5.0  # s after the last process appears before CPU is counted
 NAMES = {"simulator_node": "simulator", "controller_node": "controller", "monitor_node": "energy_monitor",
          "recorder_node": "recorder"}
 
@@ -50,6 +51,14 @@ def children(pid: int) -> dict[int, str]:
             if name:
                 found[int(entry.name)] = name
     return found
+
+
+def stepping_until(simulator: list[tuple[float, float]]) -> float:
+    """The time of the last sample while the simulator was still stepping: a stopped one idles, at a
+    fraction of the CPU per second it takes while running."""
+    rates = [(t1, (c1 - c0) / (t1 - t0)) for (t0, c0), (t1, c1) in zip(simulator, simulator[1:], strict=False)]
+    busiest = max((rate for _, rate in rates), default=0.0)
+    return max((t for t, rate in rates if rate >= 0.25 * busiest), default=simulator[-1][0])
 
 
 def lost_stamps(bag: Path, topic: str, dt_ns: int) -> tuple[int, int]:
@@ -79,21 +88,16 @@ def main() -> None:
         cmd = [sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", str(args.duration),
                "--distance", "1000", "--bag", str(bag), "--json", "--domain-id", str(domain), *swim_args]
         swim = subprocess.Popen(cmd, env=env_for(domain), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        first: dict[int, tuple[float, float]] = {}  # pid -> (time, cpu) when first seen running
-        last: dict[int, tuple[float, float]] = {}
+        samples: dict[int, list[tuple[float, float]]] = {}  # pid -> (time, cpu) once a second
         names: dict[int, str] = {}
-        seen: dict[int, float] = {}
         while swim.poll() is None:
-            for pid, name in children(swim.pid).items():
+            for pid, name in {swim.pid: "launcher", **children(swim.pid)}.items():
                 try:
                     sample = (time.monotonic(), cpu_seconds(pid))
                 except OSError:
                     continue
                 names[pid] = name
-                seen.setdefault(pid, sample[0])
-                if sample[0] - seen[pid] >= SETTLE:  # imports, discovery and the paused start are over
-                    first.setdefault(pid, sample)
-                    last[pid] = sample
+                samples.setdefault(pid, []).append(sample)
             time.sleep(1.0)
         out = swim.stdout.read()
         if swim.returncode != 0:
@@ -103,11 +107,17 @@ def main() -> None:
         lost = {t: lost_stamps(bag, t, dt_ns) for t in ("/joint_states", "/joint_command")}
     timing = summary["timing"]
     periods = summary["sim_time"] / 1e-3
-    wall = {pid: last[pid][0] - first[pid][0] for pid in last}
-    # CPU per period over the window each process was watched (from SETTLE after it appeared), with the
-    # periods stepped in that window taken from the run's average real-time factor.
-    cpu = {names[pid]: 1e6 * (last[pid][1] - first[pid][1]) / max(wall[pid] / summary["wall_time"] * periods, 1)
-           for pid in last}
+    # One window for every process: from SETTLE after the last of them appeared (imports, discovery
+    # and the paused start are over) to the simulator's stop (after it the launcher analyses the bag,
+    # which is no per-period cost), with the periods stepped in it taken from the run's real-time factor.
+    start = max(runs[0][0] for runs in samples.values()) + SETTLE
+    end = stepping_until(samples[next(pid for pid, name in names.items() if name == "simulator")])
+    cpu = {}
+    for pid, runs in samples.items():
+        window = [sample for sample in runs if start <= sample[0] <= end]
+        if len(window) >= 2:
+            (t0, c0), (t1, c1) = window[0], window[-1]
+            cpu[names[pid]] = 1e6 * (c1 - c0) / max((t1 - t0) / summary["wall_time"] * periods, 1)
     result = {"duration_s": summary["sim_time"], "wall_time_s": summary["wall_time"],
               "periods": int(periods), **timing, "cpu_us_per_period": cpu,
               "lost": {t: missing for t, (_, missing) in lost.items()},
