@@ -411,7 +411,7 @@ def watch(distance: float, time_limit: float, procs: dict[str, subprocess.Popen]
                 return
             handle(value)
 
-        for name in ("distance", "energy", "cot", "p_avg", "v_bar", "power"):
+        for name in ("distance", "energy", "cot", "p_avg", "v_bar"):  # what the summary reports
             topic = f"{ros.ENERGY_PREFIX}/{name}"
             node.create_subscription(Float64, topic, functools.partial(
                 on_raw, topic, cdr.decode_float64, functools.partial(on_energy, name)), ros.QOS_STREAM, raw=True)
