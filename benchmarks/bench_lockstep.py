@@ -172,7 +172,7 @@ def main() -> None:
     print(f"  the same with CDR bytes, as the simulator and controller exchange them: {ceiling_raw:.0f} round trips/s; "
           f"lockstep + recorder = {recorded['steps_per_s'] / ceiling_raw:.2f} of that")
     print(f"  the same with the recorder taking both topics: {ceiling_recorded:.0f} round trips/s "
-          f"= {ceiling_recorded / ceiling:.2f} of the bare ping-pong; lockstep + recorder = "
+          f"= {ceiling_recorded / ceiling_raw:.2f} of the ping-pong with CDR bytes; lockstep + recorder = "
           f"{recorded['steps_per_s'] / ceiling_recorded:.2f} of that")
     for label, run in (("lockstep", plain), ("lockstep + recorder", recorded), ("composed + recorder", composed)):
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
