@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .fixed_step import FixedStepIntegrator, SimulationDiverged, StepResult
+from .lateness import LatenessWindow
 from .model import SnakeModel
 from .servo import CommandAnchor, JointCommand
 from .stamps import stamp_seconds
@@ -115,7 +116,7 @@ class SimulationSession:
         self.set_gains(np.full(joints, 1.0) if kp is None else kp, np.full(joints, 1.0) if kd is None else kd)
         self.zero_command = JointCommand.pure_torque(np.zeros(joints))
         self.counters = Counters()
-        self.lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)  # per real-time tick, for percentiles
+        self.lateness = LatenessWindow(LATENESS_WINDOW)  # per real-time tick, for percentiles
         self.physics_seconds = 0.0
         self.applied_work = 0.0  # J: joint work of every period stepped (resets do not undo it)
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
@@ -232,7 +233,7 @@ class SimulationSession:
         c.max_lateness = max(c.max_lateness, lateness)
         c.lateness_sum += max(lateness, 0.0)
         c.lateness_count += 1
-        self.lateness.append(max(lateness, 0.0))
+        self.lateness.add(max(lateness, 0.0))
         if behind > 1:
             c.late_ticks += 1
         owed = max(1, int(MAX_BEHIND / self.dt))
@@ -334,7 +335,7 @@ class SimulationSession:
             "numerical_health": "diverged" if self.failed else "ok", "reached": str(self.reached).lower(),
         }
         if self.mode == "realtime":
-            p50, p99 = np.percentile(self.lateness, (50, 99)) if self.lateness else (0.0, 0.0)
+            p50, p99 = self.lateness.percentiles((50, 99))
             values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),
                           max_lateness_s=f"{c.max_lateness:.6f}", mean_lateness_s=f"{c.mean_lateness:.6f}",
                           lateness_p50_s=f"{p50:.6f}", lateness_p99_s=f"{p99:.6f}")

@@ -71,9 +71,9 @@ def run_isolated(code: str) -> str:
 
 @pytest.mark.slow
 def test_the_ros_free_cores_do_not_load_rclpy():
-    modules = ["snake_sim.session", "snake_sim.simulator_config", "snake_sim.fixed_step", "snake_sim.fast",
-               "snake_sim.cdr", "snake_sim.bag.reader", "snake_sim.bag.writer", "snake_sim.bag.recover",
-               "snake_sim.bag.msgdefs",
+    modules = ["snake_sim.session", "snake_sim.lateness", "snake_sim.simulator_config", "snake_sim.fixed_step",
+               "snake_sim.fast", "snake_sim.cdr", "snake_sim.bag.reader", "snake_sim.bag.writer",
+               "snake_sim.bag.recover", "snake_sim.bag.msgdefs",
                "snake_sim.bag.metadata", "snake_control.controller", "snake_energy.monitor", "snake_energy.swim",
                "snake_energy.fast_swim", "snake_energy.analyze", "snake_sim", "snake_control", "snake_energy"]
     code = f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\nprint('rclpy' in sys.modules)"
