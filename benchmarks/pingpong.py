@@ -8,7 +8,7 @@ messages. No physics, no control law: what is left is rclpy's executor and Fast 
 lockstep step (state out, command back) cannot go below. Plain, each side takes and publishes
 message objects, as an rclpy node does by default; ``--raw``, CDR bytes (raw subscriptions, bytes
 published, snake_sim.cdr), as the simulator and the controller do. ``--subscribers 2``: ping starts
-once a second subscriber (a recorder of both topics) listens to /bench/ping.
+once a second subscriber (a recorder of both topics) listens to /bench/ping and /bench/pong.
 """
 
 from __future__ import annotations
@@ -84,8 +84,8 @@ def ping(seconds: float, stop: dict, raw: bool, subscribers: int = 1) -> dict:
     executor = ros.make_executor()
     executor.add_node(node)
     deadline = time.monotonic() + 60
-    while ((pub.get_subscription_count() < subscribers or sub.get_publisher_count() == 0)
-           and time.monotonic() < deadline):
+    while ((pub.get_subscription_count() < subscribers or sub.get_publisher_count() == 0
+            or node.count_subscribers("/bench/pong") < subscribers) and time.monotonic() < deadline):
         executor.spin_once(timeout_sec=0.05)
     end = time.monotonic() + 0.5
     while time.monotonic() < end:  # matching settles on the other side too
