@@ -30,6 +30,7 @@ ENCAPSULATION_BE = b"\x00\x00\x00\x00"
 _HEADER = 4  # bytes of encapsulation before the aligned payload
 _NS = 1_000_000_000
 JOINT_STATE_ARRAYS = ("position", "velocity", "effort")
+_STAMP_LE = struct.Struct("<iI")
 
 
 class CdrError(ValueError):
@@ -195,13 +196,24 @@ class _Reader:
 
 class JointStateDecoder:
     """sensor_msgs/JointState bytes -> :class:`JointStateData`. With ``expected_names`` the usual name list
-    (the robot's joints, little endian) is recognised in one comparison instead of parsed string by string."""
+    (the robot's joints, little endian) is recognised in one comparison instead of parsed string by string,
+    and the layout of the last such message is kept: a message of the same length whose bytes outside the
+    stamp and the values are the same (frame, names, counts, padding) is read at those offsets directly,
+    a third of the time (the same result: everything checked is in the bytes compared)."""
 
     def __init__(self, expected_names: Sequence[str] = ()) -> None:
         self.expected = tuple(expected_names)
         self._block = _encode_strings(self.expected) if self.expected else None
+        self._layout: _JointStateLayout | None = None
 
     def __call__(self, data: bytes) -> JointStateData:
+        known = self._layout
+        if known is not None and len(data) == known.size and all(data[a:b] == same for a, b, same in known.fixed):
+            sec, nanosec = _STAMP_LE.unpack_from(data, _HEADER)
+            position, velocity, effort = (np.frombuffer(data, "<f8", count, start).astype(np.float64)
+                                          for start, count in known.spans)
+            return JointStateData(stamp_ns=sec * _NS + nanosec, frame_id=known.frame_id, name=self.expected,
+                                  position=position, velocity=velocity, effort=effort)
         r = _Reader(data)
         stamp_ns = r.stamp("header.stamp")
         frame_id = r.string("header.frame_id")
@@ -214,9 +226,30 @@ class JointStateDecoder:
             names = tuple(r.string(f"name[{i}]") for i in range(count))
         # Bytes after the last field are ignored, as rclpy's own deserializer does (its serialize_message
         # leaves 8 there after an empty array).
-        position, velocity, effort = (r.float64s(field) for field in JOINT_STATE_ARRAYS)
+        spans = []
+        for field in JOINT_STATE_ARRAYS:
+            count = r.uint32(field)
+            spans.append((r._take(8 * count, 8, field) if count else r.offset, count))
+        position, velocity, effort = (np.frombuffer(data, r.order + "f8", count, start).astype(np.float64)
+                                      for start, count in spans)
+        if names is self.expected and r.order == "<":
+            ends = [_HEADER + 8] + [start + 8 * count for start, count in spans]
+            self._layout = _JointStateLayout(
+                size=len(data), frame_id=frame_id, spans=tuple(spans),
+                fixed=((0, _HEADER, bytes(data[:_HEADER])),
+                       *((a, b, bytes(data[a:b])) for a, (b, _) in zip(ends, spans, strict=False))))
         return JointStateData(stamp_ns=stamp_ns, frame_id=frame_id, name=names,
                               position=position, velocity=velocity, effort=effort)
+
+
+@dataclass(frozen=True)
+class _JointStateLayout:
+    """Where a JointState's stamp and values sit, and the bytes around them (offset, end, bytes)."""
+
+    size: int
+    frame_id: str
+    spans: tuple[tuple[int, int], ...]  # (offset, count) of position, velocity, effort
+    fixed: tuple[tuple[int, int, bytes], ...]
 
 
 def decode_joint_state(data: bytes) -> JointStateData:

@@ -129,6 +129,44 @@ def test_every_truncation_and_random_damage_is_a_cdr_error():
         assert isinstance(msg, cdr.JointStateData)  # damage in a value or name byte can still decode
 
 
+def decoded_or_error(decoder, data):
+    try:
+        msg = decoder(data)
+    except cdr.CdrError as exc:
+        return str(exc)
+    return (msg.stamp_ns, msg.frame_id, msg.name, *(tuple(getattr(msg, f)) for f in cdr.JOINT_STATE_ARRAYS))
+
+
+@pytest.mark.parametrize("arrays", [(9, 9, 9), (9, 0, 9), (0, 0, 9), (9, 9, 0)])
+def test_a_decoder_that_knows_the_layout_reads_what_a_fresh_one_reads(arrays, monkeypatch):
+    # After one good message the decoder reads messages laid out alike at the known offsets: the same
+    # result, or the same error, as a decoder that parses every field, whatever the damage.
+    names = joint_names(10)
+    good = encoded(names, *([0.1 * (i + 1)] * n for i, n in enumerate(arrays)), frame_id="odom", stamp_ns=7)
+    learned = cdr.JointStateDecoder(names)
+    learned(good)
+    with monkeypatch.context() as m:  # a message laid out alike never reaches the field-by-field reader
+        m.setattr(cdr, "_Reader", None)
+        restamped = bytearray(good)
+        restamped[4:12] = struct.pack("<iI", 3, 5)
+        assert learned(bytes(restamped)).stamp_ns == 3_000_000_005
+    rng = random.Random(sum(arrays))
+    for trial in range(3000):
+        damaged = bytearray(good)
+        if trial % 3 == 0:  # stamp and values only: the fast path
+            values = rng.sample(range(4, 12), 2) + [rng.randrange(len(good) - 8, len(good))]
+            for i in values:
+                damaged[i] = rng.randrange(256)
+        else:
+            for _ in range(rng.randint(1, 3)):
+                damaged[rng.randrange(len(damaged))] = rng.randrange(256)
+        assert decoded_or_error(learned, bytes(damaged)) == decoded_or_error(cdr.JointStateDecoder(names),
+                                                                              bytes(damaged))
+    other_frame = encoded(names, [0.5] * 9, [0.5] * 9, [0.5] * 9, frame_id="base", stamp_ns=2_000_000_001)
+    msg = learned(other_frame)
+    assert (msg.frame_id, msg.stamp_ns, msg.velocity[0]) == ("base", 2_000_000_001, 0.5)
+
+
 @pytest.mark.parametrize(("data", "needle"), [
     (b"\x00\x01", "shorter than the CDR encapsulation header"),
     (b"\x00\x07\x00\x00" + bytes(40), "not plain CDR"),
