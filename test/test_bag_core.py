@@ -206,6 +206,36 @@ def test_a_corrupted_byte_is_reported_never_returned_as_data(two_topic_bag):
     assert lost and around == [m for m in clean if m not in lost]  # everything but the damaged chunk
 
 
+def test_the_one_piece_message_record_writes_the_librarys_bytes(tmp_path, monkeypatch):
+    # BagWriter's McapWriter writes each message record in one piece; the files must be the ones the
+    # mcap library's own add_message writes: out-of-order log times, several chunks and files.
+    import random
+
+    from snake_sim.bag import writer as writer_module
+
+    rng = random.Random(5)
+    messages = [(rng.choice(("/a", "/b", "/c")), 10**9 + 500_000 * k + rng.randrange(-2_000_000, 2_000_000),
+                 bytes(rng.randrange(256) for _ in range(rng.choice((8, 40, 300)))), 10**9 + k)
+                for k in range(3000)]
+
+    def write(name: str) -> tuple[bool, list[bytes]]:
+        bag = tmp_path / name / "bag"  # the same bag name: the files record it
+        with BagWriter(bag, chunk_size=4096, max_file_size=200_000) as w:
+            for topic in ("/a", "/b", "/c"):
+                w.add_topic(topic, FLOAT64, [RELIABLE])
+            fast = w._mcap._fast
+            for topic, log_time, data, publish_time in messages:
+                w.write(topic, log_time, data, publish_time)
+        files = sorted(bag.glob("*.mcap"))
+        assert len(files) > 1
+        return fast, [f.read_bytes() for f in files] + [(bag / "metadata.yaml").read_bytes()]
+
+    fast, ours = write("ours")
+    monkeypatch.setattr(writer_module.McapWriter, "add_message", writer_module._LibraryWriter.add_message)
+    _, library = write("library")
+    assert fast and ours == library
+
+
 def test_the_writer_keeps_nothing_per_message(tmp_path):
     """Memory grows only by the chunk index MCAP's summary needs (about 0.7 kB per chunk with two
     channels), never by something per message: an hour at 1 kHz must not grow without bound."""

@@ -12,11 +12,14 @@ file is written unbuffered so that every finished chunk is on disk.
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
+from mcap.writer import Writer as _LibraryWriter
 
 from . import msgdefs
 from .errors import BagError, UnknownTypeError
@@ -100,6 +103,55 @@ class _UnbufferedFile:
 
     def close(self) -> None:
         os.close(self._fd)
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+
+
+class McapWriter(_LibraryWriter):
+    """The ``mcap`` library's writer with the message record written in one piece into its chunk.
+
+    The library's ``add_message`` builds a record object and writes it field by field: 4.6-4.9 us per
+    message, where the recorder has about 40 us per message for everything at 1 kHz (docs/ros.md).
+    This one does the same bookkeeping (statistics, the chunk's time range and message index) and
+    writes the same bytes (tested against the library's own path) in 2.6 us. It reaches into the
+    library's private state; where that is not what it expects (another version), or chunking is
+    off, it uses the library's method."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        chunk = getattr(self, "_Writer__chunk_builder", None)
+        self._fast = (chunk is not None and hasattr(self, "_Writer__statistics")
+                      and hasattr(self, "_Writer__maybe_finalize_chunk")
+                      and all(hasattr(chunk, a) for a in ("num_messages", "message_start_time", "message_end_time",
+                                                           "message_indices", "record_writer"))
+                      and hasattr(chunk.record_writer, "_buffer"))
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if not self._fast:
+            return super().add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                       publish_time=publish_time, sequence=sequence)
+        stats = self._Writer__statistics
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._Writer__chunk_builder
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buffer = chunk.record_writer._buffer
+        index.records.append((log_time, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        buffer.write(data)
+        self._Writer__maybe_finalize_chunk()
 
 
 class BagWriter:
