@@ -174,10 +174,11 @@ class _Reader:
         except UnicodeDecodeError as exc:
             raise CdrError(f"{what}: not UTF-8 ({exc.reason})") from None
 
-    def float64s(self, what: str) -> NDArray[np.float64]:
-        """A double sequence (its count, then the values; no alignment when it is empty)."""
+    def float64s_span(self, what: str) -> tuple[int, int]:
+        """A double sequence (its count, then the values; no alignment when it is empty), skipped:
+        (offset of its values, count)."""
         count = self.uint32(what)
-        return self.float64_array(count, what) if count else np.empty(0)
+        return (self._take(8 * count, 8, what) if count else self.offset), count
 
     def float64_array(self, count: int, what: str) -> NDArray[np.float64]:
         """A fixed-size double[count] (no count on the wire)."""
@@ -210,8 +211,7 @@ class JointStateDecoder:
         known = self._layout
         if known is not None and len(data) == known.size and all(data[a:b] == same for a, b, same in known.fixed):
             sec, nanosec = _STAMP_LE.unpack_from(data, _HEADER)
-            position, velocity, effort = (np.frombuffer(data, "<f8", count, start).astype(np.float64)
-                                          for start, count in known.spans)
+            position, velocity, effort = _doubles(data, "<", known.spans)
             return JointStateData(stamp_ns=sec * _NS + nanosec, frame_id=known.frame_id, name=self.expected,
                                   position=position, velocity=velocity, effort=effort)
         r = _Reader(data)
@@ -226,12 +226,8 @@ class JointStateDecoder:
             names = tuple(r.string(f"name[{i}]") for i in range(count))
         # Bytes after the last field are ignored, as rclpy's own deserializer does (its serialize_message
         # leaves 8 there after an empty array).
-        spans = []
-        for field in JOINT_STATE_ARRAYS:
-            count = r.uint32(field)
-            spans.append((r._take(8 * count, 8, field) if count else r.offset, count))
-        position, velocity, effort = (np.frombuffer(data, r.order + "f8", count, start).astype(np.float64)
-                                      for start, count in spans)
+        spans = [r.float64s_span(field) for field in JOINT_STATE_ARRAYS]
+        position, velocity, effort = _doubles(data, r.order, spans)
         if names is self.expected and r.order == "<":
             ends = [_HEADER + 8] + [start + 8 * count for start, count in spans]
             self._layout = _JointStateLayout(
@@ -240,6 +236,11 @@ class JointStateDecoder:
                        *((a, b, bytes(data[a:b])) for a, (b, _) in zip(ends, spans, strict=False))))
         return JointStateData(stamp_ns=stamp_ns, frame_id=frame_id, name=names,
                               position=position, velocity=velocity, effort=effort)
+
+
+def _doubles(data: bytes, order: str, spans) -> list[NDArray[np.float64]]:
+    """The double arrays at (offset, count) ``spans``, each a native, aligned, writable copy."""
+    return [np.frombuffer(data, order + "f8", count, start).astype(np.float64) for start, count in spans]
 
 
 @dataclass(frozen=True)
