@@ -9,16 +9,18 @@ ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an
 them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
 exchange them since session 8), the same with the recorder taking both topics (what a recording
 costs the transport itself, before any node does any work), lockstep with the recorder on every
-topic, and the same with the three nodes composed in one process (`swim --composed`). Target:
+topic, and the same with the three nodes composed in one process (`swim --composed`). The recorder
+and the energy monitor yield to the loop as `swim` starts them (`--background-nice`). Target:
 lockstep with the recorder >= 0.7 of the ping-pong rate.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
-        [--simulator-param NAME:=VALUE ...]
+        [--simulator-param NAME:=VALUE ...] [--background-nice N]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -34,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from ros_helpers import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
 
+from snake_energy.launcher import BACKGROUND_NICE, lower_priority  # noqa: E402
 from snake_sim.bag.reader import BagReader  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -61,7 +64,7 @@ def serialization_cost(n: int = 10, repeats: int = 20000) -> tuple[float, float]
     return (t1 - t0) / repeats, (t2 - t1) / repeats
 
 
-def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = False) -> float:
+def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = False, nice: int = 0) -> float:
     """Round trips per second of the bare two-process ping-pong (benchmarks/pingpong.py; ``raw``: CDR bytes;
     ``recorded``: with the recorder taking both topics, as it takes /joint_states and /joint_command)."""
     script = [sys.executable, str(ROOT / "benchmarks" / "pingpong.py")]
@@ -71,7 +74,7 @@ def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = Fa
         if recorded:
             recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
                                          "/bench/ping", "/bench/pong"], env=env_for(domain), start_new_session=True,
-                                        stderr=subprocess.DEVNULL)
+                                        stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
         pong = subprocess.Popen([*script, "pong", *flags], env=env_for(domain), start_new_session=True)
         try:
             out = subprocess.run([*script, "ping", "--seconds", str(seconds), *flags,
@@ -93,7 +96,7 @@ def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = Fa
 
 
 def lockstep(domain: int, seconds: float, recording: bool, composed: bool = False,
-             simulator_params: tuple[str, ...] = ()) -> dict:
+             simulator_params: tuple[str, ...] = (), nice: int = 0) -> dict:
     """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step."""
     status: dict[str, str] = {}
 
@@ -108,11 +111,11 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
         if recording:
             recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
                                          "--all"], env=env_for(domain), start_new_session=True,
-                                        stderr=subprocess.DEVNULL)
+                                        stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
         try:
             with nodes(domain, {"simulator": ["start_paused:=true", *simulator_params], "controller": [],
                                 "energy_monitor": []},
-                       composed=composed) as procs:
+                       composed=composed, background_nice=nice) as procs:
                 if recorder is not None:
                     def recorder_listens() -> bool:
                         return all("recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
@@ -147,15 +150,21 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object on the last line")
     parser.add_argument("--simulator-param", action="append", default=[], metavar="NAME:=VALUE",
                         help="a simulator parameter for every lockstep run (repeatable), e.g. clock_decimation:=1")
+    parser.add_argument("--background-nice", type=int, default=BACKGROUND_NICE, metavar="N",
+                        help="as swim's: the recorder's and the energy monitor's nice value raised by N "
+                             f"(default {BACKGROUND_NICE}, swim's default; 0: as they start)")
     args = parser.parse_args()
+    if not 0 <= args.background_nice <= 19:
+        parser.error(f"--background-nice must be 0-19, got {args.background_nice}")
     os.environ["SNAKE_EXECUTOR"] = args.executor
-    extra = tuple(args.simulator_param)
+    extra, nice = tuple(args.simulator_param), args.background_nice
     ceiling = pingpong(fresh_domain(), args.seconds)
     ceiling_raw = pingpong(fresh_domain(), args.seconds, raw=True)
-    ceiling_recorded = pingpong(fresh_domain(), args.seconds, raw=True, recorded=True)
-    plain = lockstep(fresh_domain(), args.seconds, recording=False, simulator_params=extra)
-    recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra)
-    composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra)
+    ceiling_recorded = pingpong(fresh_domain(), args.seconds, raw=True, recorded=True, nice=nice)
+    plain = lockstep(fresh_domain(), args.seconds, recording=False, simulator_params=extra, nice=nice)
+    recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra, nice=nice)
+    composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra,
+                        nice=nice)
     result = {"pingpong_round_trips_per_s": ceiling, "pingpong_raw_round_trips_per_s": ceiling_raw,
               "ratio_recording_raw": recorded["steps_per_s"] / ceiling_raw,
               "pingpong_recorded_round_trips_per_s": ceiling_recorded,
@@ -166,7 +175,8 @@ def main() -> None:
               "cpu_us_per_step": plain["cpu_us_per_step"],
               "cpu_us_per_step_recording": recorded["cpu_us_per_step"],
               "steps_per_s_composed_recording": composed["steps_per_s"],
-              "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor}
+              "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor,
+              "background_nice": nice}
     ser, de = serialization_cost()
     print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
     print(f"  the same with CDR bytes, as the simulator and controller exchange them: {ceiling_raw:.0f} round trips/s; "

@@ -226,6 +226,32 @@ def scheduling(priority: int | None, cpus: set[int] | None):
     return apply
 
 
+# The processes that only watch the loop: --background-nice applies to them.
+BACKGROUND_NODES = ("recorder", "energy_monitor")
+BACKGROUND_NICE = 5  # a third of a nice-0 share: enough to keep up beside three busy groups (docs/ros.md)
+AUTOGROUP = Path("/proc/self/autogroup")
+AUTOGROUP_RETRY = 0.05  # s; the kernel takes one unprivileged autogroup change per 100 ms system-wide
+
+
+def lower_priority(nice: int, autogroup: Path = AUTOGROUP, attempts: int = 10) -> None:
+    """A preexec step, after the child's setsid: raise its nice value by ``nice`` (every thread it starts
+    inherits it) and, where the kernel groups tasks by session (CONFIG_SCHED_AUTOGROUP), its session's
+    group's too. With autogroups, each node started in a session of its own competes as one group and a
+    thread's nice value only counts inside it: nice alone left the recorder as heavy as the simulator
+    (docs/ros.md). Raising either needs no privilege; a kernel without autogroups has no file to write."""
+    if nice <= 0:
+        return
+    os.nice(nice)
+    for _ in range(attempts):
+        try:
+            autogroup.write_text(str(os.getpriority(os.PRIO_PROCESS, 0)))
+            return
+        except BlockingIOError:  # EAGAIN: another change within the last 100 ms
+            time.sleep(AUTOGROUP_RETRY)
+        except OSError:  # no autogroups here, or not ours to change
+            return
+
+
 def check_scheduling(priority: int | None, cpus: set[int] | None) -> None:
     """LaunchError (one line) if this machine refuses the setting: try it on a throwaway child."""
     try:
@@ -558,6 +584,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "needs CAP_SYS_NICE)")
     parser.add_argument("--cpus", default=None, metavar="LIST",
                         help="pin the simulator and controller to these CPUs (e.g. 1 or 0,1 or 0-1)")
+    parser.add_argument("--background-nice", type=int, default=BACKGROUND_NICE, metavar="N",
+                        help="raise the nice value of the recorder and the energy monitor, which only watch the "
+                             f"loop, by N (0-19, default {BACKGROUND_NICE}; 0 leaves them as they are): they yield "
+                             "the CPU to the simulator and the controller when both cores are busy")
     parser.add_argument("--simulator-cpus", default=None, metavar="LIST",
                         help="the simulator alone on these CPUs, every other node, the recorder and this launcher "
                              "on the rest (no privilege needed; realtime at 1 ms: p99 lateness 0.5-0.7 ms instead "
@@ -585,6 +615,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--path {args.path}: {exc}")
     if args.initial_pose is not None and not all(math.isfinite(v) for v in args.initial_pose):
         parser.error("--initial-pose must be three finite numbers")
+    if not 0 <= args.background_nice <= 19:
+        parser.error(f"--background-nice must be 0-19, got {args.background_nice}")
     if args.realtime_priority is not None and not 1 <= args.realtime_priority <= 98:
         parser.error(f"--realtime-priority must be 1-98, got {args.realtime_priority}")
     try:
@@ -614,6 +646,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 loop_scheduling()
             if placement is not None:
                 os.sched_setaffinity(0, placement[0] if name in ("simulator", "composed") else placement[1])
+            if name in BACKGROUND_NODES:
+                lower_priority(args.background_nice)
 
         return preexec
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -13,7 +14,7 @@ from pathlib import Path
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from snake_energy.launcher import NODES, derived_overrides
+from snake_energy.launcher import BACKGROUND_NODES, NODES, derived_overrides, lower_priority
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ROOT / "config" / "swim.yaml"
@@ -47,9 +48,11 @@ def cpu_load(processes: int = 2, seconds: float = 120.0):
 
 
 @contextmanager
-def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, composed: bool = False):
+def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, composed: bool = False,
+          background_nice: int = 0):
     """Run the named nodes with the default params file plus extra -p overrides (with ``composed``: all
-    three in one process, snake_energy.composed); always stop them."""
+    three in one process, snake_energy.composed); always stop them. ``background_nice``: as `swim
+    --background-nice` does to the energy monitor."""
     from snake_energy.launcher import composed_command
 
     derived = derived_overrides(PARAMS, distance)
@@ -63,7 +66,8 @@ def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, compo
             cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(PARAMS)]
             for o in derived[node] + extra:
                 cmd += ["-p", f"{node}:{o}"]
-            procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True,
+            lower = functools.partial(lower_priority, background_nice) if node in BACKGROUND_NODES else None
+            procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True, preexec_fn=lower,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         yield procs
     finally:

@@ -270,7 +270,9 @@ def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
                                                  (["--simulator-cpus", "99"], "may use CPUs"),
                                                  (["--simulator-cpus", "0-511"], "may use CPUs"),
                                                  (["--simulator-cpus", "x"], "is not a CPU list"),
-                                                 (["--simulator-cpus", "0", "--cpus", "0"], "give one")])
+                                                 (["--simulator-cpus", "0", "--cpus", "0"], "give one"),
+                                                 (["--background-nice", "20"], "must be 0-19"),
+                                                 (["--background-nice", "-5"], "must be 0-19")])
 def test_impossible_scheduling_options_are_refused_in_one_line(option, message):
     r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", *option], capture_output=True,
                        text=True, timeout=60, env=env_for(fresh_domain()))
@@ -338,6 +340,42 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     rest = allowed - {mine}
     assert found["simulator_node"] == {mine}
     assert all(found[n] == rest for n in ("controller_node", "monitor_node", "recorder_node")), found
+
+
+def autogroup_nice(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/autogroup").read_text().split()[-1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def test_the_recorder_and_the_monitor_yield_to_the_loop_and_background_nice_0_leaves_them(tmp_path):
+    # With autogroups each node in its own session competes as one group, whatever its threads' nice
+    # value says: the group's nice must rise too (docs/ros.md).
+    names = ("simulator_node", "controller_node", "monitor_node", "recorder_node")
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+
+    def probe(pid: int) -> tuple[int, int | None]:
+        return os.getpriority(os.PRIO_PROCESS, pid), autogroup_nice(pid)
+
+    grouped = autogroup_nice(os.getpid()) is not None
+    from snake_energy.launcher import BACKGROUND_NICE
+
+    for option, raised in (([], BACKGROUND_NICE), (["--background-nice", "0"], 0)):
+        domain = fresh_domain()
+        swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration",
+                                 "3", "--bag", str(tmp_path / f"bag{raised}"), "--domain-id", str(domain), *option],
+                                env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        found = probe_children(swim, names, probe)
+        expected = min(19, base + raised)
+        for name in ("monitor_node", "recorder_node"):
+            assert found[name][0] == expected, (option, found)
+            if grouped:
+                assert found[name][1] == (expected if raised else 0), (option, found)
+        for name in ("simulator_node", "controller_node"):
+            assert found[name][0] == base, (option, found)
+            if grouped:
+                assert found[name][1] == 0, (option, found)
 
 
 def test_a_paused_simulator_reports_which_subscriptions_it_has_matched():
