@@ -48,6 +48,13 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICK
 
 
+def steal_seconds() -> list[float]:
+    """Per CPU, the time the hypervisor ran something else while this VM's vCPU wanted to run
+    (/proc/stat's steal): the part of a slow minute that is the host's, not the code's."""
+    lines = [line.split() for line in Path("/proc/stat").read_text().splitlines()]
+    return [int(f[8]) / TICK for f in lines if f[0].startswith("cpu") and f[0] != "cpu"]
+
+
 def serialization_cost(n: int = 10, repeats: int = 20000) -> tuple[float, float]:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
@@ -126,11 +133,11 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                 spin_until(ex, lambda: int(status.get("steps", 0)) > 500, timeout=60)  # warm-up
                 watched = [*procs, *([recorder] if recorder else [])]
                 steps0, phys0 = int(status["steps"]), float(status["physics_seconds"])
-                cpu0 = [cpu_seconds(p.pid) for p in watched]
+                cpu0, steal0 = [cpu_seconds(p.pid) for p in watched], steal_seconds()
                 t0 = time.monotonic()
                 spin_until(ex, lambda: False, timeout=seconds)
                 wall = time.monotonic() - t0
-                cpu1 = [cpu_seconds(p.pid) for p in watched]
+                cpu1, steal1 = [cpu_seconds(p.pid) for p in watched], steal_seconds()
                 steps1, phys1 = int(status["steps"]), float(status["physics_seconds"])
         finally:
             if recorder is not None:
@@ -140,6 +147,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
     names = [*(["composed"] if composed else ["simulator", "controller", "energy_monitor"]),
              *(["recorder"] if recording else [])]
     return {"steps_per_s": steps / wall, "physics_us": 1e6 * (phys1 - phys0) / steps,
+            "steal_fraction": [(b - a) / wall for a, b in zip(steal0, steal1, strict=True)],
             "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}
 
 
@@ -176,6 +184,8 @@ def main() -> None:
               "cpu_us_per_step_recording": recorded["cpu_us_per_step"],
               "steps_per_s_composed_recording": composed["steps_per_s"],
               "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor,
+              "steal_fraction": {"lockstep": plain["steal_fraction"], "recording": recorded["steal_fraction"],
+                                 "composed_recording": composed["steal_fraction"]},
               "background_nice": nice}
     ser, de = serialization_cost()
     print(f"bare two-process JointState ping-pong (the transport ceiling): {ceiling:.0f} round trips/s")
@@ -188,7 +198,8 @@ def main() -> None:
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
               f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")
         print(f"  per step: physics {run['physics_us']:.0f} us; CPU "
-              + ", ".join(f"{n} {us:.0f} us" for n, us in run["cpu_us_per_step"].items()))
+              + ", ".join(f"{n} {us:.0f} us" for n, us in run["cpu_us_per_step"].items())
+              + "; stolen by the host " + ", ".join(f"{100 * f:.1f} %" for f in run["steal_fraction"]))
     print(f"  JointState (de)serialization: {1e6 * ser:.1f} / {1e6 * de:.1f} us each")
     print("  the rest is rclpy's executor and Fast DDS in each process; 2 cores serve 3-4 node processes")
     if args.json:

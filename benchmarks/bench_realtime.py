@@ -8,6 +8,9 @@ the end must be there.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration 60] [--json] [swim options ...]
 
+It also prints the share of each CPU the host stole from this VM over the same window (/proc/stat):
+a run with a few per cent stolen is a slow minute of the machine, not of the code.
+
 Targets: 0 dropped periods, p99 lateness <= 1 ms, recorder <= 100 us CPU per period, nothing lost.
 """
 
@@ -25,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT))
 
-from bench_lockstep import cpu_seconds  # noqa: E402
+from bench_lockstep import cpu_seconds, steal_seconds  # noqa: E402
 from ros_helpers import env_for, fresh_domain  # noqa: E402
 
 from snake_sim.bag.reader import BagReader  # noqa: E402
@@ -90,7 +93,9 @@ def main() -> None:
         swim = subprocess.Popen(cmd, env=env_for(domain), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         samples: dict[int, list[tuple[float, float]]] = {}  # pid -> (time, cpu) once a second
         names: dict[int, str] = {}
+        steal: list[tuple[float, list[float]]] = []  # (time, per-CPU steal) once a second
         while swim.poll() is None:
+            steal.append((time.monotonic(), steal_seconds()))
             for pid, name in {swim.pid: "launcher", **children(swim.pid)}.items():
                 try:
                     sample = (time.monotonic(), cpu_seconds(pid))
@@ -118,8 +123,12 @@ def main() -> None:
         if len(window) >= 2:
             (t0, c0), (t1, c1) = window[0], window[-1]
             cpu[names[pid]] = 1e6 * (c1 - c0) / max((t1 - t0) / summary["wall_time"] * periods, 1)
+    stolen = [sample for sample in steal if start <= sample[0] <= end]
+    steal_fraction = ([(b - a) / (stolen[-1][0] - stolen[0][0]) for a, b in zip(stolen[0][1], stolen[-1][1],
+                                                                                 strict=True)]
+                      if len(stolen) >= 2 else [])
     result = {"duration_s": summary["sim_time"], "wall_time_s": summary["wall_time"],
-              "periods": int(periods), **timing, "cpu_us_per_period": cpu,
+              "periods": int(periods), **timing, "cpu_us_per_period": cpu, "steal_fraction": steal_fraction,
               "lost": {t: missing for t, (_, missing) in lost.items()},
               "recorded": {t: count for t, (count, _) in lost.items()}}
     print(f"realtime, 1 ms, recording: {summary['sim_time']:.1f} s simulated in {summary['wall_time']:.1f} s wall")
@@ -128,6 +137,8 @@ def main() -> None:
           f"{1e3 * timing['lateness_p99_s']:.3f} ms (target <= 1 ms), max {1e3 * timing['max_lateness_s']:.1f} ms")
     print("  CPU per period: " + ", ".join(f"{n} {us:.0f} us" for n, us in sorted(cpu.items()))
           + " (recorder target <= 100 us)")
+    print("  stolen by the host (steal time, per CPU): " + ", ".join(f"cpu{i} {100 * f:.1f} %"
+                                                                        for i, f in enumerate(steal_fraction)))
     print("  bag: " + ", ".join(f"{t} {count} recorded, {missing} missing" for t, (count, missing) in lost.items()))
     if args.json:
         print(json.dumps(result))
