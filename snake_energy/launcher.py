@@ -590,8 +590,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "the CPU to the simulator and the controller when both cores are busy")
     parser.add_argument("--simulator-cpus", default=None, metavar="LIST",
                         help="the simulator alone on these CPUs, every other node, the recorder and this launcher "
-                             "on the rest (no privilege needed; realtime at 1 ms: p99 lateness 0.5-0.7 ms instead "
-                             "of 1.5-2, docs/ros.md)")
+                             "on the rest (no privilege needed; realtime at 1 ms: p99 lateness about 0.5 ms instead "
+                             "of 0.8-0.9 in calm minutes, docs/ros.md)")
     args = parser.parse_args(argv)
     if not (args.distance > 0 and math.isfinite(args.distance)):
         parser.error("--distance must be > 0")
