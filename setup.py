@@ -21,7 +21,8 @@ def config_files() -> list[tuple[str, list[str]]]:
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy", "snake_energy.study"],
+    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy", "snake_energy.launch",
+              "snake_energy.study"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -40,7 +41,7 @@ setup(
             "controller = snake_control.controller_node:main",
             "guidance = snake_control.guidance_node:main",
             "energy_monitor = snake_energy.monitor_node:main",
-            "swim = snake_energy.launcher:main",
+            "swim = snake_energy.launch.cli:main",
             "composed = snake_energy.composed:main",
             "recorder = snake_sim.bag.recorder_node:main",
             "player = snake_sim.bag.player_node:main",

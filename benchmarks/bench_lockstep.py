@@ -36,7 +36,9 @@ sys.path.insert(0, str(ROOT))
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from ros_helpers import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
 
-from snake_energy.launcher import BACKGROUND_NICE, lower_priority  # noqa: E402
+from snake_energy.launch.plan import BACKGROUND_NICE  # noqa: E402
+from snake_energy.launch.processes import lower_priority  # noqa: E402
+from snake_sim import topics  # noqa: E402
 from snake_sim.bag.reader import BagReader  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -109,7 +111,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
-            if st.name == "underwater_snake/simulator":
+            if st.name == topics.SIMULATOR_STATUS:
                 status.update({kv.key: kv.value for kv in st.values})
 
     with tempfile.TemporaryDirectory() as tmp, listener(domain) as (node, ex):

@@ -88,7 +88,7 @@ def main() -> None:
     domain = fresh_domain()
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
-        cmd = [sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", str(args.duration),
+        cmd = [sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", str(args.duration),
                "--distance", "1000", "--bag", str(bag), "--json", "--domain-id", str(domain), *swim_args]
         swim = subprocess.Popen(cmd, env=env_for(domain), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         samples: dict[int, list[tuple[float, float]]] = {}  # pid -> (time, cpu) once a second

@@ -24,7 +24,8 @@ from snake_control.gait import Gait  # noqa: E402
 from snake_control.pd import JointPD  # noqa: E402
 from snake_energy.monitor import EnergyBook  # noqa: E402
 from snake_energy.swim import SwimOptions, initial_state, swim  # noqa: E402
-from snake_sim.fixed_step import INTEGRATORS, FixedStepIntegrator, SimulationDiverged  # noqa: E402
+from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged  # noqa: E402
+from snake_sim.methods import INTEGRATORS  # noqa: E402
 from snake_sim.model import SnakeModel  # noqa: E402
 from snake_sim.params import load_preset  # noqa: E402
 from snake_sim.session import run_sampled  # noqa: E402

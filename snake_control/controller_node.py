@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from snake_sim import cdr, defaults, stamps
+from snake_sim import cdr, defaults, stamps, topics
 from snake_sim import ros_interface as ros
 from snake_sim.params import float_list
 
@@ -76,17 +76,17 @@ class ControllerNode(Node):
         self.command_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.reference_encoder = cdr.JointStateEncoder(self.names, joints, joints, 0)
         self.rejected = 0
-        self.pub_cmd = self.create_publisher(JointState, ros.TOPIC_JOINT_COMMAND, ros.QOS_STREAM)
-        self.pub_gains = self.create_publisher(Float64MultiArray, ros.TOPIC_GAINS, ros.QOS_LATCHED)
-        self.pub_ref = self.create_publisher(JointState, ros.TOPIC_REFERENCE, ros.QOS_STREAM)
-        self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
+        self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, ros.QOS_STREAM)
+        self.pub_gains = self.create_publisher(Float64MultiArray, topics.GAINS, ros.QOS_LATCHED)
+        self.pub_ref = self.create_publisher(JointState, topics.REFERENCE, ros.QOS_STREAM)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
         self.joint_offset = 0.0  # in force
         self.joint_offset_target = 0.0  # the latest one received
         self.joint_offset_rate = float(d("joint_offset_rate", JOINT_OFFSET_RATE,
                                          ParameterDescriptor(read_only=True)).value)
         if not self.joint_offset_rate > 0:
             raise ValueError(f"joint_offset_rate must be > 0 rad/s, got {self.joint_offset_rate}")
-        self.create_subscription(Float64, ros.TOPIC_JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
+        self.create_subscription(Float64, topics.JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
         self.sync_period = float(d("joint_offset_sync_period", 0.0, ParameterDescriptor(read_only=True)).value)
         self.sync_wait = float(d("joint_offset_wait", 2.0, ParameterDescriptor(read_only=True)).value)
         if not (math.isfinite(self.sync_period) and self.sync_period >= 0):
@@ -97,7 +97,7 @@ class ControllerNode(Node):
         self.answers: deque[tuple[float, float | None]] = deque()  # (odometry stamp, offset or None: rejected)
         self.held: cdr.JointStateData | None = None  # the state waiting for its offset
         self.held_since = 0.0
-        self.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
+        self.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
                                  ros.QOS_DEEP)
         if self.sync_period > 0:
             self.create_timer(0.05, self.check_held)
@@ -155,9 +155,9 @@ class ControllerNode(Node):
             self.joint_offset_target = value
 
     def on_joint_offset_stamped(self, msg: JointState) -> None:
-        if list(msg.name) != [ros.JOINT_OFFSET_NAME] or len(msg.position) != 1:
+        if list(msg.name) != [topics.JOINT_OFFSET_NAME] or len(msg.position) != 1:
             self.rejected += 1
-            self.get_logger().warn(f"rejected stamped joint offset: needs name [{ros.JOINT_OFFSET_NAME!r}] and one "
+            self.get_logger().warn(f"rejected stamped joint offset: needs name [{topics.JOINT_OFFSET_NAME!r}] and one "
                                    "position", throttle_duration_sec=1.0)
             return
         value = float(msg.position[0])
@@ -166,7 +166,7 @@ class ControllerNode(Node):
             if valid:
                 self.joint_offset_target = value
             return
-        stamp = ros.time_seconds(msg.header.stamp)
+        stamp = stamps.stamp_seconds(msg.header.stamp)
         if stamp <= self.answered_until:
             return  # a repeat (the guidance resends its last answer while the loop is quiet)
         self.answers.append((stamp, value if valid else None))  # a rejected value still answers its odometry

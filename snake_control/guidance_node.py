@@ -32,6 +32,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
 from snake_sim import ros_interface as ros
+from snake_sim import stamps, topics
 
 from .guidance import GuidanceError, PathFollower, PathSpec
 
@@ -65,13 +66,13 @@ class GuidanceNode(Node):
         except (OSError, yaml.YAMLError, GuidanceError, TypeError, ValueError) as exc:
             raise ValueError(f"guidance path: {exc}") from None
         self.follower = PathFollower(self.spec)
-        self.pub_offset = self.create_publisher(Float64, ros.TOPIC_JOINT_OFFSET, ros.QOS_DEEP)
-        self.pub_offset_stamped = self.create_publisher(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
-        self.pub_status = self.create_publisher(DiagnosticArray, ros.TOPIC_GUIDANCE, ros.QOS_DEEP)
-        self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP)
-        self.create_subscription(PathMsg, ros.TOPIC_PATH, self.on_path, ros.QOS_LATCHED)
+        self.pub_offset = self.create_publisher(Float64, topics.JOINT_OFFSET, ros.QOS_DEEP)
+        self.pub_offset_stamped = self.create_publisher(JointState, topics.JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.GUIDANCE, ros.QOS_DEEP)
+        self.create_subscription(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP)
+        self.create_subscription(PathMsg, topics.PATH, self.on_path, ros.QOS_LATCHED)
         self.offset_msg = Float64()
-        self.offset_stamped_msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[0.0])
+        self.offset_stamped_msg = JointState(name=[topics.JOINT_OFFSET_NAME], position=[0.0])
         self.answered_at: float | None = None  # wall time of the last stamped answer
         self.create_timer(RESEND_AFTER, self.resend_answer)
         # With pause_on_complete the simulator is paused at the odometry that completes the path before
@@ -90,7 +91,7 @@ class GuidanceNode(Node):
                             self.spec.acceptance_radius, self.spec.heading_gain, self.spec.max_offset,
                             self.spec.max_rate)
         except GuidanceError as exc:
-            self.get_logger().warn(f"rejected path on {ros.TOPIC_PATH}: {exc}")
+            self.get_logger().warn(f"rejected path on {topics.PATH}: {exc}")
             return
         self.spec = spec
         self.follower = PathFollower(spec, last_t=self.follower.last_t)
@@ -101,7 +102,7 @@ class GuidanceNode(Node):
         if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.get_logger().warn("rejected odometry with a non-finite position", throttle_duration_sec=1.0)
             return
-        state = self.follower.update(ros.time_seconds(msg.header.stamp), (p.x, p.y), yaw(msg.pose.pose.orientation))
+        state = self.follower.update(stamps.stamp_seconds(msg.header.stamp), (p.x, p.y), yaw(msg.pose.pose.orientation))
         if state.complete and self.pause_client is not None and not self.pause_requested:
             self.pause_requested = True
             if self.pause_client.service_is_ready():

@@ -56,11 +56,6 @@ class Series:
         return np.asarray(self.t), np.asarray(self.rows)
 
 
-def stamp(msg) -> float:
-    """A recorded message's header stamp in seconds, as the live nodes compute it."""
-    return stamp_seconds(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
-
-
 def _flatten(prefix: str, value, out: dict) -> None:
     if hasattr(value, "__dataclass_fields__"):
         for name in value.__dataclass_fields__:
@@ -266,7 +261,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         nonlocal first_t, last_t
         if topic == "/joint_states":
             full = len(msg.velocity) and len(msg.effort)
-            if full and book.add_joint_sample(t := stamp(msg), msg.effort, msg.velocity):
+            if full and book.add_joint_sample(t := stamp_seconds(msg.header.stamp), msg.effort, msg.velocity):
                 first_t = t if first_t is None else first_t
                 last_t = t
                 scan.add(t, msg.position)
@@ -275,12 +270,12 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                 series["energy"].add(t, [book.energy])
                 series["p_avg"].add(t, [book.p_avg])
         elif topic == "/joint_command" and len(msg.effort):
-            book.add_command(stamp(msg), msg.effort)
+            book.add_command(stamp_seconds(msg.header.stamp), msg.effort)
         elif topic == "/snake/applied_work" and len(msg.position) == 1 and len(msg.velocity) == 1:
-            book.add_applied_work(stamp(msg), float(msg.position[0]), float(msg.velocity[0]))
+            book.add_applied_work(stamp_seconds(msg.header.stamp), float(msg.position[0]), float(msg.velocity[0]))
         elif topic == "/snake/odom":
             p = msg.pose.pose.position
-            if book.add_pose_sample(t := stamp(msg), p.x, p.y, msg.twist.twist.linear.x):
+            if book.add_pose_sample(t := stamp_seconds(msg.header.stamp), p.x, p.y, msg.twist.twist.linear.x):
                 series["odom"].add(t, [p.x, p.y])
                 series["v"].add(t, [msg.twist.twist.linear.x])
 
@@ -316,20 +311,21 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                         release(*heapq.heappop(window))
                 elif topic == "/snake/joint_reference":
                     msg = decoder.decode(topic, m.data)
-                    series["phi_ref"].add(stamp(msg), msg.position)
+                    series["phi_ref"].add(stamp_seconds(msg.header.stamp), msg.position)
                 elif topic == "/snake/links":
                     if links_seen in keep_links:
                         msg = decoder.decode(topic, m.data)
-                        links.append((stamp(msg), np.array([[q.position.x, q.position.y] for q in msg.poses])))
+                        links.append((stamp_seconds(msg.header.stamp),
+                                      np.array([[q.position.x, q.position.y] for q in msg.poses])))
                     links_seen += 1
                 elif topic.startswith("/snake/energy/") and topic.rsplit("/", 1)[1] in ENERGY_TOPICS:
                     monitor_raw[topic.rsplit("/", 1)[1]] = (topic, m.data)  # only the last one counts
                 elif topic == "/snake/guidance":
                     msg = decoder.decode(topic, m.data)
                     values = {kv.key: kv.value for st in msg.status for kv in st.values}
-                    guidance.add(stamp(msg), values)
+                    guidance.add(stamp_seconds(msg.header.stamp), values)
                     if "cross_track_error" in values:
-                        cross_track.add(stamp(msg), [float(values["cross_track_error"])])
+                        cross_track.add(stamp_seconds(msg.header.stamp), [float(values["cross_track_error"])])
                 if tables is not None:
                     tables.add(topic, m.log_time, m.data, msg)
             while window:

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from snake_sim import cdr, defaults, stamps
+from snake_sim import cdr, defaults, stamps, topics
 from snake_sim import ros_interface as ros
 from snake_sim.params import ParameterError, load_preset
 
@@ -58,25 +58,25 @@ class EnergyMonitorNode(Node):
         self.cycles_published = 0
         self.cot_published = None
         self.energy_published = math.nan
-        pub = lambda name: self.create_publisher(Float64, f"{ros.ENERGY_PREFIX}/{name}", ros.QOS_STREAM)  # noqa: E731
+        pub = lambda name: self.create_publisher(Float64, f"{topics.ENERGY_PREFIX}/{name}", ros.QOS_STREAM)  # noqa: E731
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
-        self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
         # reader histories are slow in these wheels (docs/ros.md).
         if source == "applied_work":
-            self.work_decoder = cdr.JointStateDecoder([ros.APPLIED_WORK_NAME])
-            self.create_subscription(JointState, ros.TOPIC_APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
+            self.work_decoder = cdr.JointStateDecoder([topics.APPLIED_WORK_NAME])
+            self.create_subscription(JointState, topics.APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
         else:
             # Two 1 kHz streams: read as CDR bytes, without rclpy's message objects (snake_sim.cdr).
             self.decoder = cdr.JointStateDecoder(self.names)
-            self.create_subscription(JointState, ros.TOPIC_JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True)
-            self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True)
-        self.create_subscription(Odometry, ros.TOPIC_ODOM, self.on_odom, ros.QOS_DEEP, raw=True)
+            self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True)
+            self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True)
+        self.create_subscription(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP, raw=True)
         self.guidance = GuidanceTrack()
         self.pub_per_meter, self.pub_cot_path = pub("energy_per_meter"), pub("cot_path")
         self.pub_cross_track_rms = pub("cross_track_rms")
-        self.create_subscription(DiagnosticArray, ros.TOPIC_GUIDANCE, self.on_guidance, ros.QOS_DEEP)
+        self.create_subscription(DiagnosticArray, topics.GUIDANCE, self.on_guidance, ros.QOS_DEEP)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _reject(self, what: str, exc: Exception) -> None:
@@ -161,7 +161,7 @@ class EnergyMonitorNode(Node):
 
     def on_guidance(self, msg: DiagnosticArray) -> None:
         values = {kv.key: kv.value for st in msg.status for kv in st.values}
-        self.guidance.add(ros.time_seconds(msg.header.stamp), values)
+        self.guidance.add(stamps.stamp_seconds(msg.header.stamp), values)
         g = self.guidance
         if g.samples % self.decimation == 0 or g.last.get("complete") == "True":
             per_meter = g.energy_per_meter(self.book.energy)
@@ -171,7 +171,7 @@ class EnergyMonitorNode(Node):
 
     def publish_diagnostics(self) -> None:
         b = self.book
-        st = DiagnosticStatus(name="underwater_snake/energy_monitor", level=DiagnosticStatus.OK,
+        st = DiagnosticStatus(name=topics.MONITOR_STATUS, level=DiagnosticStatus.OK,
                               message=f"{len(b.energy_integral.completed)} gait cycles")
         if b.first_stamp:  # it joined a run already under way: say so, the numbers start there
             st.level = DiagnosticStatus.WARN

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from . import servo, state
-from .fixed_step import ROSENBROCK_GAMMA
+from .methods import ROSENBROCK_GAMMA
 from .model import SnakeModel
 
 state_offsets = njit(cache=True)(state.offsets)

@@ -34,18 +34,20 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from .methods import (
+    COMMAND_MODES,
+    INTEGRATORS,
+    MAX_SUBSTEPS,
+    RK4_STABILITY_LIMIT,
+    ROSENBROCK_GAMMA,
+    ROSENBROCK_MAX_SUBSTEP,
+)
 from .model import SnakeModel
 from .servo import CommandAnchor, JointCommand, impedance_torque
 
 Array = NDArray[np.float64]
 CommandMode = Literal["impedance", "effort"]
 IntegratorName = Literal["rosenbrock", "rk4", "stable_pd"]
-COMMAND_MODES = ("impedance", "effort")
-INTEGRATORS = ("rosenbrock", "rk4", "stable_pd")
-RK4_STABILITY_LIMIT = 2.785  # |lambda h| on the real axis
-ROSENBROCK_MAX_SUBSTEP = 0.34e-3  # s: three substeps per 1 ms period keep v_bar and P_avg within 1e-4
-ROSENBROCK_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
-MAX_SUBSTEPS = 1000  # per period: more would stall the simulator (rk4 with very stiff gains)
 
 
 class SimulationDiverged(RuntimeError):

@@ -175,6 +175,11 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in (config_dir() / "robots").glob("*.yaml"))
 
 
+def is_robot_file(name: str) -> bool:
+    """Whether a preset argument names a file rather than a preset in config/robots."""
+    return name.endswith((".yaml", ".yml")) or "/" in name
+
+
 @functools.lru_cache(maxsize=64)
 def _preset_file(path: str, _mtime_ns: int) -> Any:
     """A preset file's YAML, parsed once per version of the file (a study loads it per swim)."""
@@ -182,12 +187,22 @@ def _preset_file(path: str, _mtime_ns: int) -> Any:
 
 
 def load_preset(name: str, n: int | None = None, current: tuple[float, float] | None = None) -> RobotParams:
-    """Load ``config/robots/<name>.yaml``, optionally overriding n and the current."""
-    path = config_dir() / "robots" / f"{name}.yaml"
-    if not path.is_file():
-        raise ParameterError(f"unknown robot preset {name!r}; available: {', '.join(preset_names())}")
+    """Load a robot: ``name`` is a preset (``config/robots/<name>.yaml``) or a path to a robot YAML file
+    (anything ending in .yaml / .yml or holding a /); optionally override n and the current."""
+    if is_robot_file(name):
+        path = Path(name).expanduser()
+        if not path.is_file():
+            raise ParameterError(f"robot file not found: {path}")
+        name = path.stem
+    else:
+        path = config_dir() / "robots" / f"{name}.yaml"
+        if not path.is_file():
+            raise ParameterError(f"unknown robot preset {name!r}; available: {', '.join(preset_names())}, "
+                                 "or give a path to a robot YAML file")
     try:
         data = copy.deepcopy(_preset_file(str(path), path.stat().st_mtime_ns))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read robot file {path}: {exc}") from None
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" at line {where.line + 1}" if where is not None else ""

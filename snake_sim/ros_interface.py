@@ -1,4 +1,4 @@
-"""What the three nodes share: topic names, QoS, stamps, joint names, parameter and message checks.
+"""What the nodes share: QoS, stamps, joint names, parameter and message checks.
 
 Imports rclpy message types only; the physics stays in the ROS-free modules.
 """
@@ -14,32 +14,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import stamps
+from . import topics
 
-TOPIC_JOINT_STATES = "/joint_states"
-TOPIC_JOINT_COMMAND = "/joint_command"
-TOPIC_GAINS = "/joint_command/gains"
-TOPIC_EFFORT_COMMANDS = "/effort_controller/commands"
-TOPIC_REFERENCE = "/snake/joint_reference"
-TOPIC_POSE = "/snake/pose"
-TOPIC_ODOM = "/snake/odom"
-TOPIC_LINKS = "/snake/links"
-TOPIC_MARKERS = "/snake/markers"
-# The joint work the simulator applied since it started (its integrator's exact per-period sums): a
-# JointState with one entry "applied_work", position = work in J, velocity = joint power at the stamp
-# in W. Published with the pose; the energy monitor's exact source (energy_source: applied_work).
-TOPIC_APPLIED_WORK = "/snake/applied_work"
-TOPIC_JOINT_OFFSET = "/snake/joint_offset"  # std_msgs/Float64, rad: the heading controller's phi_0
-# sensor_msgs/JointState, name ["joint_offset"], position [phi_0]: the same offset stamped with the
-# odometry it answers, so a lockstep controller can wait for it (joint_offset_sync_period)
-TOPIC_JOINT_OFFSET_STAMPED = "/snake/joint_offset_stamped"
-JOINT_OFFSET_NAME = "joint_offset"
-TOPIC_PATH = "/snake/path"  # nav_msgs/Path: waypoints for the guidance node
-TOPIC_GUIDANCE = "/snake/guidance"  # diagnostic_msgs/DiagnosticArray: cross-track error, segment, ...
-APPLIED_WORK_NAME = "applied_work"
-TOPIC_DIAGNOSTICS = "/diagnostics"
-TOPIC_CLOCK = "/clock"
-ENERGY_PREFIX = "/snake/energy"
 SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
 
 # Every state and command must arrive: reliable, and a writer history of 10 s at 1 kHz, because a
@@ -61,15 +37,6 @@ def joint_names(n: int) -> list[str]:
 
 def to_stamp(nanoseconds: int) -> Time:
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
-
-
-def stamp_ns(stamp: Time) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def time_seconds(stamp: Time) -> float:
-    """Seconds of a message stamp, as :func:`snake_sim.stamps.stamp_seconds` computes them."""
-    return stamps.stamp_seconds(stamp_ns(stamp))
 
 
 class MessageRejected(ValueError):
@@ -101,31 +68,33 @@ def joint_arrays(msg, names: list[str], fields: Sequence[str]) -> list[np.ndarra
 
 
 def declare_fields(node, config_class) -> dict:
-    """Declare one ROS parameter per field of a config dataclass, with the field's default; the values
-    given (params file, -p) as a dict for the dataclass. Tuples become lists; an empty list, which has
-    no ROS type of its own, is declared as a double array."""
-    from dataclasses import fields
-
+    """Declare one ROS parameter per field of a config dataclass (:mod:`snake_sim.node_params`), with
+    the field's default and a ParameterDescriptor carrying its description, unit, range and whether it
+    may change at runtime; the values given (params file, -p) as a dict for the dataclass. Tuples become
+    lists; an empty list, which has no ROS type of its own, is declared as a double array; a per-joint
+    field takes a number or a list."""
+    from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
 
+    from .node_params import parameters
+
     values = {}
-    for f in fields(config_class):
+    for f, info in parameters(config_class):
         default = list(f.default) if isinstance(f.default, tuple) else f.default
-        value = node.declare_parameter(f.name, Parameter.Type.DOUBLE_ARRAY if default == [] else default).value
+        descriptor = ParameterDescriptor(
+            name=f.name, description=f"{info.description}{f' [{info.unit}]' if info.unit else ''}",
+            additional_constraints=info.constraint(), read_only=not info.runtime, dynamic_typing=info.per_joint)
+        kind = Parameter.Type.DOUBLE_ARRAY if default == [] else default
+        value = node.declare_parameter(f.name, kind, descriptor).value
         values[f.name] = () if value is None else value
     return values
 
 
-def subscribers_key(topic: str) -> str:
-    """The simulator's diagnostics key for how many subscriptions its publisher of ``topic`` has matched."""
-    return f"subscribers {topic}"
-
-
 def domain_conflict(node) -> str | None:
     """Why this ROS domain seems to hold more than one swim (their states and commands would mix), or None."""
-    if node.count_publishers(TOPIC_JOINT_STATES) > 1:
+    if node.count_publishers(topics.JOINT_STATES) > 1:
         return "another node publishes /joint_states: a second simulator on this ROS domain?"
-    if node.count_publishers(TOPIC_JOINT_COMMAND) > 1:
+    if node.count_publishers(topics.JOINT_COMMAND) > 1:
         return "several nodes publish /joint_command: two controllers on this ROS domain?"
     return None
 
@@ -193,6 +162,29 @@ def spin(executor, keep_going: Callable[[], bool], ticks: Ticks | None = None) -
         executor.spin_once(timeout_sec=wait)
 
 
+def answer_help(node: str, summary: str, config_class, args=None) -> None:
+    """``-h`` / ``--help`` before any ``--ros-args``: print the node's parameters and exit 0, without
+    creating a node (or waiting for the suite)."""
+    import sys
+
+    from .node_params import help_text
+
+    argv = list(sys.argv[1:] if args is None else args[1:])
+    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in own or "--help" in own:
+        print(help_text(node, summary, config_class))
+        sys.exit(0)
+
+
+def parameter_error_line(exc: Exception) -> str | None:
+    """One line for rclpy's refusal of a parameter's type or value (its own text spans many lines)."""
+    from rclpy.exceptions import ParameterException
+
+    if not isinstance(exc, ParameterException):
+        return None
+    return " ".join(str(exc).split())
+
+
 def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     """rclpy boilerplate for a node's main(): init, construct, spin, clean shutdown on Ctrl-C/SIGTERM.
 
@@ -203,6 +195,7 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     import sys
 
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
@@ -216,8 +209,8 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
         # Bounded waits: the EventsExecutor of these wheels never wakes for timers in a blocking spin().
         take_over = getattr(node, "take_over_ticks", None)
         spin(executor, lambda: rclpy.ok() and stop["signal"] is None, take_over() if take_over else None)
-    except ValueError as exc:
-        print(f"{node_class.__name__}: invalid parameters: {exc}", file=sys.stderr)
+    except (ValueError, ParameterException) as exc:
+        print(f"{node_class.__name__}: invalid parameters: {parameter_error_line(exc) or exc}", file=sys.stderr)
         sys.exit(2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -229,8 +222,8 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
 
 def applied_work(msg) -> tuple[float, float]:
     """(work J, power W) from a /snake/applied_work JointState; MessageRejected if it is not one."""
-    if list(msg.name) != [APPLIED_WORK_NAME] or len(msg.position) != 1 or len(msg.velocity) != 1:
-        raise MessageRejected(f"expected name [{APPLIED_WORK_NAME}] with one position and one velocity")
+    if list(msg.name) != [topics.APPLIED_WORK_NAME] or len(msg.position) != 1 or len(msg.velocity) != 1:
+        raise MessageRejected(f"expected name [{topics.APPLIED_WORK_NAME}] with one position and one velocity")
     work, power = float(msg.position[0]), float(msg.velocity[0])
     if not (math.isfinite(work) and math.isfinite(power)):
         raise MessageRejected("NaN or inf")

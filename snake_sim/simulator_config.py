@@ -15,38 +15,48 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from . import defaults
-from .fixed_step import COMMAND_MODES, INTEGRATORS, FixedStepIntegrator
+from .fixed_step import FixedStepIntegrator
+from .methods import COMMAND_MODES, INTEGRATORS, MAX_SUBSTEPS
 from .model import SnakeModel
+from .node_params import check_ranges, param, runtime_names
 from .params import ParameterError, float_list, load_preset
 from .session import MODES, Event, SimulationSession
-
-# What may change while the simulator runs; the rest defines the robot, its state or its clock.
-RUNTIME_PARAMETERS = ("stop_distance", "command_timeout", "stall_error_after", "publish_decimation",
-                      "clock_decimation", "marker_decimation")
 
 
 @dataclass(frozen=True)
 class SimulatorConfig:
-    preset: str = defaults.PRESET
-    n: int = defaults.N_LINKS
-    current: Sequence[float] = defaults.CURRENT  # m/s
-    initial_pose: Sequence[float] = (0.0, 0.0, 0.0)  # x, y, heading
-    initial_joint_positions: Sequence[float] = ()  # rad; empty: all zero
-    initial_joint_velocities: Sequence[float] = ()  # rad/s; empty: all zero
-    integrator: str = "rosenbrock"  # rosenbrock | rk4 | stable_pd
-    substeps: int = 0  # 0: automatic (rosenbrock: 3 per ms; rk4: from the closed loop's stiffness)
-    control_period: float = defaults.CONTROL_PERIOD  # s
-    mode: str = "lockstep"  # lockstep | realtime
-    command_mode: str = "impedance"  # impedance | effort
-    publish_decimation: int = defaults.TOPIC_DECIMATION  # pose, odometry, links, markers: every k-th period
-    clock_decimation: int = defaults.CLOCK_DECIMATION  # /clock: every k-th period (and at each resend)
-    marker_decimation: int = defaults.MARKER_DECIMATION  # /snake/markers: with every k-th pose
-    command_timeout: float = 1.0  # s without a command before lockstep warns
-    stall_error_after: float = 10.0  # s without a command before lockstep reports an ERROR (stalled)
-    default_kp: float = defaults.KP  # servo gains until /joint_command/gains says otherwise
-    default_kd: float = defaults.KD
-    stop_distance: float = 0.0  # m; 0: never stop
-    start_paused: bool = False
+    preset: str = param(defaults.PRESET, "robot preset: a name in config/robots or a path to a robot YAML file")
+    n: int = param(defaults.N_LINKS, "number of links", low=2, high=defaults.MAX_LINKS)
+    current: Sequence[float] = param(defaults.CURRENT, "constant ocean current [V_x, V_y], inertial frame", "m/s")
+    initial_pose: Sequence[float] = param((0.0, 0.0, 0.0), "start pose [x, y, heading] of the CM", "m, m, rad")
+    initial_joint_positions: Sequence[float] = param((), "phi at t = 0, one per joint; empty: all zero", "rad")
+    initial_joint_velocities: Sequence[float] = param((), "phid at t = 0, one per joint; empty: all zero", "rad/s")
+    integrator: str = param("rosenbrock", "fixed-step method per control period", choices=INTEGRATORS)
+    substeps: int = param(0, "internal steps per control period; 0: automatic (rosenbrock 3 per ms, rk4 from "
+                          "the closed loop's stiffness)", low=0, high=MAX_SUBSTEPS)
+    control_period: float = param(defaults.CONTROL_PERIOD, "control period: one state out, one command in", "s",
+                                  low=0, low_open=True, high=1.0)
+    mode: str = param("lockstep", "lockstep: step when the command arrives; realtime: step on the wall clock",
+                      choices=MODES)
+    command_mode: str = param("impedance", "impedance: the joint servo runs its PD law at every internal step; "
+                              "effort: the torque is held over the period", choices=COMMAND_MODES)
+    publish_decimation: int = param(defaults.TOPIC_DECIMATION, "pose, odometry, links, applied work: every k-th "
+                                    "period", low=1, runtime=True)
+    clock_decimation: int = param(defaults.CLOCK_DECIMATION, "/clock: every k-th period (and at each resend)",
+                                  low=1, runtime=True)
+    marker_decimation: int = param(defaults.MARKER_DECIMATION, "/snake/markers: with every k-th pose", low=1,
+                                   runtime=True)
+    command_timeout: float = param(1.0, "lockstep: wall time without a command before a warning", "s", low=0,
+                                   low_open=True, runtime=True)
+    stall_error_after: float = param(10.0, "lockstep: wall time without a command before an ERROR (stalled)", "s",
+                                     low=0, low_open=True, runtime=True)
+    default_kp: float = param(defaults.KP, "servo stiffness until /joint_command/gains says otherwise", "N m/rad",
+                              low=0, low_open=True)
+    default_kd: float = param(defaults.KD, "servo damping until /joint_command/gains says otherwise", "N m s/rad",
+                              low=0, low_open=True)
+    stop_distance: float = param(0.0, "stop (pause) when the CM is this far from its start; 0: never", "m", low=0,
+                                 runtime=True)
+    start_paused: bool = param(False, "hold t = 0 until ~/pause false")
 
     def changed(self, changes: dict) -> SimulatorConfig:
         """This configuration with runtime ``changes`` applied; ValueError naming the first one refused."""
@@ -57,6 +67,7 @@ class SimulatorConfig:
                                  f"state or its clock): restart the simulator; at runtime only "
                                  f"{', '.join(RUNTIME_PARAMETERS)} can change")
         new = replace(self, **{k: v for k, v in changes.items() if k in ours})
+        check_ranges(new)
         if not (math.isfinite(new.stop_distance) and new.stop_distance >= 0):
             raise ValueError(f"stop_distance must be >= 0 m, got {new.stop_distance}")
         if not (math.isfinite(new.stall_error_after) and 0 < new.command_timeout <= new.stall_error_after):
@@ -70,6 +81,7 @@ class SimulatorConfig:
     def session(self, listener: Callable[[Event], None] | None = None,
                 clock: Callable[[], float] = time.monotonic) -> SimulationSession:
         """The session these parameters describe; ValueError if any is impossible."""
+        check_ranges(self)
         try:
             robot = load_preset(self.preset, n=self.n, current=tuple(finite_floats(self.current, "current")))
         except (ParameterError, ValueError) as exc:
@@ -112,3 +124,7 @@ def finite_floats(value, name: str) -> list[float]:
     """A parameter that must be a list of finite numbers (a scalar counts as a list of one)."""
     out = float_list(value, name)
     return out if isinstance(out, list) else [out]
+
+
+# What may change while the simulator runs; the rest defines the robot, its state or its clock.
+RUNTIME_PARAMETERS = runtime_names(SimulatorConfig)

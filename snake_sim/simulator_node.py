@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
-from . import cdr
+from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
 from .servo import JointCommand
@@ -46,29 +46,29 @@ class SimulatorNode(Node):
         # simulator only once every listener would get t = 0.
         matched = PublisherEventCallbacks(matched=lambda _status: self.publish_diagnostics())
         pub = lambda kind, topic, qos: self.create_publisher(kind, topic, qos, event_callbacks=matched)  # noqa: E731
-        self.pub_joints = pub(JointState, ros.TOPIC_JOINT_STATES, ros.QOS_STREAM)
-        self.pub_clock = pub(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
-        self.pub_pose = pub(PoseStamped, ros.TOPIC_POSE, 10)
-        self.pub_odom = pub(Odometry, ros.TOPIC_ODOM, ros.QOS_STREAM)
-        self.pub_work = pub(JointState, ros.TOPIC_APPLIED_WORK, ros.QOS_STREAM)
-        self.work_encoder = cdr.JointStateEncoder([ros.APPLIED_WORK_NAME], 1, 1, 0)
+        self.pub_joints = pub(JointState, topics.JOINT_STATES, ros.QOS_STREAM)
+        self.pub_clock = pub(Clock, topics.CLOCK, ros.QOS_CLOCK)
+        self.pub_pose = pub(PoseStamped, topics.POSE, 10)
+        self.pub_odom = pub(Odometry, topics.ODOM, ros.QOS_STREAM)
+        self.pub_work = pub(JointState, topics.APPLIED_WORK, ros.QOS_STREAM)
+        self.work_encoder = cdr.JointStateEncoder([topics.APPLIED_WORK_NAME], 1, 1, 0)
         # Every period's messages go out as CDR bytes and the commands come in as bytes: rclpy's
         # conversion to and from message objects was half the cost of each (snake_sim.cdr).
         joints = self.model.n - 1
         self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.command_decoder = cdr.JointStateDecoder(self.names)
         self.body = BodyMessages(self.model)
-        self.pub_links = pub(PoseArray, ros.TOPIC_LINKS, 10)
-        self.pub_markers = pub(MarkerArray, ros.TOPIC_MARKERS, 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, ros.TOPIC_DIAGNOSTICS, 10)
+        self.pub_links = pub(PoseArray, topics.LINKS, 10)
+        self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.state_publishers = (self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work,
                                  self.pub_links, self.pub_markers)
-        self.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
-        self.create_subscription(Float64MultiArray, ros.TOPIC_GAINS, self.on_gains, ros.QOS_LATCHED)
+        self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
+        self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
         if self.session.mode == "realtime":
-            self.create_subscription(Float64MultiArray, ros.TOPIC_EFFORT_COMMANDS, self.on_effort_array, 10)
+            self.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS, self.on_effort_array, 10)
             self.tick_timer = self.create_timer(self.session.dt, self.session.tick)
         else:
             self.tick_timer = None
@@ -216,12 +216,12 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
-        values.update({ros.subscribers_key(p.topic_name): str(p.get_subscription_count())
+        values.update({topics.subscribers_key(p.topic_name): str(p.get_subscription_count())
                        for p in self.state_publishers})
         level, message = DIAGNOSTIC_LEVELS[d.level], d.message
         if (crowd := ros.domain_conflict(self)) is not None:
             level, message = DiagnosticStatus.ERROR, crowd
-        st = DiagnosticStatus(name="underwater_snake/simulator", hardware_id="simulated_snake",
+        st = DiagnosticStatus(name=topics.SIMULATOR_STATUS, hardware_id="simulated_snake",
                               level=level, message=message,
                               values=[KeyValue(key=k, value=v) for k, v in values.items()])
         arr = DiagnosticArray(status=[st])

@@ -14,7 +14,10 @@ from pathlib import Path
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from snake_energy.launcher import BACKGROUND_NODES, NODES, derived_overrides, lower_priority
+from snake_energy.launch.plan import BACKGROUND_NODES, NODE_MODULES, composed_command, derived_overrides
+from snake_energy.launch.processes import lower_priority
+from snake_energy.launch.progress import unmatched_by_simulator
+from snake_sim import topics
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ROOT / "config" / "swim.yaml"
@@ -53,8 +56,6 @@ def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, compo
     """Run the named nodes with the default params file plus extra -p overrides (with ``composed``: all
     three in one process, snake_energy.composed); always stop them. ``background_nice``: as `swim
     --background-nice` does to the energy monitor."""
-    from snake_energy.launcher import composed_command
-
     derived = derived_overrides(PARAMS, distance)
     procs = []
     try:
@@ -63,7 +64,7 @@ def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, compo
             procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         for node, extra in ({} if composed else which).items():
-            cmd = [sys.executable, "-m", NODES[node], "--ros-args", "--params-file", str(PARAMS)]
+            cmd = [sys.executable, "-m", NODE_MODULES[node], "--ros-args", "--params-file", str(PARAMS)]
             for o in derived[node] + extra:
                 cmd += ["-p", f"{node}:{o}"]
             lower = functools.partial(lower_priority, background_nice) if node in BACKGROUND_NODES else None
@@ -114,8 +115,6 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from std_srvs.srv import SetBool
 
-    from snake_energy.launcher import SIMULATOR_STATE_TOPICS, unmatched_by_simulator
-
     diags: list = []
     watch = node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     client = node.create_client(SetBool, "/simulator/pause")
@@ -124,7 +123,7 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
     spin_until(ex, lambda: False, 0.5)  # the other processes' subscriptions show up in this graph
     # ... and the simulator has matched every one of them (its diagnostics say), so all get t = 0.
     assert spin_until(ex, lambda: not unmatched_by_simulator(
-        {t: node.count_subscribers(t) for t in SIMULATOR_STATE_TOPICS}, simulator_status(diags)), timeout), \
+        {t: node.count_subscribers(t) for t in topics.SIMULATOR_STATE}, simulator_status(diags)), timeout), \
         f"the simulator did not match every subscription: {simulator_status(diags)}"
     node.destroy_subscription(watch)
     future = client.call_async(SetBool.Request(data=False))
@@ -135,6 +134,6 @@ def simulator_status(diags) -> dict:
     """Key/values of the newest simulator status among received DiagnosticArrays ({} if none)."""
     for m in reversed(diags):
         for st in m.status:
-            if st.name == "underwater_snake/simulator":
+            if st.name == topics.SIMULATOR_STATUS:
                 return {kv.key: kv.value for kv in st.values}
     return {}

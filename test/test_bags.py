@@ -21,7 +21,7 @@ SWIM_DISTANCE = 1.5  # m: more than one gait cycle (5.1 s), so P_avg exists
 def swim_bag(tmp_path_factory):
     bag = tmp_path_factory.mktemp("bags") / "swim"
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", str(SWIM_DISTANCE),
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", str(SWIM_DISTANCE),
                         "--bag", str(bag), "--json", "--domain-id", str(domain)],
                        env=env_for(domain), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]

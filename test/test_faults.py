@@ -19,6 +19,7 @@ from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, si
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from snake_sim import topics
 from snake_sim.ros_interface import QOS_LATCHED, joint_names, to_stamp
 
 pytestmark = pytest.mark.slow  # every test here starts processes
@@ -29,7 +30,7 @@ N = 10
 def simulator_level(diags) -> int | None:
     for m in reversed(diags):
         for st in m.status:
-            if st.name == "underwater_snake/simulator":
+            if st.name == topics.SIMULATOR_STATUS:
                 return st.level
     return None
 
@@ -46,7 +47,7 @@ def test_a_dead_controller_turns_lockstep_diagnostics_to_warn_then_error_and_a_n
                 controller.wait(timeout=10)
             assert spin_until(ex, lambda: simulator_level(diags) == DiagnosticStatus.WARN, timeout=10)
             assert spin_until(ex, lambda: simulator_level(diags) == DiagnosticStatus.ERROR, timeout=10)
-            message = next(st.message for st in diags[-1].status if st.name == "underwater_snake/simulator")
+            message = next(st.message for st in diags[-1].status if st.name == topics.SIMULATOR_STATUS)
             assert message.startswith("stalled: no joint command")
             with nodes(domain, {"controller": []}):
                 steps = int(simulator_status(diags)["steps"])
@@ -107,7 +108,7 @@ def _alive(pid: int) -> bool:
 def test_killing_the_launcher_takes_its_nodes_with_it_and_leaves_a_finished_bag(tmp_path):
     domain = fresh_domain()
     bag = tmp_path / "killed"
-    launcher = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "50", "--bag", str(bag),
+    launcher = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--distance", "50", "--bag", str(bag),
                                  "--domain-id", str(domain), "--json"], env=env_for(domain),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -131,7 +132,7 @@ def test_killing_the_launcher_takes_its_nodes_with_it_and_leaves_a_finished_bag(
 
 @pytest.mark.parametrize("domain_id", ["-5", "300"])
 def test_a_domain_id_out_of_range_is_refused_in_one_line(domain_id):
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", "--domain-id", domain_id,
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-bag", "--domain-id", domain_id,
                         "--params-file", str(PARAMS)], env=env_for(fresh_domain()), capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "--domain-id" in r.stderr and "Traceback" not in r.stderr
@@ -139,7 +140,7 @@ def test_a_domain_id_out_of_range_is_refused_in_one_line(domain_id):
 
 def test_a_bag_path_under_a_file_is_refused_in_one_line(tmp_path):
     (tmp_path / "X").write_text("a file")
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--bag", str(tmp_path / "X" / "bag")],
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--bag", str(tmp_path / "X" / "bag")],
                        env=env_for(fresh_domain()), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "is a file, not a directory" in r.stderr and "Traceback" not in r.stderr
 
@@ -148,17 +149,17 @@ def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(
     domain = fresh_domain()
     # Long enough to be still swimming through the second swim's start and domain check (a 2 m swim
     # ended during it once the suite ran at a real-time factor above 1).
-    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--distance", "4", "--no-bag",
+    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--distance", "4", "--no-bag",
                               "--domain-id", str(domain), "--json"], env=env_for(domain), stdout=subprocess.PIPE,
                              stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
-        from snake_energy.launcher import foreign_nodes
+        from snake_energy.launch.domain import foreign_nodes
 
         time.sleep(4.0)  # past the first swim's own domain check
         deadline = time.monotonic() + 60
         while "/simulator" not in foreign_nodes(domain, listen=0.5) and time.monotonic() < deadline:
             pass  # its nodes are starting (slowly on a loaded machine)
-        second = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "0.3", "--no-bag",
+        second = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "0.3", "--no-bag",
                                  "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
                                 timeout=60)
         assert second.returncode == 2 and f"ROS domain {domain} is in use by" in second.stderr
@@ -178,7 +179,7 @@ def test_two_simulators_on_one_domain_both_report_an_error():
         with nodes(domain, {"simulator": ["start_paused:=true"]}), nodes(domain, {"simulator": ["start_paused:=true"]}):
             def errors():
                 return [st.message for m in diags for st in m.status
-                        if st.name == "underwater_snake/simulator" and st.level == DiagnosticStatus.ERROR]
+                        if st.name == topics.SIMULATOR_STATUS and st.level == DiagnosticStatus.ERROR]
 
             assert spin_until(ex, lambda: len(errors()) >= 2, timeout=60)
     assert "a second simulator on this ROS domain" in errors()[0]
@@ -193,7 +194,7 @@ def test_a_monitor_that_joins_a_running_swim_says_so():
             assert spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 0.5, timeout=60)
             with nodes(domain, {"energy_monitor": []}):
                 def late():  # monitor statuses once it has counted a joint state
-                    return [st for m in diags for st in m.status if st.name == "underwater_snake/energy_monitor"
+                    return [st for m in diags for st in m.status if st.name == topics.MONITOR_STATUS
                             and any(kv.key == "first_stamp_s" and kv.value != "nan" for kv in st.values)]
 
                 assert spin_until(ex, lambda: bool(late()), timeout=30)
@@ -221,7 +222,7 @@ def tiny_disk(tmp_path):
 def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(tiny_disk):
     domain = fresh_domain()
     bag = tiny_disk / "bag"
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "3", "--bag", str(bag),
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "3", "--bag", str(bag),
                         "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True, timeout=180)
     assert r.returncode == 1, r.stderr
     line = next(line for line in r.stderr.splitlines() if line.startswith("swim: recorder: "))
@@ -242,7 +243,7 @@ def test_a_recorder_that_cannot_start_stops_the_swim_in_one_line_without_traceba
         with contextlib.suppress(OSError):
             f.write(b"\0" * 65536)
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--distance", "1", "--bag",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "1", "--bag",
                         str(tiny_disk / "bag"), "--domain-id", str(domain)], env=env_for(domain),
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "swim: recorder: cannot write" in r.stderr and "0 bytes free" in r.stderr, r.stderr
@@ -252,7 +253,7 @@ def test_a_recorder_that_cannot_start_stops_the_swim_in_one_line_without_traceba
 
 def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "2",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "2",
                         "--no-bag", "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -274,7 +275,7 @@ def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
                                                  (["--background-nice", "20"], "must be 0-19"),
                                                  (["--background-nice", "-5"], "must be 0-19")])
 def test_impossible_scheduling_options_are_refused_in_one_line(option, message):
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", *option], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-bag", *option], capture_output=True,
                        text=True, timeout=60, env=env_for(fresh_domain()))
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
 
@@ -305,14 +306,15 @@ def probe_children(swim: subprocess.Popen, names: tuple[str, ...], probe) -> dic
 
 
 def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
-    from snake_energy.launcher import LaunchError, check_scheduling
+    from snake_energy.launch.plan import LaunchError
+    from snake_energy.launch.processes import check_scheduling
 
     try:
         check_scheduling(10, {0})
     except LaunchError as exc:
         pytest.skip(str(exc))
     domain = fresh_domain()
-    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "4",
                              "--no-bag", "--realtime-priority", "10", "--cpus", "0", "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     policies = probe_children(swim, ("simulator_node", "controller_node", "monitor_node"),
@@ -326,13 +328,13 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     if len(allowed) < 2:
         pytest.skip("needs two CPUs")
     mine = max(allowed)
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--no-bag", "--simulator-cpus",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-bag", "--simulator-cpus",
                         ",".join(str(c) for c in sorted(allowed))], capture_output=True, text=True, timeout=60,
                        env=env_for(fresh_domain()))
     assert r.returncode == 2 and "leaves no CPU for the other nodes" in r.stderr, r.stderr
     domain = fresh_domain()
     bag = Path(tempfile.mkdtemp()) / "bag"
-    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "4",
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "4",
                              "--bag", str(bag), "--simulator-cpus", str(mine), "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     found = probe_children(swim, ("simulator_node", "controller_node", "monitor_node", "recorder_node"),
@@ -359,11 +361,11 @@ def test_the_recorder_and_the_monitor_yield_to_the_loop_and_background_nice_0_le
         return os.getpriority(os.PRIO_PROCESS, pid), autogroup_nice(pid)
 
     grouped = autogroup_nice(os.getpid()) is not None
-    from snake_energy.launcher import BACKGROUND_NICE
+    from snake_energy.launch.plan import BACKGROUND_NICE
 
     for option, raised in (([], BACKGROUND_NICE), (["--background-nice", "0"], 0)):
         domain = fresh_domain()
-        swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration",
+        swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration",
                                  "3", "--bag", str(tmp_path / f"bag{raised}"), "--domain-id", str(domain), *option],
                                 env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         found = probe_children(swim, names, probe)
@@ -381,7 +383,7 @@ def test_the_recorder_and_the_monitor_yield_to_the_loop_and_background_nice_0_le
 def test_a_paused_simulator_reports_which_subscriptions_it_has_matched():
     # What the launcher waits for before the release: a subscriber this process sees is not yet one the
     # simulator will send t = 0 to (a monitor that missed it counted its energy from the second pose).
-    from snake_energy.launcher import unmatched_by_simulator
+    from snake_energy.launch.progress import unmatched_by_simulator
 
     domain = fresh_domain()
     diags = []

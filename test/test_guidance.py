@@ -144,7 +144,7 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     domain = fresh_domain()
     bag = tmp_path / "bag"
     with cpu_load(processes=2, seconds=150.0):  # delivery timing must not matter: both cores busy
-        r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--path", str(path), "--initial-pose",
+        r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--path", str(path), "--initial-pose",
                             "0", "0.5", "0", "--bag", str(bag), "--json", "--domain-id", str(domain)],
                            env=env_for(domain), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -201,15 +201,16 @@ def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_giv
     from sensor_msgs.msg import JointState
 
     from snake_sim import ros_interface as ros
+    from snake_sim import topics
 
     domain = fresh_domain()
     names = ros.joint_names(10)
     sync = ["joint_offset_sync_period:=0.02", "joint_offset_wait:=1.0", "joint_offset_rate:=100.0"]
     with nodes(domain, {"controller": sync}) as procs, listener(domain) as (node, ex):
         commands = []
-        node.create_subscription(JointState, ros.TOPIC_JOINT_COMMAND, lambda m: commands.append(m), DEEP)
-        states = node.create_publisher(JointState, ros.TOPIC_JOINT_STATES, ros.QOS_STREAM)
-        offsets = node.create_publisher(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
+        node.create_subscription(JointState, topics.JOINT_COMMAND, lambda m: commands.append(m), DEEP)
+        states = node.create_publisher(JointState, topics.JOINT_STATES, ros.QOS_STREAM)
+        offsets = node.create_publisher(JointState, topics.JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
         assert spin_until(ex, lambda: states.get_subscription_count() and offsets.get_subscription_count(), 20)
 
         def state(t):
@@ -218,7 +219,7 @@ def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_giv
             states.publish(msg)
 
         def offset(t, value):
-            msg = JointState(name=[ros.JOINT_OFFSET_NAME], position=[value])
+            msg = JointState(name=[topics.JOINT_OFFSET_NAME], position=[value])
             msg.header.stamp = ros.to_stamp(round(t * 1e9))
             offsets.publish(msg)
 
@@ -257,6 +258,7 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
 
     from snake_control.guidance_node import RESEND_AFTER, GuidanceNode
     from snake_sim import ros_interface as ros
+    from snake_sim import stamps, topics
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())
@@ -267,8 +269,8 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
         ex.add_node(guidance)
         ex.add_node(node)
         answers = []
-        node.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED, answers.append, DEEP)
-        odom = node.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_DEEP)
+        node.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED, answers.append, DEEP)
+        odom = node.create_publisher(Odometry, topics.ODOM, ros.QOS_DEEP)
         assert spin_until(ex, lambda: odom.get_subscription_count() > 0, 10)
         assert not spin_until(ex, lambda: answers, 3 * RESEND_AFTER)  # nothing to answer, nothing resent
         msg = Odometry()
@@ -276,7 +278,7 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
         msg.pose.pose.orientation.w = 1.0
         odom.publish(msg)
         assert spin_until(ex, lambda: len(answers) >= 3, 10 * RESEND_AFTER)
-        assert {ros.stamp_ns(a.header.stamp) for a in answers} == {20_000_000}
+        assert {stamps.stamp_ns(a.header.stamp) for a in answers} == {20_000_000}
         assert len({a.position[0] for a in answers}) == 1
     finally:
         rclpy.shutdown(context=ctx)
@@ -295,6 +297,7 @@ def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_co
 
     from snake_control.guidance_node import GuidanceNode
     from snake_sim import ros_interface as ros
+    from snake_sim import stamps, topics
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())
@@ -307,9 +310,9 @@ def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_co
         ex.add_node(node)
         events = []
         node.create_service(SetBool, "/simulator/pause", lambda req, res: (events.append(("pause", req.data)), res)[1])
-        node.create_subscription(JointState, ros.TOPIC_JOINT_OFFSET_STAMPED,
-                                 lambda m: events.append(("answer", ros.stamp_ns(m.header.stamp))), DEEP)
-        odom = node.create_publisher(Odometry, ros.TOPIC_ODOM, ros.QOS_DEEP)
+        node.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED,
+                                 lambda m: events.append(("answer", stamps.stamp_ns(m.header.stamp))), DEEP)
+        odom = node.create_publisher(Odometry, topics.ODOM, ros.QOS_DEEP)
         ready = lambda: odom.get_subscription_count() > 0 and guidance.pause_client.service_is_ready()  # noqa: E731
         assert spin_until(ex, ready, 10)
 

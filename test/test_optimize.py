@@ -125,7 +125,7 @@ def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
         assert (out / name).stat().st_size > 100, name
     best = yaml.safe_load((out / "best.yaml").read_text())["controller"]["ros__parameters"]
     domain = fresh_domain()
-    swim = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--params-file", str(out / "best.yaml"),
+    swim = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--params-file", str(out / "best.yaml"),
                            "--distance", "0.05", "--no-bag", "--json", "--domain-id", str(domain)],
                           capture_output=True, text=True, timeout=300, env=env_for(domain))
     assert swim.returncode == 0, swim.stderr

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow
 def realtime_bag(tmp_path_factory):
     bag = tmp_path_factory.mktemp("realtime") / "bag"
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--mode", "realtime", "--duration", "60",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "60",
                         "--distance", "1000", "--bag", str(bag), "--json", "--domain-id", str(domain)],
                        env=env_for(domain), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

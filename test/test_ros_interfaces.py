@@ -13,8 +13,10 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from snake_control.gait import Gait
+from snake_sim import topics
 from snake_sim.cdr import JointStateEncoder, decode_joint_state
-from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
+from snake_sim.ros_interface import joint_names, to_stamp
+from snake_sim.stamps import stamp_ns
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
@@ -148,7 +150,7 @@ def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_garbag
         node.create_subscription(JointState, "/joint_states", states.append, DEEP)
         with nodes(domain, {"simulator": ["command_mode:=effort"], "controller": []}):
             def stopped():
-                return any(st.name == "underwater_snake/simulator" and st.level == DiagnosticStatus.ERROR
+                return any(st.name == topics.SIMULATOR_STATUS and st.level == DiagnosticStatus.ERROR
                            for m in diags for st in m.status)
 
             assert spin_until(ex, stopped, timeout=60), simulator_status(diags)

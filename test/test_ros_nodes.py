@@ -62,7 +62,7 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
 
     domain = fresh_domain()
     bag = tmp_path / "bag"
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launcher", "--composed", "--distance", "0.6", "--bag",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--composed", "--distance", "0.6", "--bag",
                         str(bag), "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
                        text=True, timeout=180)
     assert r.returncode == 0, r.stderr
@@ -86,7 +86,7 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
 
     from test_bags import ns, read_all
 
-    from snake_energy.launcher import composed_command, derived_overrides
+    from snake_energy.launch.plan import composed_command, derived_overrides
 
     domain = fresh_domain()
     overrides = derived_overrides(PARAMS, 1000.0, "lockstep")

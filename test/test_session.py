@@ -212,9 +212,9 @@ def test_gains_are_validated(robot):
 
 @pytest.mark.parametrize(("change", "message"), [
     (dict(mode="warp"), "mode must be one of"), (dict(control_period=-1e-3), "control_period"),
-    (dict(n=1), "invalid robot parameters"), (dict(initial_pose=[0.0, 1.0]), "initial_pose"),
+    (dict(n=1), "n must be 2 to 100"), (dict(initial_pose=[0.0, 1.0]), "initial_pose"),
     (dict(initial_joint_positions=[0.1]), "initial_joint_positions must be 9"),
-    (dict(default_kd=0.0), "default_kp and default_kd"), (dict(current=[float("nan"), 0.0]), "finite"),
+    (dict(default_kd=0.0), "default_kd must be > 0"), (dict(current=[float("nan"), 0.0]), "finite"),
 ])
 def test_simulator_config_refuses_impossible_values(change, message):
     with pytest.raises(ValueError, match=message):

@@ -22,6 +22,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from snake_sim import ros_interface as ros
+from snake_sim.topics import CLOCK
 
 from . import msgdefs
 from .errors import BagError
@@ -65,7 +66,7 @@ class PlayerNode(Node):
             qos.depth = max(qos.depth, WRITER_DEPTH)
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
                                                                          topic.name, qos)
-        self.pub_clock = self.create_publisher(Clock, ros.TOPIC_CLOCK, ros.QOS_CLOCK)
+        self.pub_clock = self.create_publisher(Clock, CLOCK, ros.QOS_CLOCK)
 
 
 def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict,

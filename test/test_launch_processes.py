@@ -1,10 +1,10 @@
-"""The launcher's scheduling steps as plain functions (no process started: the unit tier)."""
+"""The launcher's process steps as plain functions (no process started: the unit tier)."""
 
 import os
 
 import pytest
 
-from snake_energy import launcher
+from snake_energy.launch import plan, processes
 
 
 class FakeAutogroup:
@@ -35,37 +35,56 @@ def niceness(monkeypatch):
 
     monkeypatch.setattr(os, "nice", nice)
     monkeypatch.setattr(os, "getpriority", lambda which, who: state["nice"])
-    monkeypatch.setattr(launcher, "AUTOGROUP_RETRY", 0.0)
+    monkeypatch.setattr(processes, "AUTOGROUP_RETRY", 0.0)
     return state
 
 
 def test_lower_priority_raises_the_nice_value_and_the_session_groups_to_match(niceness):
     group = FakeAutogroup()
-    launcher.lower_priority(10, group)
+    processes.lower_priority(10, group)
     assert niceness["nice"] == 13 and group.written == ["13"]
 
 
 def test_lower_priority_waits_out_the_kernels_rate_limit(niceness):
     group = FakeAutogroup(busy=3)
-    launcher.lower_priority(10, group)
+    processes.lower_priority(10, group)
     assert group.written == ["13"] and group.busy == 0
     stubborn = FakeAutogroup(busy=100)
-    launcher.lower_priority(1, stubborn, attempts=4)  # gives up without an error: the nice value holds
+    processes.lower_priority(1, stubborn, attempts=4)  # gives up without an error: the nice value holds
     assert stubborn.written == [] and stubborn.busy == 96 and niceness["nice"] == 14
 
 
 @pytest.mark.parametrize("error", [FileNotFoundError, PermissionError])
 def test_lower_priority_without_autogroups_keeps_the_nice_value_alone(niceness, error):
-    launcher.lower_priority(5, FakeAutogroup(error=error))
+    processes.lower_priority(5, FakeAutogroup(error=error))
     assert niceness["nice"] == 8
 
 
 def test_lower_priority_zero_changes_nothing(niceness):
     group = FakeAutogroup()
-    launcher.lower_priority(0, group)
+    processes.lower_priority(0, group)
     assert niceness["nice"] == 3 and group.written == []
 
 
 def test_only_the_watchers_yield():
-    assert set(launcher.BACKGROUND_NODES) == {"recorder", "energy_monitor"}
-    assert not set(launcher.BACKGROUND_NODES) & set(launcher.LOOP_NODES)
+    assert set(plan.BACKGROUND_NODES) == {"recorder", "energy_monitor"}
+    assert not set(plan.BACKGROUND_NODES) & set(plan.LOOP_NODES)
+
+
+def test_each_child_gets_its_placement_its_priority_and_its_nice_value():
+    pinned = plan.Scheduling(realtime_priority=10, simulator_cpus=frozenset({1}), other_cpus=frozenset({0}))
+    assert pinned.cpus_for("simulator") == pinned.cpus_for("composed") == {1}
+    assert all(pinned.cpus_for(n) == {0} for n in ("controller", "energy_monitor", "recorder", "guidance"))
+    assert pinned.priority_for("controller") == 10 and pinned.priority_for("recorder") is None
+    loop = plan.Scheduling(loop_cpus=frozenset({0}), background_nice=7)
+    assert loop.cpus_for("controller") == {0} and loop.cpus_for("recorder") is None
+    assert loop.nice_for("recorder") == loop.nice_for("energy_monitor") == 7 and loop.nice_for("simulator") == 0
+
+
+def test_the_recorder_keeps_its_last_line_for_the_error_report(tmp_path):
+    children = processes.Children(plan.Scheduling(), tmp_path / "logs")
+    log = (tmp_path / "logs" / "recorder.log").open("w+")
+    log.write("recording\n\nrecorder: disk full\n")
+    children.logs["recorder"] = log
+    assert children.last_line("recorder") == "recorder: disk full"
+    assert children.last_line("simulator") == "(the simulator said nothing)"

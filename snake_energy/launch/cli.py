@@ -1,0 +1,108 @@
+"""``swim``: plan, choose a domain, start the nodes, follow the swim, stop, analyse the bag, summarise.
+
+Exit codes: 0 the swim reached its end (distance, path or duration), 1 it did not or a node failed,
+2 a usage error (nothing started), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from snake_energy.json_output import json_safe
+
+from .plan import LaunchError, SwimPlan, build_parser, make_plan
+from .processes import Children, check_plan_scheduling
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        plan = make_plan(args, os.sched_getaffinity(0))
+        check_plan_scheduling(plan.scheduling)
+        from .domain import choose_domain
+
+        os.environ["ROS_DOMAIN_ID"] = str(choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID")))
+    except LaunchError as exc:
+        parser.error(str(exc))
+    return run(plan)
+
+
+def run(plan: SwimPlan) -> int:
+    """Start the plan's nodes, follow the swim, stop them; print the summary; the exit code."""
+    from .watcher import watch
+
+    def on_signal(_signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)  # a closed terminal stops the swim cleanly, as Ctrl-C does
+    children = Children(plan.scheduling, plan.log_dir)
+    try:
+        if plan.bag is not None:
+            plan.bag.parent.mkdir(parents=True, exist_ok=True)
+        for spec in plan.nodes:
+            children.spawn(spec)
+        if plan.scheduling.other_cpus is not None:
+            os.sched_setaffinity(0, plan.scheduling.other_cpus)  # the launcher follows beside the other nodes
+        summary = watch(plan, children)
+    except KeyboardInterrupt:
+        print("swim: interrupted; stopping the nodes", file=sys.stderr)
+        children.stop()  # interrupted: no waiting for the recorder's backlog
+        return 130
+    except LaunchError as exc:
+        children.stop()
+        print(f"swim: {exc}", file=sys.stderr)
+        recorder = children.procs.get("recorder")
+        if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
+            print(f"swim: {children.last_line('recorder')}", file=sys.stderr)
+        return 1
+    children.stop(plan.bag)
+    summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed)
+    if plan.bag is not None:
+        summary["bag"] = str(plan.bag)
+        summary["analysis"] = analyze_bag(plan.bag)
+    print_summary(plan, summary)
+    ran_its_time = plan.duration is not None and summary["sim_time"] >= plan.duration - 0.05
+    return 0 if summary["reached"] or ran_its_time else 1
+
+
+def print_summary(plan: SwimPlan, summary: dict) -> None:
+    from .progress import format_summary
+
+    if plan.json:
+        print(json.dumps(json_safe(summary)))
+        return
+    print(format_summary(summary, plan.distance))
+    if plan.bag is None:
+        return
+    from snake_energy.analyze import format_summary as format_analysis
+
+    print(f"bag: {plan.bag}")
+    analysis = summary["analysis"]
+    print(format_analysis(analysis) if "error" not in analysis else f"  analysis failed: {analysis['error']}")
+    if analysis.get("plots"):
+        print(f"  plots: {Path(analysis['plots'][0]).parent}")
+
+
+def analyze_bag(bag: Path) -> dict:
+    from snake_energy.analyze import AnalysisError, analyze, plot
+
+    try:
+        summary, data = analyze(bag, None, None, None)
+        out = bag / "analysis"
+        out.mkdir(exist_ok=True)
+        summary["plots"] = [str(p) for p in plot(data, out)]
+    except AnalysisError as exc:
+        return {"error": str(exc)}
+    return json_safe(summary)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,356 @@
+"""The swim's plan: arguments and params file in, a frozen :class:`SwimPlan` out (which processes, with
+which command lines and overrides, what the bag's custom data says, what ends the swim). Pure: it
+reads files but starts no process and touches no ROS, so every rule here is unit-tested directly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from snake_sim import defaults
+from snake_sim.cli_format import DefaultsHelpFormatter
+from snake_sim.simulator_config import SimulatorConfig
+
+NODE_MODULES = {
+    "simulator": "snake_sim.simulator_node",
+    "controller": "snake_control.controller_node",
+    "energy_monitor": "snake_energy.monitor_node",
+    "guidance": "snake_control.guidance_node",  # with --path
+    "recorder": "snake_sim.bag.recorder_node",
+    "composed": "snake_energy.composed",  # simulator, controller and monitor in one process
+}
+CLOSED_LOOP = ("simulator", "controller", "energy_monitor")  # what --composed puts in one process
+LOOP_NODES = ("simulator", "controller", "composed")  # --realtime-priority and --cpus apply to these
+BACKGROUND_NODES = ("recorder", "energy_monitor")  # they only watch the loop: --background-nice
+# A third of a nice-0 share: enough to keep the recorder up beside three busy groups (docs/ros.md).
+BACKGROUND_NICE = 5
+MAX_DOMAIN_ID = 232  # the highest id whose Fast DDS ports fit below 65535 with the default port mapping
+MAX_CPU = 4096  # a CPU number beyond any machine's: a longer list is a typing error, refused before it is built
+DEFAULT_TIME_LIMIT = 600.0  # s of wall time
+
+
+class LaunchError(RuntimeError):
+    """A swim that cannot start as asked; the text is one line for the user."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    argv: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    realtime_priority: int | None = None  # SCHED_FIFO for the loop nodes
+    loop_cpus: frozenset[int] | None = None  # the loop nodes' CPUs (--cpus)
+    simulator_cpus: frozenset[int] | None = None  # the simulator alone here (--simulator-cpus) ...
+    other_cpus: frozenset[int] | None = None  # ... and every other process here
+    background_nice: int = BACKGROUND_NICE
+
+    def cpus_for(self, node: str) -> frozenset[int] | None:
+        if self.simulator_cpus is not None:
+            return self.simulator_cpus if node in ("simulator", "composed") else self.other_cpus
+        return self.loop_cpus if node in LOOP_NODES else None
+
+    def priority_for(self, node: str) -> int | None:
+        return self.realtime_priority if node in LOOP_NODES else None
+
+    def nice_for(self, node: str) -> int:
+        return self.background_nice if node in BACKGROUND_NODES else 0
+
+
+@dataclass(frozen=True)
+class SwimPlan:
+    params_file: Path
+    mode: str
+    distance: float  # m; not used with a path
+    duration: float | None  # s of simulated time
+    time_limit: float  # s of wall time
+    composed: bool
+    energy_source: str
+    nodes: tuple[NodeSpec, ...]  # in start order
+    scheduling: Scheduling
+    bag: Path | None = None
+    custom_data: Mapping[str, str] = field(default_factory=dict)
+    path: object | None = None  # snake_control.guidance.PathSpec
+    json: bool = False
+    log_dir: Path | None = None
+    domain_id: int | None = None  # as asked; None: $ROS_DOMAIN_ID or a free one
+
+    @property
+    def recording(self) -> bool:
+        return self.bag is not None
+
+    def node(self, name: str) -> NodeSpec:
+        return next(n for n in self.nodes if n.name == name)
+
+
+def node_parameters(params_file: Path, node: str) -> dict:
+    """The parameters a node gets from the file: the ``/**`` wildcard merged with its own section."""
+    try:
+        data = yaml.safe_load(params_file.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise LaunchError(f"{params_file}: {' '.join(str(exc).split())}") from None
+    if not isinstance(data, dict):
+        raise LaunchError(f"{params_file}: expected a mapping of node names")
+    out: dict = {}
+    for key in ("/**", node, f"/{node}"):
+        section = data.get(key) or {}
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters") or {}, dict):
+            raise LaunchError(f"{params_file}: {key}: expected a mapping with ros__parameters")
+        out.update(section.get("ros__parameters") or {})
+    return out
+
+
+def simulator_mode(params_file: Path) -> str:
+    return str(node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode))
+
+
+def monitor_energy_source(params_file: Path) -> str:
+    """``applied_work`` (the simulator's exact work; the monitor then takes no 1 kHz stream) unless the
+    params file chooses otherwise: swim always runs our simulator, which publishes it."""
+    return str(node_parameters(params_file, "energy_monitor").get("energy_source", "applied_work"))
+
+
+def odometry_period(params_file: Path) -> float:
+    """s between the simulator's /snake/odom messages (what the guidance answers)."""
+    sim = node_parameters(params_file, "simulator")
+    return int(sim.get("publish_decimation", SimulatorConfig.publish_decimation)) * float(
+        sim.get("control_period", SimulatorConfig.control_period))
+
+
+def monitor_command_wait(mode: str) -> int:
+    """-1 (wait for every command: exact and independent of delivery timing) in lockstep; the bounded
+    wait in real time, where some states get no command of their own."""
+    from snake_energy.monitor import COMMAND_WAIT
+
+    return -1 if mode == "lockstep" else COMMAND_WAIT
+
+
+def gait_period(params_file: Path) -> tuple[float, object]:
+    """The controller's gait period (s) and gait, from the params file."""
+    from snake_control.gait import gait_from_parameters
+
+    c = node_parameters(params_file, "controller")
+    n = int(c.get("n", defaults.N_LINKS))
+    gait = gait_from_parameters(n, {"gait": defaults.GAIT, "alpha": defaults.ALPHA, "omega": defaults.OMEGA,
+                                    "delta": defaults.DELTA, "gamma": defaults.GAMMA, **c})
+    return gait.period, gait
+
+
+def derived_overrides(params_file: Path, distance: float, mode: str | None = None) -> dict[str, list[str]]:
+    """-p overrides computed from the gait so that the three nodes agree (initial state, cycle length), and
+    the timing mode when one is given (else the file's)."""
+    period, gait = gait_period(params_file)
+    phi0, phid0, _ = gait.reference(0.0)
+    fmt = lambda v: "[" + ",".join(repr(float(a)) for a in v) + "]"  # noqa: E731
+    mode = mode or simulator_mode(params_file)
+    return {
+        "simulator": [f"initial_joint_positions:={fmt(phi0)}", f"initial_joint_velocities:={fmt(phid0)}",
+                      f"stop_distance:={distance!r}", f"mode:={mode}"],
+        # No use_sim_time: both work from message stamps, and each would take /clock at 1 kHz for nothing.
+        "controller": [],
+        "energy_monitor": [f"gait_period:={period!r}", f"command_wait:={monitor_command_wait(mode)}",
+                           f"energy_source:={monitor_energy_source(params_file)}"],
+    }
+
+
+def node_command(node: str, params_file: Path, overrides: Sequence[str]) -> list[str]:
+    cmd = [sys.executable, "-m", NODE_MODULES[node], "--ros-args", "--params-file", str(params_file)]
+    for o in overrides:
+        cmd += ["-p", f"{node}:{o}"]  # node-scoped: a params file's node section beats a global -p in rcl
+    return cmd
+
+
+def composed_command(params_file: Path, overrides: Mapping[str, Sequence[str]]) -> list[str]:
+    cmd = [sys.executable, "-m", NODE_MODULES["composed"], "--ros-args", "--params-file", str(params_file)]
+    for node in CLOSED_LOOP:
+        for o in overrides[node]:
+            cmd += ["-p", f"{node}:{o}"]
+    return cmd
+
+
+def recorder_command(bag: Path, custom: Mapping[str, str]) -> list[str]:
+    # Wall-clock log times, as `ros2 bag record` writes them: distinct and in receive order (sim time
+    # would give many messages the same log time; their stamps carry sim time anyway).
+    return [sys.executable, "-m", NODE_MODULES["recorder"], "-o", str(bag), "--all", "--custom-data",
+            *(f"{k}={v}" for k, v in custom.items())]
+
+
+def parse_cpus(text: str, allowed: set[int], flag: str = "--cpus") -> frozenset[int]:
+    """'1' or '0,1' or '0-3' -> CPU numbers; LaunchError (one line) if malformed or not all ``allowed``."""
+    cpus: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi or lo)
+            if not 0 <= first <= last <= MAX_CPU:
+                raise ValueError
+            cpus.update(range(first, last + 1))
+    except ValueError:
+        raise LaunchError(f"{flag} {text!r} is not a CPU list (e.g. 1, 0,1 or 0-1)") from None
+    if not cpus or not cpus <= allowed:
+        raise LaunchError(f"{flag} {text!r}: this process may use CPUs {sorted(allowed)}")
+    return frozenset(cpus)
+
+
+def scheduling_from(args: argparse.Namespace, allowed: set[int]) -> Scheduling:
+    if not 0 <= args.background_nice <= 19:
+        raise LaunchError(f"--background-nice must be 0-19, got {args.background_nice}")
+    if args.realtime_priority is not None and not 1 <= args.realtime_priority <= 98:
+        raise LaunchError(f"--realtime-priority must be 1-98, got {args.realtime_priority}")
+    loop = parse_cpus(args.cpus, allowed) if args.cpus else None
+    simulator = other = None
+    if args.simulator_cpus is not None:
+        if loop:
+            raise LaunchError("--cpus and --simulator-cpus both place the simulator: give one")
+        simulator = parse_cpus(args.simulator_cpus, allowed, "--simulator-cpus")
+        other = frozenset(allowed - simulator)
+        if not other:
+            raise LaunchError(f"--simulator-cpus {args.simulator_cpus!r} leaves no CPU for the other nodes "
+                              f"(this process may use {sorted(allowed)})")
+    return Scheduling(args.realtime_priority, loop, simulator, other, args.background_nice)
+
+
+def checked_bag(bag: Path) -> Path:
+    bag = bag.resolve()
+    if bag.exists():
+        raise LaunchError(f"bag directory exists: {bag}")
+    blocking = next((p for p in bag.parents if p.exists()), None)
+    if blocking is not None and not blocking.is_dir():
+        raise LaunchError(f"cannot record to {bag}: {blocking} is a file, not a directory")
+    import os
+
+    if blocking is not None and not os.access(blocking, os.W_OK):
+        raise LaunchError(f"cannot record to {bag}: {blocking} is not writable")
+    return bag
+
+
+def load_path(path_file: Path):
+    from snake_control.guidance import GuidanceError, PathSpec
+
+    try:
+        return PathSpec.from_mapping(yaml.safe_load(path_file.read_text()))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, GuidanceError, TypeError, AttributeError) as exc:
+        raise LaunchError(f"--path {path_file}: {' '.join(str(exc).split())}") from None
+
+
+def check_numbers(args: argparse.Namespace) -> None:
+    if not (args.distance > 0 and math.isfinite(args.distance)):
+        raise LaunchError("--distance must be > 0")
+    if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+        raise LaunchError("--time-limit must be > 0")
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        raise LaunchError("--duration must be > 0 s")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise LaunchError(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 with the default discovery ports), "
+                          f"got {args.domain_id}")
+    if args.initial_pose is not None and not all(math.isfinite(v) for v in args.initial_pose):
+        raise LaunchError("--initial-pose must be three finite numbers")
+
+
+def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
+    """The plan ``args`` (from :func:`build_parser`) describe; LaunchError (one line) if any is impossible."""
+    check_numbers(args)
+    params_file = (args.params_file or default_params_file()).resolve()
+    if not params_file.is_file():
+        raise LaunchError(f"params file not found: {params_file}")
+    path = load_path(args.path) if args.path is not None else None
+    scheduling = scheduling_from(args, allowed_cpus)
+    try:
+        mode = args.mode or simulator_mode(params_file)
+        overrides = derived_overrides(params_file, args.distance, mode)
+        energy_source = monitor_energy_source(params_file)
+    except (ValueError, TypeError) as exc:
+        raise LaunchError(f"{params_file}: {exc}") from None
+    overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
+    if args.initial_pose is not None:
+        x, y, yaw = args.initial_pose
+        overrides["simulator"].append(f"initial_pose:=[{x!r},{y!r},{math.radians(yaw)!r}]")
+    if path is not None:
+        overrides["simulator"] = [o for o in overrides["simulator"] if not o.startswith("stop_distance")]
+        overrides["simulator"].append("stop_distance:=0.0")  # the path decides when the swim ends
+        overrides["guidance"] = [f"path_file:={args.path.resolve()}", "pause_on_complete:=true"]
+        if mode == "lockstep":  # the controller waits for each odometry's offset: deterministic, as path_swim
+            overrides["controller"].append(f"joint_offset_sync_period:={odometry_period(params_file)!r}")
+    bag = None if args.no_bag else checked_bag(args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S"))
+    custom = custom_data(params_file, args, overrides, mode, energy_source, path) if bag is not None else {}
+    nodes = [NodeSpec("recorder", tuple(recorder_command(bag, custom)))] if bag is not None else []
+    if args.composed:
+        nodes.append(NodeSpec("composed", tuple(composed_command(params_file, overrides))))
+    else:
+        nodes += [NodeSpec(n, tuple(node_command(n, params_file, overrides[n]))) for n in CLOSED_LOOP]
+    if path is not None:
+        nodes.append(NodeSpec("guidance", tuple(node_command("guidance", params_file, overrides["guidance"]))))
+    return SwimPlan(params_file=params_file, mode=mode, distance=args.distance, duration=args.duration,
+                    time_limit=args.time_limit, composed=args.composed, energy_source=energy_source,
+                    nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom, path=path,
+                    json=args.json, log_dir=args.log_dir, domain_id=args.domain_id)
+
+
+def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[str, Sequence[str]], mode: str,
+                energy_source: str, path) -> dict[str, str]:
+    """What the bag's metadata records about the swim, for the analysis to redo the monitor's sums."""
+    common = node_parameters(params_file, "energy_monitor")
+    period = next(o.split(":=", 1)[1] for o in overrides["energy_monitor"] if o.startswith("gait_period"))
+    custom = {"gait_period": period, "n": str(common.get("n", defaults.N_LINKS)),
+              "preset": str(common.get("preset", defaults.PRESET)), "params_file": str(params_file),
+              "distance": repr(args.distance), "command_wait": str(monitor_command_wait(mode)),
+              "energy_source": energy_source}
+    if path is not None:  # the bag analysis draws the path and counts energy per metre of it
+        custom.update(path_waypoints=json.dumps([list(p) for p in path.waypoints]), path_file=str(args.path))
+    return custom
+
+
+def default_params_file() -> Path:
+    from snake_sim.params import config_dir
+
+    return config_dir() / "swim.yaml"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swim", formatter_class=DefaultsHelpFormatter,
+        description="Run the simulator, controller and energy monitor as ROS 2 nodes until the robot has swum "
+                    "--distance (or followed --path, or run --duration), recording every topic, then print the "
+                    "summary and the bag's analysis.")
+    add = parser.add_argument
+    add("--params-file", type=Path, default=None, help="ROS params file (default: config/swim.yaml)")
+    add("--distance", type=float, default=defaults.DISTANCE, help="m of CM displacement that ends the swim")
+    add("--time-limit", type=float, default=DEFAULT_TIME_LIMIT, help="s of wall time")
+    add("--mode", choices=("lockstep", "realtime"), default=None,
+        help="simulator timing mode (default: the params file's, lockstep)")
+    add("--duration", type=float, default=None,
+        help="s of simulated time after which the swim stops (or at --distance, if sooner)")
+    add("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a free one)")
+    add("--json", action="store_true", help="summary as one JSON object on the last line")
+    add("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
+    add("--bag", type=Path, default=None, help="record every topic to this bag directory "
+        "(default: bags/swim_<date>_<time>)")
+    add("--no-bag", action="store_true", help="do not record")
+    add("--composed", action="store_true", help="run the three nodes in one process on one executor (the "
+        "recorder beside it): fastest offline; the default is separate processes, as `ros2 run` starts them")
+    add("--path", type=Path, default=None, metavar="FILE.yaml", help="follow this path with the guidance node "
+        "(docs/guidance.md); the swim ends when the path is complete (--distance is then not used)")
+    add("--initial-pose", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+        help="the robot's start: CM position (m) and heading (deg)")
+    add("--realtime-priority", type=int, default=None, metavar="P",
+        help="run the simulator and controller with SCHED_FIFO priority P (1-98; needs CAP_SYS_NICE)")
+    add("--cpus", default=None, metavar="LIST", help="pin the simulator and controller to these CPUs "
+        "(e.g. 1 or 0,1 or 0-1)")
+    add("--background-nice", type=int, default=BACKGROUND_NICE, metavar="N",
+        help="raise the nice value of the recorder and the energy monitor, which only watch the loop, by N "
+             "(0-19; 0 leaves them alone): they yield the CPU to the simulator and the controller")
+    add("--simulator-cpus", default=None, metavar="LIST",
+        help="the simulator alone on these CPUs, every other process on the rest (no privilege needed; "
+             "lowers realtime lateness, benchmarks/bench_realtime.py)")
+    return parser

@@ -1,0 +1,192 @@
+"""The swim's child processes: one spawn function for every node (its own session, its scheduling, a
+death signal tied to the launcher, its log), and their stop, recorder first. No ROS."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO
+
+from .plan import LaunchError, NodeSpec, Scheduling
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+AUTOGROUP = Path("/proc/self/autogroup")
+AUTOGROUP_RETRY = 0.05  # s; the kernel takes one unprivileged autogroup change per 100 ms system-wide
+
+
+def die_with_launcher(launcher_pid: int) -> Callable[[], None]:
+    """A preexec step: the child gets SIGTERM when the launcher dies, however it dies (kill -9 included;
+    Linux PR_SET_PDEATHSIG), so no node outlives the swim and the recorder still finishes its bag. Where
+    prctl is unavailable the child simply keeps running."""
+    def preexec() -> None:
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):
+            return
+        if os.getppid() != launcher_pid:  # the launcher died before prctl took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
+
+
+def scheduling(priority: int | None, cpus: set[int] | frozenset[int] | None) -> Callable[[], None]:
+    """A preexec step: SCHED_FIFO at ``priority`` and/or the CPU set, inherited by every thread the node
+    starts (Fast DDS's included) and kept across exec."""
+    def apply() -> None:
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+        if priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+    return apply
+
+
+def lower_priority(nice: int, autogroup: Path = AUTOGROUP, attempts: int = 10) -> None:
+    """A preexec step, after the child's setsid: raise its nice value by ``nice`` (every thread it starts
+    inherits it) and, where the kernel groups tasks by session (CONFIG_SCHED_AUTOGROUP), its session's
+    group's too. With autogroups, each node started in a session of its own competes as one group and a
+    thread's nice value only counts inside it, so nice alone would leave the recorder as heavy as the
+    simulator. Raising either needs no privilege; a kernel without autogroups has no file to write."""
+    if nice <= 0:
+        return
+    os.nice(nice)
+    for _ in range(attempts):
+        try:
+            autogroup.write_text(str(os.getpriority(os.PRIO_PROCESS, 0)))
+            return
+        except BlockingIOError:  # EAGAIN: another change within the last 100 ms
+            time.sleep(AUTOGROUP_RETRY)
+        except OSError:  # no autogroups here, or not ours to change
+            return
+
+
+def check_scheduling(priority: int | None, cpus: set[int] | frozenset[int] | None) -> None:
+    """LaunchError (one line) if this machine refuses the setting: try it on a throwaway child."""
+    try:
+        subprocess.run(["true"], preexec_fn=scheduling(priority, cpus), check=True)
+    except (subprocess.SubprocessError, OSError) as exc:
+        what = " and ".join(w for w, v in ((f"SCHED_FIFO priority {priority}", priority),
+                                             (f"CPUs {sorted(cpus or [])}", cpus)) if v)
+        raise LaunchError(f"this machine does not allow {what} ({exc}); it needs CAP_SYS_NICE or an rtprio "
+                          "limit (ulimit -r); see docs/ros.md") from None
+
+
+def check_plan_scheduling(plan: Scheduling) -> None:
+    """Every scheduling the plan asks for, tried once before anything starts."""
+    if plan.realtime_priority or plan.loop_cpus:
+        check_scheduling(plan.realtime_priority, plan.loop_cpus)
+    if plan.simulator_cpus is not None:
+        check_scheduling(None, plan.simulator_cpus)
+
+
+def preexec_for(name: str, plan: Scheduling, launcher_pid: int) -> Callable[[], None]:
+    owned = die_with_launcher(launcher_pid)
+    placed = scheduling(plan.priority_for(name), plan.cpus_for(name))
+    nice = plan.nice_for(name)
+
+    def preexec() -> None:
+        owned()
+        placed()
+        lower_priority(nice)
+
+    return preexec
+
+
+class Children:
+    """The swim's processes by node name, each in a session of its own, with its output in
+    ``log_dir/<name>.log`` (or, for the recorder, a temporary file whose last line explains its death)."""
+
+    def __init__(self, plan: Scheduling, log_dir: Path | None) -> None:
+        self.plan, self.log_dir = plan, log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, IO[str]] = {}
+        self.launcher_pid = os.getpid()
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+
+    def spawn(self, spec: NodeSpec) -> subprocess.Popen:
+        kept = self.log_dir is not None or spec.name == "recorder"
+        out: IO[str] | int = subprocess.DEVNULL
+        if kept:
+            out = (self.log_dir / f"{spec.name}.log").open("w+") if self.log_dir else tempfile.TemporaryFile("w+")
+            self.logs[spec.name] = out
+        proc = subprocess.Popen(list(spec.argv), stdout=out, stderr=subprocess.STDOUT if kept else None,
+                                start_new_session=True, env=os.environ.copy(),
+                                preexec_fn=preexec_for(spec.name, self.plan, self.launcher_pid))
+        self.procs[spec.name] = proc
+        return proc
+
+    def dead(self) -> list[str]:
+        return [k for k, p in self.procs.items() if p.poll() is not None]
+
+    def last_line(self, name: str) -> str:
+        """The last non-empty line ``name`` wrote, or a placeholder."""
+        log = self.logs.get(name)
+        try:
+            log.flush()
+            log.seek(0)
+            lines = [line.strip() for line in log.read().splitlines() if line.strip()]
+        except (AttributeError, OSError, ValueError):
+            lines = []
+        return lines[-1] if lines else f"(the {name} said nothing)"
+
+    def stop(self, bag: Path | None = None) -> None:
+        """The recorder first, while the (idle) nodes are still alive: their reliable writers keep what
+        the recorder has not received yet and deliver it while it drains; a node stopped first takes
+        those samples with it. With ``bag``, the recorder is first given time to write its backlog."""
+        recorder = self.procs.get("recorder")
+        if recorder is not None:
+            if bag is not None and recorder.poll() is None:
+                wait_until_recorded(bag)
+            if recorder.poll() is None:
+                os.killpg(recorder.pid, signal.SIGTERM)
+                try:
+                    recorder.wait(timeout=120)
+                except subprocess.TimeoutExpired:
+                    stop_processes({"recorder": recorder})
+        stop_processes({k: p for k, p in self.procs.items() if k != "recorder"})
+
+
+def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
+    """SIGTERM, then SIGKILL: nobody is left behind. Not SIGINT: a node still importing when a start-up
+    fails would print a KeyboardInterrupt traceback; SIGTERM ends it silently, and a running node
+    treats SIGTERM as it treats Ctrl-C (ros_interface.stop_on_signals)."""
+    for sig, wait in ((signal.SIGTERM, 8.0), (signal.SIGKILL, 3.0)):
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        for p in alive:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
+def wait_until_recorded(bag: Path, quiet: float = 1.0, limit: float = 120.0) -> None:
+    """Wait while the recorder is still writing a backlog: it can fall seconds behind a fast lockstep
+    run, and what its publishers still hold is lost when they exit. The bag file grows by a chunk
+    (64 KiB, a fraction of a second of the swim's traffic) at a time, so ``quiet`` seconds without
+    growth mean caught up."""
+    if not sorted(bag.glob("*.mcap")):
+        return
+    last_size, last_change, start = -1, time.monotonic(), time.monotonic()
+    while time.monotonic() - start < limit:
+        size = sum(f.stat().st_size for f in sorted(bag.glob("*.mcap")))
+        now = time.monotonic()
+        if size != last_size:
+            last_size, last_change = size, now
+        elif now - last_change >= quiet:
+            return
+        time.sleep(0.1)

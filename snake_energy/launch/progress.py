@@ -1,0 +1,182 @@
+"""What the launcher knows about a running swim, ROS-free: when to release the simulator, what the
+monitor has said, when the swim is over, and its summary. The watcher node only feeds it messages.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
+
+from snake_sim import topics
+
+MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
+MONITOR_QUIET = 1.0  # s without a monitor message after the stop that mean it has caught up
+SUMMARY_ENERGY = ("distance", "energy", "cot", "p_avg", "v_bar")  # the monitor's topics the summary reports
+# What the recorder must have subscribed before the simulator is released, so the bag holds t = 0.
+RECORDED_BEFORE_START = (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.GAINS, topics.REFERENCE,
+                         topics.ODOM, topics.APPLIED_WORK, topics.POSE, topics.LINKS, topics.MARKERS,
+                         topics.CLOCK, *(topics.energy(k) for k in topics.ENERGY_NAMES))
+# What the energy monitor subscribes to, by its energy_source.
+MONITOR_INPUTS = {"applied_work": (topics.APPLIED_WORK, topics.ODOM),
+                  "joint_states": (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.ODOM)}
+
+
+def unmatched_by_simulator(expected: Mapping[str, int], simulator_status: Mapping[str, str]) -> list[str]:
+    """The topics whose simulator publisher has matched fewer subscriptions than ``expected`` (topic ->
+    count seen in this process's graph), by the simulator's diagnostics; all of them before its first."""
+    def matched(topic: str) -> int:
+        try:
+            return int(simulator_status.get(topics.subscribers_key(topic), "-1"))
+        except ValueError:
+            return -1
+
+    return [t for t, count in expected.items() if matched(t) < count]
+
+
+def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str], recording: bool,
+                  energy_source: str) -> list[str]:
+    """Who is not subscribed yet among those that must hear t = 0 (empty: all are), as 'node topic'."""
+    wanted = [("controller", topics.JOINT_STATES)]
+    wanted += [("energy_monitor", t) for t in MONITOR_INPUTS.get(energy_source, (topics.ODOM,))]
+    if "guidance" in nodes:
+        wanted += [("guidance", topics.ODOM), ("controller", topics.JOINT_OFFSET),
+                   ("controller", topics.JOINT_OFFSET_STAMPED)]
+    if recording:
+        wanted += [("recorder", t) for t in RECORDED_BEFORE_START]
+    return [f"{node} {topic}" for node, topic in wanted if node not in subscribers(topic)]
+
+
+def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
+    """The simulator's timing figures from its last diagnostics (published once a second)."""
+    def number(key: str, kind=float):
+        try:
+            return kind(status[key])
+        except (KeyError, ValueError):
+            return None
+
+    steps, physics = number("steps", int), number("physics_seconds")
+    return {"late_ticks": number("late_ticks", int), "dropped_periods": number("dropped_periods", int),
+            "lateness_p50_s": number("lateness_p50_s"), "lateness_p99_s": number("lateness_p99_s"),
+            "max_lateness_s": number("max_lateness_s"),
+            "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None}
+
+
+class Next(enum.Enum):
+    CONTINUE = "continue"
+    PAUSE = "pause"  # the swim's end is reached where only the launcher knows it: stop the simulator
+    DONE = "done"
+
+
+@dataclass
+class SwimProgress:
+    """Follows a swim from the monitor's values, the pose's stamps, diagnostics and guidance status."""
+
+    distance: float
+    duration: float | None = None
+    follows_path: bool = False
+    latest: dict[str, float] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+    simulator_status: dict[str, str] = field(default_factory=dict)
+    guidance: dict[str, str] = field(default_factory=dict)
+    heard_monitor_at: float = 0.0
+    ended_at: float | None = None
+
+    def on_energy(self, name: str, value: float, now: float) -> None:
+        self.latest[name] = value
+        self.heard_monitor_at = now
+
+    def on_sim_time(self, t: float) -> None:
+        self.latest["sim_time"] = t
+
+    def on_status(self, name: str, is_error: bool, message: str, values: Mapping[str, str]) -> None:
+        line = f"{name}: {message}"
+        if is_error and line not in self.errors:
+            self.errors.append(line)
+        if name == topics.SIMULATOR_STATUS:
+            self.simulator_status.update(values)
+
+    def on_guidance(self, values: Mapping[str, str], sim_time: float) -> None:
+        if self.path_complete:
+            return  # the path ended at the first complete status; later ones come from the run-out
+        self.guidance.update(values)
+        self.guidance["sim_time"] = repr(sim_time)
+
+    @property
+    def path_complete(self) -> bool:
+        return self.guidance.get("complete") == "True"
+
+    @property
+    def sim_time(self) -> float:
+        return self.latest.get("sim_time", 0.0)
+
+    def reached(self) -> bool:
+        return self.latest.get("distance", 0.0) >= self.distance - 1e-9
+
+    def step(self, now: float) -> Next:
+        """What the launcher does next, at wall time ``now``."""
+        if self.ended_at is None:
+            if self.follows_path and self.path_complete:
+                self.ended_at = now
+                return Next.PAUSE
+            if not self.follows_path and self.reached():
+                self.ended_at = now  # the simulator stops itself at its stop distance
+            elif self.duration is not None and self.sim_time >= self.duration:
+                self.ended_at = now
+                return Next.PAUSE
+            return Next.CONTINUE
+        # The simulator has stopped; a monitor that lags the run still works through its queue and
+        # publishes as it goes: wait until it has been quiet a moment (at most MONITOR_CATCH_UP).
+        if now - self.heard_monitor_at > MONITOR_QUIET or now - self.ended_at > MONITOR_CATCH_UP:
+            return Next.DONE
+        return Next.CONTINUE
+
+    def where(self) -> str:
+        """One progress line."""
+        if self.follows_path:
+            cross_track = float(self.guidance.get("cross_track_error", "nan"))
+            segment = self.guidance.get("segment", "0")
+            return f"  t = {self.sim_time:7.2f} s  cross-track {cross_track:+.3f} m, segment {segment}"
+        return f"  t = {self.sim_time:7.2f} s  distance = {self.latest.get('distance', 0.0):.3f} m"
+
+    def summary(self, wall: float, path=None) -> dict:
+        out = {
+            "v_bar": self.latest.get("v_bar", math.nan), "p_avg": self.latest.get("p_avg", math.nan),
+            "energy": self.latest.get("energy", math.nan), "cot": self.latest.get("cot", math.nan),
+            "distance": self.latest.get("distance", 0.0), "sim_time": self.sim_time, "wall_time": wall,
+            "real_time_factor": self.sim_time / wall if wall > 0 else math.nan,
+            "reached": self.reached(), "timing": timing(self.simulator_status),
+        }
+        if path is not None:
+            g = self.guidance
+            out.update(reached=self.path_complete, ended="path complete" if self.path_complete else "time limit",
+                       path_time=float(g.get("sim_time", "nan")), path_length=path.length,
+                       waypoints_reached=int(float(g.get("waypoints_reached", 0))),
+                       cross_track_final=float(g.get("cross_track_error", "nan")),
+                       energy_per_meter=out["energy"] / path.length)
+        return out
+
+
+def format_summary(s: Mapping, distance: float) -> str:
+    if "path_length" in s:
+        head = [f"swim: path {'complete' if s['reached'] else 'NOT complete'} ({s['waypoints_reached']} waypoints "
+                f"reached, {s['path_length']:.3f} m of path, at t = {s['path_time']:.3f} s)",
+                f"  cross-track error:      {s['cross_track_final']:+.4f} m at the end",
+                f"  energy per metre:       {s['energy_per_meter']:.4f} J/m of path"]
+    else:
+        head = []
+    nodes = f"three nodes{' in one process' if s.get('composed') else ''}{' and guidance' if head else ''}"
+    first = (f"  ({nodes}, {s.get('mode', 'lockstep')} through ROS 2 topics)" if head else
+             f"swim: {'reached' if s['reached'] else 'did NOT reach'} {distance:g} m ({nodes}, "
+             f"{s.get('mode', 'lockstep')} through ROS 2 topics)")
+    return "\n".join(head + [
+        first,
+        f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (last complete gait cycle)",
+        f"  average power P_avg:    {s['p_avg']:.4f} W    (last complete gait cycle)",
+        f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
+        f"  cost of transportation: {s['cot']:.5f}",
+        f"  distance:               {s['distance']:.4f} m",
+        f"  simulated time:         {s['sim_time']:.3f} s",
+        f"  wall time:              {s['wall_time']:.2f} s  (real-time factor {s['real_time_factor']:.2f})",
+    ])

@@ -1,0 +1,169 @@
+"""The launcher's own node: releases the paused simulator once every listener is matched, then feeds
+the swim's messages to a :class:`~snake_energy.launch.progress.SwimProgress` until it says the swim is
+over. It takes raw bytes on the EventsExecutor: about ten messages per pose, and as message objects on
+the classic executor they cost the launcher enough CPU, in bursts, to delay the simulator's ticks."""
+
+from __future__ import annotations
+
+import functools
+import sys
+import time
+
+from .plan import LaunchError, SwimPlan
+from .processes import Children
+from .progress import SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
+
+RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
+PROGRESS_EVERY = 5.0  # s of wall time between progress lines
+
+
+class Watcher:
+    """rclpy node and executor in a private context; ``run`` follows the swim and returns its summary."""
+
+    def __init__(self, plan: SwimPlan, children: Children) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import Float64
+        from std_srvs.srv import SetBool
+
+        from snake_sim import cdr, topics
+        from snake_sim import ros_interface as ros
+
+        self.plan, self.children = plan, children
+        self.progress = SwimProgress(plan.distance, plan.duration, follows_path=plan.path is not None)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("swim_launcher", context=self.context)
+        raw = functools.partial(self.on_raw, cdr.CdrError)
+        for name in SUMMARY_ENERGY:
+            topic = topics.energy(name)
+            self.node.create_subscription(Float64, topic, functools.partial(
+                raw, topic, cdr.decode_float64, functools.partial(self.on_energy, name)), ros.QOS_STREAM, raw=True)
+        # Progress from the decimated pose (its last one is stamped at the stop), never from /clock.
+        self.node.create_subscription(PoseStamped, topics.POSE, functools.partial(
+            raw, topics.POSE, cdr.decode_header_stamp, self.on_pose_stamp), 10, raw=True)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics, 10)
+        if plan.path is not None:
+            self.node.create_subscription(DiagnosticArray, topics.GUIDANCE, self.on_guidance, ros.QOS_DEEP)
+        self.pause = self.node.create_client(SetBool, topics.SIMULATOR_PAUSE)
+        self.set_bool = SetBool.Request
+        self.executor = ros.make_executor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def on_raw(self, error_type, topic: str, decode, handle, data: bytes) -> None:
+        try:
+            value = decode(data)
+        except error_type as exc:
+            self.node.get_logger().warn(f"ignored a malformed {topic} message: {exc}", throttle_duration_sec=5.0)
+            return
+        handle(value)
+
+    def on_energy(self, name: str, value: float) -> None:
+        self.progress.on_energy(name, value, time.monotonic())
+
+    def on_pose_stamp(self, stamp_ns: int) -> None:
+        from snake_sim.stamps import stamp_seconds
+
+        self.progress.on_sim_time(stamp_seconds(stamp_ns))
+
+    def on_diagnostics(self, msg) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        for st in msg.status:
+            self.progress.on_status(st.name, st.level == DiagnosticStatus.ERROR, st.message,
+                                    {kv.key: kv.value for kv in st.values})
+
+    def on_guidance(self, msg) -> None:
+        from snake_sim.stamps import stamp_seconds
+
+        for st in msg.status:
+            self.progress.on_guidance({kv.key: kv.value for kv in st.values}, stamp_seconds(msg.header.stamp))
+
+    def spin(self, seconds: float = 0.05) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def check_children(self, during: str) -> None:
+        dead = self.children.dead()
+        if dead:
+            codes = ", ".join(str(self.children.procs[k].returncode) for k in dead)
+            raise LaunchError(f"node(s) {', '.join(dead)} exited {during} (code {codes})")
+
+    def ready(self) -> tuple[bool, list[str]]:
+        """(every listener subscribed and matched by the simulator, the topics it has not matched yet)."""
+        from snake_sim import topics
+
+        def subscribers(topic: str) -> set[str]:
+            return {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
+
+        if not_listening(subscribers, self.children.procs, self.plan.recording, self.plan.energy_source):
+            return False, []
+        ours = set(self.children.procs) | {"controller", "energy_monitor", "simulator", "guidance", "recorder",
+                                           self.node.get_name()}
+        expected = {t: sum(1 for i in self.node.get_subscriptions_info_by_topic(t) if i.node_name in ours)
+                    for t in topics.SIMULATOR_STATE}
+        waiting = unmatched_by_simulator(expected, self.progress.simulator_status)
+        return not waiting, waiting
+
+    def release(self) -> None:
+        """Unpause the simulator once the controller, the monitor, the guidance (if any) and the recorder
+        (if recording) listen and the simulator's own publishers have matched each of them. Discovery is
+        seen from each side separately: a subscription this process sees may not be matched by the
+        simulator yet, and a message sent then is lost (a monitor that missed t = 0 would count its
+        energy from the next pose)."""
+        deadline = time.monotonic() + RELEASE_TIMEOUT
+        while True:
+            ready, waiting = self.ready()
+            if ready and self.pause.service_is_ready():
+                break
+            self.spin()
+            self.check_children("during start-up")
+            if time.monotonic() > deadline:
+                raise LaunchError(f"the nodes did not come up (no subscriptions / pause service) within "
+                                  f"{RELEASE_TIMEOUT:g} s" + (f"; the simulator has not matched {', '.join(waiting)}"
+                                                               if waiting else ""))
+        # The other nodes' publishers matched in the same discovery round; their first messages answer
+        # the simulator's, so a short margin covers their side.
+        settle = time.monotonic() + 0.5
+        while time.monotonic() < settle:
+            self.spin()
+        future = self.pause.call_async(self.set_bool(data=False))
+        while not future.done():
+            self.spin()
+            if time.monotonic() > deadline + 10:
+                raise LaunchError("the simulator's pause service did not answer")
+
+    def run(self, quiet: bool) -> dict:
+        """Release, follow until the swim is over or the wall-time limit; the summary."""
+        self.release()
+        start = last_print = time.monotonic()
+        while True:
+            self.spin()
+            now = time.monotonic()
+            self.check_children("early")
+            if self.progress.errors:
+                raise LaunchError("; ".join(self.progress.errors))
+            action = self.progress.step(now)
+            if action is Next.PAUSE:
+                self.pause.call_async(self.set_bool(data=True))
+            if action is Next.DONE or now - start > self.plan.time_limit:
+                break
+            if not quiet and now - last_print > PROGRESS_EVERY:
+                last_print = now
+                print(self.progress.where(), file=sys.stderr, flush=True)
+        return self.progress.summary(time.monotonic() - start, self.plan.path)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def watch(plan: SwimPlan, children: Children) -> dict:
+    watcher = Watcher(plan, children)
+    try:
+        return watcher.run(quiet=plan.json)
+    finally:
+        watcher.close()
+

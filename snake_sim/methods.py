@@ -1,0 +1,16 @@
+"""The fixed-step methods' names and constants: one home for the numpy steppers
+(:mod:`snake_sim.fixed_step`) and their numba twins (:mod:`snake_sim.fast`), which import this and
+not each other."""
+
+from __future__ import annotations
+
+import math
+
+COMMAND_MODES = ("impedance", "effort")
+INTEGRATORS = ("rosenbrock", "rk4", "stable_pd")
+RK4_STABILITY_LIMIT = 2.785  # |lambda h| on the real axis
+# s: three substeps per 1 ms period keep v_bar and P_avg within 1e-4 of the continuous model
+# (benchmarks/fidelity_table.py)
+ROSENBROCK_MAX_SUBSTEP = 0.34e-3
+ROSENBROCK_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # the W-method's L-stable gamma
+MAX_SUBSTEPS = 1000  # per period: more would stall the simulator (rk4 with very stiff gains)

@@ -1,0 +1,98 @@
+"""A node's ROS parameters as a frozen dataclass: each field is one parameter with its default, unit,
+description and range, so the node, its ``--help``, its ParameterDescriptors, the launcher and the docs
+read one definition. ROS-free: the ROS side (:func:`snake_sim.ros_interface.declare_fields`) turns a
+field into a declared parameter.
+
+    @dataclass(frozen=True)
+    class ControllerConfig:
+        kp: float = param(200.0, "proportional joint gain (eq. 20)", "N m/rad", low=0, low_open=True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    description: str
+    unit: str = ""
+    low: float | None = None  # inclusive, unless low_open
+    high: float | None = None  # inclusive
+    low_open: bool = False
+    choices: tuple[str, ...] = ()
+    runtime: bool = False  # may change while the node runs (else read-only)
+    per_joint: bool = False  # a number for every joint, or a list of one per joint
+
+    def constraint(self) -> str:
+        """The range as text, e.g. '> 0', '1 to 100', 'one of: a, b' ('' when any value goes)."""
+        if self.choices:
+            return "one of: " + ", ".join(self.choices)
+        low = None if self.low is None else f"{self.low:g}"
+        high = None if self.high is None else f"{self.high:g}"
+        if low is not None and high is not None and not self.low_open:
+            return f"{low} to {high}"
+        parts = ([f"{'>' if self.low_open else '>='} {low}"] if low is not None else []) + (
+            [f"<= {high}"] if high is not None else [])
+        return ", ".join(parts)
+
+    def check(self, name: str, value: Any) -> None:
+        """ValueError naming ``name`` if ``value`` is out of range (every element of a list)."""
+        if self.choices:
+            if value not in self.choices:
+                raise ValueError(f"{name} must be {self.constraint()}; got {value!r}")
+            return
+        if self.low is None and self.high is None:
+            return
+        for v in (value if isinstance(value, list | tuple) else [value]):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue  # the type is the caller's check
+            below = self.low is not None and (v <= self.low if self.low_open else v < self.low)
+            above = self.high is not None and v > self.high
+            if not math.isfinite(v) or below or above:
+                unit = f" {self.unit}" if self.unit else ""
+                raise ValueError(f"{name} must be {self.constraint()}{unit}; got {value!r}")
+
+
+def param(default: Any, description: str, unit: str = "", **info: Any) -> Any:
+    """A config field that is a ROS parameter (see :class:`ParamInfo` for ``info``)."""
+    return field(default=default, metadata={"param": ParamInfo(description, unit, **info)})
+
+
+def parameters(config_class: type) -> Iterator[tuple[dataclasses.Field, ParamInfo]]:
+    """Each parameter field of a config dataclass with its :class:`ParamInfo`."""
+    for f in dataclasses.fields(config_class):
+        info = f.metadata.get("param")
+        if info is not None:
+            yield f, info
+
+
+def check_ranges(config: Any) -> None:
+    """ValueError naming the first field of ``config`` whose value is out of its declared range."""
+    for f, info in parameters(type(config)):
+        info.check(f.name, getattr(config, f.name))
+
+
+def runtime_names(config_class: type) -> tuple[str, ...]:
+    return tuple(f.name for f, info in parameters(config_class) if info.runtime)
+
+
+def unknown_keys(config_class: type, given: Mapping[str, Any]) -> list[str]:
+    names = {f.name for f, _ in parameters(config_class)}
+    return sorted(k for k in given if k not in names)
+
+
+def help_text(node: str, summary: str, config_class: type) -> str:
+    """What ``<node> --help`` prints: how to set the parameters, then one block per parameter."""
+    lines = [f"usage: {node} [--ros-args -p NAME:=VALUE ... --params-file FILE]", "", summary, "",
+             "parameters (SI units; read-only ones are set at start-up):"]
+    for f, info in parameters(config_class):
+        default = list(f.default) if isinstance(f.default, tuple) else f.default
+        facts = [f"default {default!r}"] + ([info.unit] if info.unit else []) + (
+            [info.constraint()] if info.constraint() else []) + (["runtime" if info.runtime else "read-only"])
+        lines += [f"  {f.name}  ({'; '.join(facts)})", f"      {info.description}"]
+    return "\n".join(lines)

@@ -1,0 +1,145 @@
+"""The swim's plan from arguments and params files, without starting anything (the unit tier)."""
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from snake_energy.launch.domain import choose_domain
+from snake_energy.launch.plan import (
+    CLOSED_LOOP,
+    LaunchError,
+    build_parser,
+    derived_overrides,
+    make_plan,
+    node_parameters,
+    parse_cpus,
+)
+from snake_sim import defaults
+
+ROOT = Path(__file__).resolve().parent.parent
+PARAMS = ROOT / "config" / "swim.yaml"
+CPUS = {0, 1}
+
+
+def plan_for(*argv: str, cpus=CPUS):
+    return make_plan(build_parser().parse_args(list(argv)), cpus)
+
+
+def overrides_of(spec, node: str) -> dict[str, str]:
+    argv = list(spec.argv)
+    return dict(argv[i + 1].split(":", 1)[1].split(":=", 1) for i, a in enumerate(argv)
+                if a == "-p" and argv[i + 1].startswith(f"{node}:"))
+
+
+def test_separate_processes_start_the_recorder_first_then_the_loop(tmp_path):
+    plan = plan_for("--bag", str(tmp_path / "bag"))
+    assert [n.name for n in plan.nodes] == ["recorder", *CLOSED_LOOP]
+    assert plan.mode == "lockstep" and plan.energy_source == "applied_work" and plan.recording
+    sim = overrides_of(plan.node("simulator"), "simulator")
+    assert sim["start_paused"] == "true" and float(sim["stop_distance"]) == defaults.DISTANCE
+    phi0 = yaml.safe_load(sim["initial_joint_positions"])
+    assert len(phi0) == defaults.N_LINKS - 1 and any(phi0)  # the gait's phi*(0), not a rest pose
+    monitor = overrides_of(plan.node("energy_monitor"), "energy_monitor")
+    assert float(monitor["gait_period"]) == pytest.approx(defaults.GAIT_PERIOD, rel=1e-15)
+    assert monitor["command_wait"] == "-1"  # lockstep: exact
+    assert plan.custom_data["gait_period"] == monitor["gait_period"] and plan.custom_data["n"] == "10"
+
+
+def test_composed_and_realtime_change_the_processes_and_the_monitors_wait():
+    plan = plan_for("--composed", "--no-bag", "--mode", "realtime")
+    assert [n.name for n in plan.nodes] == ["composed"] and not plan.recording and plan.custom_data == {}
+    composed = plan.node("composed")
+    assert overrides_of(composed, "simulator")["mode"] == "realtime"
+    assert int(overrides_of(composed, "energy_monitor")["command_wait"]) >= 0
+
+
+def test_a_path_swim_adds_the_guidance_and_synchronises_the_controller(tmp_path):
+    path = tmp_path / "path.yaml"
+    path.write_text(yaml.safe_dump({"waypoints": [[0, 0], [2, 0], [2, 2]]}))
+    plan = plan_for("--no-bag", "--path", str(path), "--initial-pose", "0", "1", "90")
+    assert [n.name for n in plan.nodes] == [*CLOSED_LOOP, "guidance"]
+    sim = overrides_of(plan.node("simulator"), "simulator")
+    assert float(sim["stop_distance"]) == 0.0
+    assert yaml.safe_load(sim["initial_pose"]) == pytest.approx([0.0, 1.0, math.pi / 2])
+    assert float(overrides_of(plan.node("controller"), "controller")["joint_offset_sync_period"]) == \
+        pytest.approx(defaults.TOPIC_DECIMATION * defaults.CONTROL_PERIOD)
+    assert overrides_of(plan.node("guidance"), "guidance")["pause_on_complete"] == "true"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--distance", "0"], "--distance must be > 0"),
+    (["--distance", "nan"], "--distance must be > 0"),
+    (["--time-limit", "-1"], "--time-limit must be > 0"),
+    (["--duration", "inf"], "--duration must be > 0"),
+    (["--domain-id", "233"], "--domain-id must be 0-232"),
+    (["--initial-pose", "0", "nan", "0"], "--initial-pose must be three finite numbers"),
+    (["--background-nice", "20"], "--background-nice must be 0-19"),
+    (["--realtime-priority", "99"], "--realtime-priority must be 1-98"),
+    (["--cpus", "0-3000000000"], "is not a CPU list"),
+    (["--cpus", "x"], "is not a CPU list"),
+    (["--cpus", "7"], "this process may use CPUs [0, 1]"),
+    (["--simulator-cpus", "0,1"], "leaves no CPU for the other nodes"),
+    (["--cpus", "0", "--simulator-cpus", "1"], "give one"),
+    (["--params-file", "/nonexistent.yaml"], "params file not found"),
+])
+def test_impossible_arguments_are_one_line_errors(argv, message):
+    with pytest.raises(LaunchError, match=message.replace("[", r"\[").replace("]", r"\]")) as info:
+        plan_for("--no-bag", *argv)
+    assert "\n" not in str(info.value)
+
+
+def test_bad_files_are_one_line_errors(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(LaunchError, match="is a file, not a directory"):
+        plan_for("--bag", str(tmp_path / "file" / "bag"))
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(LaunchError, match="bag directory exists"):
+        plan_for("--bag", str(tmp_path / "exists"))
+    binary = tmp_path / "path.yaml"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(LaunchError, match="--path"):
+        plan_for("--no-bag", "--path", str(binary))
+    for text in ("simulator: [1, 2]\n", "[1, 2]\n", "simulator: {ros__parameters: [1, 2]}\n"):
+        params = tmp_path / "params.yaml"
+        params.write_text(text)
+        with pytest.raises(LaunchError, match="expected a mapping"):
+            node_parameters(params, "simulator")
+
+
+def test_cpu_lists():
+    assert parse_cpus("0-1", CPUS) == {0, 1} and parse_cpus(" 1 ", CPUS) == {1} and parse_cpus("0,1", CPUS) == {0, 1}
+    for bad in ("", "1-0", "-1", "0,,1"):
+        with pytest.raises(LaunchError):
+            parse_cpus(bad, CPUS)
+
+
+def test_the_simulator_pinned_alone_leaves_the_rest_to_everyone_else():
+    plan = plan_for("--no-bag", "--simulator-cpus", "1")
+    assert plan.scheduling.cpus_for("simulator") == {1} and plan.scheduling.cpus_for("recorder") == {0}
+
+
+def test_the_derived_overrides_follow_the_params_files_gait(tmp_path):
+    params = tmp_path / "swim.yaml"
+    data = yaml.safe_load(PARAMS.read_text())
+    data["controller"]["ros__parameters"]["omega"] = 2.0
+    params.write_text(yaml.safe_dump(data))
+    monitor = dict(o.split(":=") for o in derived_overrides(params, 1.0)["energy_monitor"])
+    assert float(monitor["gait_period"]) == pytest.approx(math.pi)
+
+
+def test_a_domain_chosen_by_the_user_is_checked_and_one_chosen_here_is_free():
+    busy = {7: ["/recorder"]}
+    assert choose_domain(5, None, nodes_on=lambda d: busy.get(d, [])) == 5
+    assert choose_domain(None, "5", nodes_on=lambda d: []) == 5
+    with pytest.raises(LaunchError, match="ROS domain 7 is in use by /recorder"):
+        choose_domain(7, None, nodes_on=lambda d: busy.get(d, []))
+    for bad in ("x", "999"):
+        with pytest.raises(LaunchError, match="ROS_DOMAIN_ID"):
+            choose_domain(None, bad, nodes_on=lambda d: [])
+    asked: list[int] = []
+    free = choose_domain(None, None, nodes_on=lambda d: asked.append(d) or (["/other"] if len(asked) < 3 else []))
+    assert free == asked[-1] and len(asked) == 3 and 1 <= free <= 100
+    with pytest.raises(LaunchError, match="no free ROS domain"):
+        choose_domain(None, None, attempts=2, nodes_on=lambda d: ["/other"])

@@ -1,0 +1,86 @@
+"""What the launcher concludes from a swim's messages, ROS-free (the unit tier)."""
+
+import math
+
+from snake_energy.launch.progress import (
+    MONITOR_CATCH_UP,
+    Next,
+    SwimProgress,
+    format_summary,
+    not_listening,
+    timing,
+    unmatched_by_simulator,
+)
+from snake_sim import topics
+
+
+def test_a_distance_swim_ends_when_the_monitor_has_caught_up():
+    p = SwimProgress(distance=1.0)
+    p.on_energy("distance", 0.5, now=0.0)
+    assert p.step(0.1) is Next.CONTINUE
+    p.on_energy("distance", 1.0, now=1.0)
+    assert p.step(1.0) is Next.CONTINUE and p.ended_at == 1.0  # the simulator stops itself: no pause
+    p.on_energy("energy", 2.5, now=1.5)
+    assert p.step(2.0) is Next.CONTINUE  # the monitor is still publishing
+    assert p.step(2.6) is Next.DONE
+    s = p.summary(wall=2.0)
+    assert s["reached"] and s["energy"] == 2.5 and math.isnan(s["cot"])
+
+
+def test_a_lagging_monitor_gets_a_bounded_catch_up():
+    p = SwimProgress(distance=1.0)
+    p.on_energy("distance", 1.0, now=0.0)
+    p.step(0.0)
+    for k in range(1, 200):
+        p.on_energy("energy", float(k), now=0.5 * k)
+        if p.step(0.5 * k) is Next.DONE:
+            break
+    assert 0.5 * k >= MONITOR_CATCH_UP
+
+
+def test_a_duration_and_a_path_end_with_a_pause_request():
+    timed = SwimProgress(distance=4.0, duration=2.0)
+    timed.on_sim_time(1.0)
+    assert timed.step(0.0) is Next.CONTINUE
+    timed.on_sim_time(2.0)
+    assert timed.step(0.1) is Next.PAUSE and not timed.reached()
+    path = SwimProgress(distance=4.0, follows_path=True)
+    path.on_energy("distance", 9.0, now=0.0)
+    assert path.step(0.0) is Next.CONTINUE  # on a path, distance does not end the swim
+    path.on_guidance({"complete": "True", "waypoints_reached": "3", "cross_track_error": "0.01"}, 12.0)
+    path.on_guidance({"complete": "False", "cross_track_error": "0.5"}, 12.5)  # the run-out: ignored
+    assert path.step(0.1) is Next.PAUSE
+    assert path.guidance["sim_time"] == "12.0" and path.guidance["cross_track_error"] == "0.01"
+
+
+def test_errors_and_the_simulators_status_come_from_diagnostics():
+    p = SwimProgress(distance=1.0)
+    for _ in range(3):
+        p.on_status(topics.SIMULATOR_STATUS, True, "stalled", {"steps": "1000", "physics_seconds": "0.05"})
+    p.on_status("other", False, "fine", {"steps": "1"})
+    assert p.errors == [f"{topics.SIMULATOR_STATUS}: stalled"]  # once, however often it is sent
+    t = timing(p.simulator_status)
+    assert t["physics_us_per_step"] == 50.0 and t["late_ticks"] is None
+
+
+def test_release_waits_for_every_listener_and_every_match():
+    subscribed: dict[str, set[str]] = {}
+    missing = not_listening(lambda t: subscribed.get(t, set()), ["simulator", "controller"], recording=True,
+                            energy_source="applied_work")
+    assert f"controller {topics.JOINT_STATES}" in missing and f"recorder {topics.CLOCK}" in missing
+    assert f"energy_monitor {topics.APPLIED_WORK}" in missing and not any("guidance" in m for m in missing)
+    everyone = {"controller", "energy_monitor", "recorder"}
+    assert not not_listening(lambda t: everyone, ["controller"], recording=True, energy_source="joint_states")
+    key = topics.subscribers_key
+    assert unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "1"}) == [topics.ODOM]
+    assert not unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "2"})
+    assert unmatched_by_simulator({topics.ODOM: 0}, {}) == [topics.ODOM]  # no report yet: wait for one
+
+
+def test_the_summary_says_what_was_reached():
+    p = SwimProgress(distance=4.0)
+    for name, value in {"distance": 4.0, "v_bar": 0.25, "p_avg": 0.5, "energy": 10.0, "cot": 0.04}.items():
+        p.on_energy(name, value, now=0.0)
+    p.on_sim_time(16.0)
+    text = format_summary({**p.summary(wall=8.0), "mode": "lockstep"}, 4.0)
+    assert text.startswith("swim: reached 4 m (three nodes, lockstep") and "real-time factor 2.00" in text
