@@ -45,8 +45,6 @@ setup(
             "composed = snake_energy.composed:main",
             "recorder = snake_sim.bag.recorder_node:main",
             "player = snake_sim.bag.player_node:main",
-            "recover = snake_sim.bag.recover:main",
-            "snake-analyze = snake_energy.analyze:main",
             "snake-bag = snake_energy.bag_cli:main",
             "snake-study = snake_energy.study.cli:main",
             "snake-optimize = snake_energy.optimize_cli:main",

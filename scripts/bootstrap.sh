@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Create (or refresh) the project's virtual environment in .venv from the pinned lock file.
-# Idempotent: does nothing when .venv already matches requirements.lock and setup.py.
+# Idempotent: does nothing when .venv already matches requirements.lock and setup.py. Then warms the
+# compiled code (snake_energy.warm_up).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
@@ -20,5 +21,8 @@ echo "bootstrap: creating $venv from requirements.lock" >&2
 pip_quiet install --quiet --upgrade "pip==26.3" "setuptools==80.9.0" "wheel==0.45.1"
 pip_quiet install --quiet -r "$root/requirements.lock"
 pip_quiet install --quiet --no-deps --no-build-isolation -e "$root"
+# Compile numba's cached functions and build matplotlib's font cache now, so that the first study,
+# swim or test run takes what the second does.
+"$venv/bin/python" -m snake_energy.warm_up
 echo "$stamp_src" > "$venv/.bootstrap-stamp"
 echo "bootstrap: done" >&2

@@ -21,51 +21,42 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from dataclasses import replace
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from snake_sim import cdr, defaults, stamps, topics
+from snake_sim import cdr, stamps, topics
 from snake_sim import ros_interface as ros
+from snake_sim.node_params import check_ranges
 from snake_sim.params import float_list
 
 from .controller import GaitController
+from .controller_config import GAIT_KEYS, ControllerConfig
 from .gait import GaitError, gait_from_parameters
-from .guidance import JOINT_OFFSET_RATE, slew
+from .offset_schedule import OffsetSchedule
 from .pd import ControllerError, JointPD
 
 MAX_JOINT_OFFSET = math.radians(45.0)  # rad: a larger offset is no steering command
-_GAIT_KEYS = ("gait", "envelope", "alpha", "omega", "delta", "gamma", "kp", "kd", "feedforward")
+
+
+SUMMARY = ("The gait + PD joint controller: answers each /joint_states with the eq. (20) torque and its "
+           "references on /joint_command, steered by /snake/joint_offset(_stamped).")
 
 
 class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("controller", **kwargs)
-        d = self.declare_parameter
-        dyn = ParameterDescriptor(dynamic_typing=True)
-        self.n = int(d("n", defaults.N_LINKS, ParameterDescriptor(read_only=True)).value)
-        values = {
-            "gait": d("gait", defaults.GAIT).value,
-            "envelope": list(d("envelope", [1.0, 1.0]).value),  # [tail, head], for gait: envelope
-            "alpha": d("alpha", defaults.ALPHA).value,
-            "omega": d("omega", defaults.OMEGA).value,
-            "delta": d("delta", defaults.DELTA).value,
-            "gamma": d("gamma", defaults.GAMMA).value,
-            "kp": d("kp", defaults.KP, dyn).value,
-            "kd": d("kd", defaults.KD, dyn).value,
-            "feedforward": d("feedforward", defaults.FEEDFORWARD).value,
-        }
-        self.values = values
-        self.reference_decimation = int(d("reference_decimation", defaults.TOPIC_DECIMATION,
-                                          ParameterDescriptor(read_only=True)).value)
-        if self.reference_decimation < 1:
-            raise ValueError(f"reference_decimation must be >= 1, got {self.reference_decimation}")
+        config = ControllerConfig(**ros.declare_fields(self, ControllerConfig))
+        check_ranges(config)
+        self.n = config.n
+        self.values = config.gait_values()
+        self.reference_decimation = config.reference_decimation
         self.states_answered = 0
-        self.controller = self.build(values)  # raises ValueError on impossible parameters
+        self.controller = self.build(self.values)  # raises ValueError on impossible parameters
         self.phase_offset = 0.0  # phase = omega t + offset; moves when omega changes so phi* never jumps
         self.last_t = 0.0
         self.names = ros.joint_names(self.n)
@@ -80,31 +71,19 @@ class ControllerNode(Node):
         self.pub_gains = self.create_publisher(Float64MultiArray, topics.GAINS, ros.QOS_LATCHED)
         self.pub_ref = self.create_publisher(JointState, topics.REFERENCE, ros.QOS_STREAM)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
-        self.joint_offset = 0.0  # in force
-        self.joint_offset_target = 0.0  # the latest one received
-        self.joint_offset_rate = float(d("joint_offset_rate", JOINT_OFFSET_RATE,
-                                         ParameterDescriptor(read_only=True)).value)
-        if not self.joint_offset_rate > 0:
-            raise ValueError(f"joint_offset_rate must be > 0 rad/s, got {self.joint_offset_rate}")
+        self.offsets = OffsetSchedule(config.joint_offset_sync_period, config.joint_offset_rate)
+        self.sync_wait = config.joint_offset_wait
         self.create_subscription(Float64, topics.JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
-        self.sync_period = float(d("joint_offset_sync_period", 0.0, ParameterDescriptor(read_only=True)).value)
-        self.sync_wait = float(d("joint_offset_wait", 2.0, ParameterDescriptor(read_only=True)).value)
-        if not (math.isfinite(self.sync_period) and self.sync_period >= 0):
-            raise ValueError(f"joint_offset_sync_period must be >= 0 s, got {self.sync_period}")
-        if not (math.isfinite(self.sync_wait) and self.sync_wait > 0):
-            raise ValueError(f"joint_offset_wait must be > 0 s, got {self.sync_wait}")
-        self.answered_until = -math.inf  # stamp (s) of the latest odometry the guidance has answered
-        self.answers: deque[tuple[float, float | None]] = deque()  # (odometry stamp, offset or None: rejected)
         self.held: cdr.JointStateData | None = None  # the state waiting for its offset
         self.held_since = 0.0
         self.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
                                  ros.QOS_DEEP)
-        if self.sync_period > 0:
+        if self.offsets.synchronised:
             self.create_timer(0.05, self.check_held)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.publish_gains()
         g = self.controller.gait
-        self.get_logger().info(f"controller: {values['gait']}, alpha = {math.degrees(g.alpha):g} deg, omega = "
+        self.get_logger().info(f"controller: {config.gait}, alpha = {math.degrees(g.alpha):g} deg, omega = "
                                f"{math.degrees(g.omega):g} deg/s, delta = {math.degrees(g.delta):g} deg")
 
     def build(self, v: dict) -> GaitController:
@@ -119,9 +98,10 @@ class ControllerNode(Node):
     def on_set_parameters(self, params) -> SetParametersResult:
         new = dict(self.values)
         for p in params:
-            if p.name in _GAIT_KEYS:
+            if p.name in GAIT_KEYS:
                 new[p.name] = p.value
         try:
+            check_ranges(replace(ControllerConfig(n=self.n), **new))
             controller = self.build(new)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -148,39 +128,23 @@ class ControllerNode(Node):
         return False
 
     def on_joint_offset(self, msg: Float64) -> None:
-        if self.sync_period > 0:
+        if self.offsets.synchronised:
             return  # the stamped copy of the same offset is applied on its schedule
         value = float(msg.data)
-        if self.valid_offset(value):
-            self.joint_offset_target = value
+        self.offsets.receive(value if self.valid_offset(value) else None)
 
     def on_joint_offset_stamped(self, msg: JointState) -> None:
         if list(msg.name) != [topics.JOINT_OFFSET_NAME] or len(msg.position) != 1:
             self.rejected += 1
-            self.get_logger().warn(f"rejected stamped joint offset: needs name [{topics.JOINT_OFFSET_NAME!r}] and one "
-                                   "position", throttle_duration_sec=1.0)
+            self.get_logger().warn(f"rejected stamped joint offset: needs name [{topics.JOINT_OFFSET_NAME!r}] and "
+                                   "one position", throttle_duration_sec=1.0)
             return
         value = float(msg.position[0])
-        valid = self.valid_offset(value)
-        if self.sync_period <= 0:
-            if valid:
-                self.joint_offset_target = value
-            return
-        stamp = stamps.stamp_seconds(msg.header.stamp)
-        if stamp <= self.answered_until:
-            return  # a repeat (the guidance resends its last answer while the loop is quiet)
-        self.answers.append((stamp, value if valid else None))  # a rejected value still answers its odometry
-        self.answered_until = max(self.answered_until, stamp)
-        if self.held is not None and self.offset_ready(stamps.stamp_seconds(self.held.stamp_ns)):
+        # A rejected value still answers its odometry.
+        self.offsets.answer(stamps.stamp_seconds(msg.header.stamp), value if self.valid_offset(value) else None)
+        if self.held is not None and self.offsets.ready(stamps.stamp_seconds(self.held.stamp_ns)):
             held, self.held = self.held, None
             self.answer(held)
-
-    def offset_ready(self, t: float) -> bool:
-        """Whether the guidance has answered the last odometry before the state at t (odometry at 0, P, 2P, ...)."""
-        if t <= 0:
-            return True
-        last_odometry = self.sync_period * (math.ceil(t / self.sync_period - 1e-9) - 1)
-        return self.answered_until >= last_odometry - 1e-6 * self.sync_period
 
     def check_held(self) -> None:
         if self.held is None or time.monotonic() - self.held_since < self.sync_wait:
@@ -188,11 +152,7 @@ class ControllerNode(Node):
         t = stamps.stamp_seconds(self.held.stamp_ns)
         self.get_logger().error(f"no stamped joint offset for the state at t = {t:.3f} s within {self.sync_wait:g} s: "
                                 "applying joint offsets as they arrive from now on")
-        self.sync_period = 0.0
-        for _, value in self.answers:
-            if value is not None:
-                self.joint_offset_target = value
-        self.answers.clear()
+        self.offsets.stop_waiting()
         held, self.held = self.held, None
         self.answer(held)
 
@@ -203,7 +163,7 @@ class ControllerNode(Node):
         except cdr.CdrError as exc:
             self.reject_state(exc)
             return
-        if self.sync_period > 0 and not self.offset_ready(stamps.stamp_seconds(msg.stamp_ns)):
+        if not self.offsets.ready(stamps.stamp_seconds(msg.stamp_ns)):
             if self.held is None:
                 self.held_since = time.monotonic()
             self.held = msg  # lockstep: one state at a time (a resent state replaces itself)
@@ -221,13 +181,9 @@ class ControllerNode(Node):
             self.reject_state(exc)
             return
         t = stamps.stamp_seconds(msg.stamp_ns)
-        while self.answers and self.answers[0][0] < t:  # an offset acts from the first state after its odometry
-            value = self.answers.popleft()[1]
-            if value is not None:
-                self.joint_offset_target = value
-        self.joint_offset = slew(self.joint_offset, self.joint_offset_target, self.joint_offset_rate, t - self.last_t)
+        joint_offset = self.offsets.advance(t)
         self.last_t = t
-        cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=self.joint_offset)
+        cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=joint_offset)
         self.pub_cmd.publish(self.command_encoder.encode(msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort))
         self.states_answered += 1
         if (self.states_answered - 1) % self.reference_decimation == 0:
@@ -236,6 +192,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> None:
+    ros.answer_help("controller", SUMMARY, ControllerConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(ControllerNode, args)
 

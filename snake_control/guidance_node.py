@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -33,11 +32,14 @@ from std_srvs.srv import SetBool
 
 from snake_sim import ros_interface as ros
 from snake_sim import stamps, topics
+from snake_sim.node_params import check_ranges
 
 from .guidance import GuidanceError, PathFollower, PathSpec
+from .guidance_config import GuidanceConfig
 
 RESEND_AFTER = 0.2  # s without odometry after which the last stamped answer is sent again
-DEFAULTS = PathSpec(waypoints=((0.0, 0.0), (1.0, 0.0)))
+SUMMARY = ("LOS / integral-LOS path following: answers each /snake/odom with a joint offset on "
+           "/snake/joint_offset and /snake/joint_offset_stamped, and its status on /snake/guidance.")
 
 
 def yaw(q) -> float:
@@ -47,24 +49,13 @@ def yaw(q) -> float:
 class GuidanceNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("guidance", **kwargs)
-        d = self.declare_parameter
-        path_file = str(d("path_file", "").value)
-        flat = list(d("waypoints", [0.0, 0.0, 1.0, 0.0]).value)
-        values = {"guidance": d("guidance", DEFAULTS.guidance).value,
-                  "lookahead": d("lookahead", DEFAULTS.lookahead).value, "sigma": d("sigma", DEFAULTS.sigma).value,
-                  "acceptance_radius": d("acceptance_radius", DEFAULTS.acceptance_radius).value,
-                  "heading_gain": d("heading_gain", DEFAULTS.heading_gain).value,
-                  "max_offset": d("max_offset", DEFAULTS.max_offset).value,
-                  "max_rate": d("max_rate", DEFAULTS.max_rate).value}
+        config = GuidanceConfig(**ros.declare_fields(self, GuidanceConfig))
+        check_ranges(config)
         try:
-            if path_file:
-                self.spec = PathSpec.from_mapping(yaml.safe_load(Path(path_file).read_text()))
-            else:
-                if len(flat) < 4 or len(flat) % 2:
-                    raise GuidanceError(f"waypoints must be [x0, y0, x1, y1, ...] (m), got {flat}")
-                self.spec = PathSpec(waypoints=tuple(zip(flat[::2], flat[1::2], strict=True)), **values)
-        except (OSError, yaml.YAMLError, GuidanceError, TypeError, ValueError) as exc:
-            raise ValueError(f"guidance path: {exc}") from None
+            self.spec = config.path()
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, GuidanceError, TypeError, ValueError,
+                AttributeError) as exc:
+            raise ValueError(f"guidance path: {' '.join(str(exc).split())}") from None
         self.follower = PathFollower(self.spec)
         self.pub_offset = self.create_publisher(Float64, topics.JOINT_OFFSET, ros.QOS_DEEP)
         self.pub_offset_stamped = self.create_publisher(JointState, topics.JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
@@ -78,7 +69,7 @@ class GuidanceNode(Node):
         # With pause_on_complete the simulator is paused at the odometry that completes the path before
         # that odometry is answered: a lockstep controller holds the next state until the answer, so the
         # swim ends exactly there (what path_swim reports), however late anyone else hears of it.
-        self.pause_on_complete = bool(d("pause_on_complete", False).value)
+        self.pause_on_complete = config.pause_on_complete
         self.pause_client = self.create_client(SetBool, "/simulator/pause") if self.pause_on_complete else None
         self.pause_requested = False
         self.get_logger().info(f"guidance: {self.spec.guidance}, {len(self.spec.waypoints)} waypoints, "
@@ -145,6 +136,7 @@ class GuidanceNode(Node):
 
 
 def main(args=None) -> None:
+    ros.answer_help("guidance", SUMMARY, GuidanceConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(GuidanceNode, args)
 

@@ -1,4 +1,4 @@
-"""``snake-analyze BAG``: a recorded swim's v_bar, P_avg, energy, COT and distance, without a ROS runtime.
+"""``snake-bag analyze BAG``: a recorded swim's v_bar, P_avg, energy, COT and distance, without a ROS runtime.
 
 Reads the bag in one pass with the project's reader (every CRC checked, chunk by chunk) and decodes
 only the topics it needs with rosbags (strict CDR checks; Jazzy's types, else the schema in the bag):
@@ -24,9 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from snake_sim import defaults
+from snake_sim.cli_format import DefaultsHelpFormatter
 from snake_sim.stamps import stamp_seconds
 
-from .json_output import json_safe
+from .json_output import json_safe, per_cycle
 from .monitor import COMMAND_WAIT, EnergyBook, GuidanceTrack
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
@@ -187,7 +188,7 @@ class CsvTables:
         if msg is None:
             if self.decoder.type_of(topic) is None:
                 self.skipped.add(topic)
-                print(f"snake-analyze: {topic}: type {self.decoder.topics[topic].type} cannot be decoded; "
+                print(f"snake-bag analyze: {topic}: type {self.decoder.topics[topic].type} cannot be decoded; "
                       "no CSV for it", file=sys.stderr)
                 return
             msg = self.decoder.decode(topic, data)
@@ -481,7 +482,7 @@ def animate(data: dict, path: Path, fps: int = ANIMATION_FPS) -> Path:
         shown = to <= t
         path_line.set_data(xy[shown, 0], xy[shown, 1]) if len(to) else None
         power = float(np.interp(t, tp, p_avg[:, 0])) if len(tp) else math.nan
-        label.set_text(f"t = {t:7.2f} s\nP_avg = {power:.4g} W")
+        label.set_text(f"t = {t:7.2f} s\nP_avg = {per_cycle(power, '.4g', 'W', None)}")
         return body, path_line, label
 
     movie = animation.FuncAnimation(fig, frame, frames=len(links), blit=True)
@@ -514,6 +515,8 @@ def _save(fig, path: Path) -> Path:
 def format_summary(s: dict) -> str:
     def row(label: str, key: str, unit: str) -> str:
         mine, theirs = (math.nan if s.get(k) is None else s[k] for k in (key, f"monitor_{key}"))
+        if not math.isfinite(mine) and key in ("v_bar", "p_avg"):
+            return f"  {label:24s} {per_cycle(mine, '', unit, s.get('gait_period'))}"
         rel = abs(mine - theirs) / abs(theirs) if math.isfinite(theirs) and theirs else math.nan
         return f"  {label:24s} {mine:12.6g} {unit:5s} (energy monitor {theirs:.6g}, rel. diff {rel:.1e})"
 
@@ -536,7 +539,8 @@ def format_summary(s: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="snake-analyze", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="snake-bag analyze", formatter_class=DefaultsHelpFormatter,
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)
     parser.add_argument("--out", type=Path, default=None, help="directory for plots and CSVs (default BAG/analysis)")
     parser.add_argument("--csv", action="store_true", help="also write one CSV per topic")
@@ -563,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.animate is not None:
             summary["animation"] = str(animate(data, args.animate))
     except AnalysisError as exc:
-        print(f"snake-analyze: {exc}", file=sys.stderr)
+        print(f"snake-bag analyze: {exc}", file=sys.stderr)
         return 2
     summary["plots"] = [str(p) for p in plots]
     if args.json:

@@ -6,7 +6,7 @@
     snake-bag recover BAG        (alias: reindex)
     snake-bag analyze BAG [--json] [--csv] [--animate FILE.gif|FILE.mp4] ...
 
-``recorder``, ``player``, ``recover`` and ``snake-analyze`` are the same commands under their old names.
+``recorder`` and ``player`` are record and play as node executables (``ros2 run underwater_snake recorder``).
 ``info``, ``recover`` and ``analyze`` need no ROS runtime; ``record`` and ``play`` take ``--ros-args``.
 """
 

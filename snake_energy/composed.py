@@ -5,9 +5,9 @@ executor: ``swim --composed``, for the fastest offline run.
 
 The nodes are the same classes as the separate executables, with the same parameters (node-scoped
 ``-p simulator:name:=value`` overrides work as they do for separate processes). Messages between them
-stay inside the process (Fast DDS delivers within one participant without the transport): a
-JointState round trip costs about 69 us of CPU here against about 300 us between two processes
-(docs/ros.md). Separate processes stay the default: that is what ``ros2 run`` users get.
+stay inside the process (Fast DDS delivers within one participant without the transport), which costs
+a fraction of a round trip between two processes (benchmarks/bench_lockstep.py). Separate processes
+stay the default: that is what ``ros2 run`` users get.
 """
 
 from __future__ import annotations

@@ -42,8 +42,9 @@ from .swim import SwimError, SwimOptions, TrajectoryValidity, initial_state
 
 FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
 GAMMA = 2.0 - math.sqrt(2.0)
-SETTLE_AGREEMENTS = 1  # agreements of consecutive cycle starts before a swim counts as settled (measured:
-# 1 at settle_tolerance 0.3 is as accurate as 2 at 1.0, 2e-6 against full integration at 1e-7, and 19 % faster)
+# Agreements of consecutive cycle starts before a swim counts as settled: one at settle_tolerance 0.3 is as
+# accurate as two at 1.0 and cheaper (benchmarks/bench_study.py measures both against full integration).
+SETTLE_AGREEMENTS = 1
 
 
 
@@ -134,7 +135,7 @@ RADAU_P = np.array([[13.0 / 3.0 + 7.0 * _S6 / 3.0, -23.0 / 3.0 - 22.0 * _S6 / 3.
                     [13.0 / 3.0 - 7.0 * _S6 / 3.0, -23.0 / 3.0 + 22.0 * _S6 / 3.0, 10.0 / 3.0 - 5.0 * _S6],
                     [1.0 / 3.0, -8.0 / 3.0, 10.0 / 3.0]])  # the collocation polynomial: Z^T P [s, s^2, s^3]
 RADAU_TI_COMPLEX = RADAU_TI[1] + 1j * RADAU_TI[2]  # the rows of the complex pair's system
-# Measured on 72 study swims against (6, 1e-3, no cap), scipy's choices: 22-28 % fewer right-hand sides.
+# Chosen over scipy's (6, 1e-3, no cap) for fewer right-hand sides per study swim (benchmarks/bench_study.py).
 RADAU_NEWTON_ITERATIONS = 8
 RADAU_JACOBIAN_RATE = 0.3  # a new Jacobian after a step whose Newton contracted more slowly than this
 NEWTON_CAP_GROWTH = 1.2  # after a Newton failure the step may grow back by this factor per accepted step

@@ -1,4 +1,5 @@
-"""JSON for the command-line tools' --json: JSON has no NaN or infinity, so they become null."""
+"""The command-line tools' output: JSON has no NaN or infinity, so they become null; a figure that
+cannot be computed says why in text."""
 
 from __future__ import annotations
 
@@ -15,3 +16,12 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [json_safe(v) for v in obj]
     return obj
+
+
+def per_cycle(value: float | None, spec: str, unit: str, period: float | None) -> str:
+    """A per-gait-cycle figure (v_bar, P_avg) as text: the number, or why there is none (a swim shorter
+    than one gait cycle has no whole cycle to average over)."""
+    if value is not None and math.isfinite(value):
+        return f"{value:{spec}} {unit}".rstrip()
+    cycle = f" {period:.3g} s" if period is not None and math.isfinite(period) else ""
+    return f"n/a (shorter than one{cycle} gait cycle)"

@@ -23,30 +23,27 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from snake_sim import cdr, defaults, stamps, topics
+from snake_sim import cdr, stamps, topics
 from snake_sim import ros_interface as ros
+from snake_sim.node_params import check_ranges
 from snake_sim.params import ParameterError, load_preset
 
-from .monitor import COMMAND_WAIT, ENERGY_SOURCES, EnergyBook, GuidanceTrack
+from .monitor import EnergyBook, GuidanceTrack
+from .monitor_config import MonitorConfig
+
+SUMMARY = ("The energy monitor: joint power, energy, P_avg, v_bar, COT and distance (eqs. 22-24) on "
+           "/snake/energy/*, from /snake/applied_work or /joint_states, and /snake/odom.")
 
 
 class EnergyMonitorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("energy_monitor", **kwargs)
-        d = self.declare_parameter
-        preset = d("preset", defaults.PRESET).value
-        n = d("n", defaults.N_LINKS).value
-        period = d("gait_period", defaults.GAIT_PERIOD).value
-        self.decimation = int(d("publish_decimation", 10).value)
-        # Joint states an interval waits for its command; -1: until it arrives (lockstep: exact, order-free).
-        command_wait = int(d("command_wait", COMMAND_WAIT).value)
-        source = d("energy_source", "joint_states").value
-        if self.decimation < 1 or command_wait < -1:
-            raise ValueError("publish_decimation must be >= 1 and command_wait >= -1")
-        if source not in ENERGY_SOURCES:
-            raise ValueError(f"energy_source must be one of {', '.join(ENERGY_SOURCES)}, got {source!r}")
+        config = MonitorConfig(**ros.declare_fields(self, MonitorConfig))
+        check_ranges(config)
+        self.decimation = config.publish_decimation
+        source, period, command_wait = config.energy_source, config.gait_period, config.command_wait
         try:
-            robot = load_preset(preset, n=n)
+            robot = load_preset(config.preset, n=config.n)
         except ParameterError as exc:
             raise ValueError(str(exc)) from None
         self.book = EnergyBook(robot.total_mass, period, command_wait=None if command_wait == -1 else command_wait,
@@ -58,7 +55,7 @@ class EnergyMonitorNode(Node):
         self.cycles_published = 0
         self.cot_published = None
         self.energy_published = math.nan
-        pub = lambda name: self.create_publisher(Float64, f"{topics.ENERGY_PREFIX}/{name}", ros.QOS_STREAM)  # noqa: E731
+        pub = lambda name: self.create_publisher(Float64, topics.energy(name), ros.QOS_STREAM)  # noqa: E731
         self.pub_power, self.pub_energy, self.pub_cot = pub("power"), pub("energy"), pub("cot")
         self.pub_distance, self.pub_p_avg, self.pub_v_bar = pub("distance"), pub("p_avg"), pub("v_bar")
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -190,6 +187,7 @@ class EnergyMonitorNode(Node):
 
 
 def main(args=None) -> None:
+    ros.answer_help("energy_monitor", SUMMARY, MonitorConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(EnergyMonitorNode, args)  # EventsExecutor: keeps up with lockstep (docs/ros.md)
 

@@ -214,10 +214,9 @@ def optimize(space: SearchSpace, robot: Robot, objective: str = "power", evaluat
     (multivariate, with the constraints), asked for ``batch`` gaits at a time that run in parallel on
     ``executor`` (any concurrent.futures-style one: a process pool over ``jobs`` by default, Dask's).
 
-    Why TPE: on the benchmark robot (n = 10, 200 swims, four seeds) its front's hypervolume is
-    1.026-1.037x that of the 190-swim study grid; pymoo's NSGA-II reached 0.92-1.02x (random, Latin
-    hypercube or bound-seeded starts, populations 10-40), SMS-EMOA 0.89-1.02x. On n = 5, 100 swims
-    against a 100-point grid: TPE 1.064-1.069x with :func:`boundary_trials` first, 0.91-1.07x without."""
+    Why TPE: on the benchmark robot (n = 10, 200 swims) its front's hypervolume beats the study grid's
+    of the same size, which pymoo's NSGA-II and SMS-EMOA did not reliably do (docs/optimize.md;
+    benchmarks/bench_optimize.py prints the ratio)."""
     import concurrent.futures as cf
     import os
     import time

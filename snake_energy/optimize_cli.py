@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_sim import defaults
+from snake_sim.cli_format import DefaultsHelpFormatter
 
 from .json_output import json_safe
 from .optimize import (
@@ -47,17 +48,22 @@ SECOND = {"power": ("p_avg", "P_avg [W]"), "cot": ("cot", "COT")}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="snake-optimize", description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default=defaults.PRESET)
+    p = argparse.ArgumentParser(prog="snake-optimize", formatter_class=DefaultsHelpFormatter,
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default=defaults.PRESET, help="robot: a preset name or a path to a robot YAML file")
     p.add_argument("--n", type=int, default=None, help="links (default: the preset's)")
-    p.add_argument("--current", type=float, nargs=2, default=None, metavar=("VX", "VY"), help="m/s")
+    p.add_argument("--current", type=float, nargs=2, default=None, metavar=("VX", "VY"),
+                   help="constant current, m/s (default: the preset's)")
     p.add_argument("--gait", choices=FAMILIES, default=defaults.GAIT,
                    help="gait family; envelope: g(i) linear from tail to head, both searched")
     p.add_argument("--objective", choices=OBJECTIVES, default="power",
                    help="second objective to minimize beside maximizing v_bar (default power = P_avg)")
-    p.add_argument("--alpha", type=float, nargs=2, default=(5.0, 50.0), metavar=("LO", "HI"), help="deg")
-    p.add_argument("--omega", type=float, nargs=2, default=(30.0, 150.0), metavar=("LO", "HI"), help="deg/s")
-    p.add_argument("--delta", type=float, nargs=2, default=(0.0, 90.0), metavar=("LO", "HI"), help="deg")
+    p.add_argument("--alpha", type=float, nargs=2, default=(5.0, 50.0), metavar=("LO", "HI"),
+                   help="amplitude bounds, deg")
+    p.add_argument("--omega", type=float, nargs=2, default=(30.0, 150.0), metavar=("LO", "HI"),
+                   help="frequency bounds, deg/s")
+    p.add_argument("--delta", type=float, nargs=2, default=(0.0, 90.0), metavar=("LO", "HI"),
+                   help="phase offset bounds, deg")
     p.add_argument("--envelope", type=float, nargs=2, default=(0.0, 1.0), metavar=("LO", "HI"),
                    help="bounds of g at the tail and at the head (envelope family)")
     p.add_argument("--max-torque", type=float, default=None, help="joint torque limit, N m (a constraint)")
@@ -66,16 +72,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--evaluations", type=int, default=200, help="swims for the search (whole generations)")
     p.add_argument("--batch", type=int, default=None,
                    help="gaits asked of the sampler at a time, evaluated in parallel (default max(10, workers))")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=int, default=1, help="sampler seed (same seed, same front)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, help="evaluate on a Dask cluster, e.g. tcp://host:8786")
     p.add_argument("--target-speed", type=float, default=None, metavar="V",
                    help="m/s: refine the cheapest gait with v_bar >= V (up to 40 more swims)")
     p.add_argument("--compare", type=Path, default=None, metavar="STUDY.csv",
                    help="a snake-study CSV: its grid points for this robot and gait, drawn and compared")
-    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: out/optimize_<gait>_n<N>)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.evaluations < 10:
         p.error("--evaluations must be >= 10")

@@ -17,7 +17,8 @@ from functools import cached_property
 import numpy as np
 
 from snake_control.controller import GaitController
-from snake_control.guidance import JOINT_OFFSET_RATE, GuidanceState, PathFollower, PathSpec, slew
+from snake_control.guidance import GuidanceState, PathFollower, PathSpec
+from snake_control.offset_schedule import OffsetSchedule
 from snake_sim import defaults
 from snake_sim.session import Event
 from snake_sim.simulator_config import SimulatorConfig
@@ -25,8 +26,6 @@ from snake_sim.simulator_config import SimulatorConfig
 from .metrics import GRAVITY
 from .monitor import GuidanceTrack
 from .swim import SwimError
-
-OFFSET_DELAY = 1  # periods between the odometry the guidance answers and the state its offset first acts on
 
 
 @dataclass
@@ -92,11 +91,12 @@ class PathSwimResult:
 def path_swim(controller: GaitController, path: PathSpec, preset: str = defaults.PRESET, n: int | None = None,
               current: tuple[float, float] = (0.0, 0.0), initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
               t_max: float = 300.0, control_period: float = defaults.CONTROL_PERIOD,
-              guidance_decimation: int = defaults.TOPIC_DECIMATION, offset_delay: int = OFFSET_DELAY) -> PathSwimResult:
+              guidance_decimation: int = defaults.TOPIC_DECIMATION) -> PathSwimResult:
     """Swim ``path`` from ``initial_pose`` (x, y in m, heading in rad) until its last waypoint or t_max.
 
     The guidance sees the state every ``guidance_decimation`` periods (the odometry rate) and its joint
-    offset takes effect ``offset_delay`` periods later: through the nodes in lockstep the controller waits
+    offset takes effect from the next state (:class:`~snake_control.offset_schedule.OffsetSchedule`, the
+    controller node's own schedule): through the nodes in lockstep the controller waits
     for the stamped answer to each odometry and applies it from the next state (joint_offset_sync_period),
     which is this schedule, so the nodes give this swim to rounding."""
     if not (t_max > 0 and math.isfinite(t_max)):
@@ -114,16 +114,15 @@ def path_swim(controller: GaitController, path: PathSpec, preset: str = defaults
     lay = model.layout
     follower = PathFollower(path)
     rows: list[tuple] = []
-    offset = 0.0
-    pending: list[tuple[int, float]] = []  # (step from which it applies, offset)
-    target = 0.0
+    # The controller node's schedule: each odometry's answer acts from the next state.
+    offsets = OffsetSchedule(sync_period=guidance_decimation * control_period)
     steps = int(math.ceil(t_max / control_period))
     ended = "t_max"
     for k in range(steps + 1):
         if k % guidance_decimation == 0:  # the odometry rate: what a guidance node would see
             x = session.x
             state = follower.update(session.t, x[lay.position], float(x[lay.theta].mean()))
-            pending.append((k + offset_delay, state.offset))
+            offsets.answer(session.t, state.offset)
             rows.append((session.t, *x[lay.position], state.cross_track, state.heading, state.heading_reference,
                          state.offset, state.segment))
             if state.complete:
@@ -131,9 +130,7 @@ def path_swim(controller: GaitController, path: PathSpec, preset: str = defaults
                 break
         if k == steps:
             break
-        while pending and pending[0][0] <= k:
-            target = pending.pop(0)[1]
-        offset = slew(offset, target, JOINT_OFFSET_RATE, control_period)  # as the controller node applies it
+        offset = offsets.advance(session.t)
         command = controller.command(session.t, *session.joints(), joint_offset=offset)
         if session.step(command) is Event.FAILED:
             raise SwimError(f"the simulation diverged at t = {session.t:.3f} s: {session.failed}")

@@ -14,9 +14,10 @@ from pathlib import Path
 from snake_control.gait import GAIT_SHAPES, Gait, GaitError
 from snake_control.pd import FEEDFORWARDS, ControllerError
 from snake_sim import defaults
-from snake_sim.params import ParameterError, load_preset, preset_names
+from snake_sim.cli_format import DefaultsHelpFormatter
+from snake_sim.params import ParameterError, load_preset
 
-from .json_output import json_safe
+from .json_output import json_safe, per_cycle
 from .swim import SwimError, SwimOptions, simulate_swim
 
 
@@ -27,11 +28,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="snake-swim", description="Swim the underwater snake robot (Kelasidi et al.) until it has "
+    p = _Parser(prog="snake-swim", formatter_class=DefaultsHelpFormatter,
+                description="Swim the underwater snake robot (Kelasidi et al.) until it has "
                 "travelled --distance, and report forward velocity, average power and cost of transportation. "
                 "Angles in degrees, omega in deg/s, as in the paper.")
     p.add_argument("--n", type=int, default=None, help=f"number of links (default: the preset's, {defaults.N_LINKS})")
-    p.add_argument("--gait", choices=GAIT_SHAPES, default=defaults.GAIT)
+    p.add_argument("--gait", choices=GAIT_SHAPES, default=defaults.GAIT, help="gait family (eq. 19)")
     p.add_argument("--alpha", type=float, default=defaults.ALPHA_DEG, help="amplitude, deg (default %(default)g)")
     p.add_argument("--omega", type=float, default=defaults.OMEGA_DEG_S, help="frequency, deg/s (default %(default)g)")
     p.add_argument("--delta", type=float, default=defaults.DELTA_DEG,
@@ -40,16 +42,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--distance", type=float, default=defaults.DISTANCE, help="m to swim (default %(default)g)")
     p.add_argument("--current", type=float, nargs=2, metavar=("VX", "VY"), default=None,
                    help="constant ocean current, m/s (default: the preset's, 0 0)")
-    p.add_argument("--preset", default=defaults.PRESET, help="robot preset in config/robots (default %(default)s)")
-    p.add_argument("--kp", type=float, default=defaults.KP)
-    p.add_argument("--kd", type=float, default=defaults.KD)
+    p.add_argument("--preset", default=defaults.PRESET,
+                   help="robot: a preset name in config/robots or a path to a robot YAML file (default %(default)s)")
+    p.add_argument("--kp", type=float, default=defaults.KP, help="proportional joint gain k_p (eq. 20), N m/rad")
+    p.add_argument("--kd", type=float, default=defaults.KD, help="derivative joint gain k_d (eq. 20), N m s/rad")
     p.add_argument("--feedforward", choices=FEEDFORWARDS, default=defaults.FEEDFORWARD,
                    help="eq. 20 feedforward: phidd* (default), the printed phid*, or none")
-    p.add_argument("--initial-rates", choices=("gait", "zero"), default="gait")
+    p.add_argument("--initial-rates", choices=("gait", "zero"), default="gait",
+                   help="initial joint rates: the gait's phid*(0), or zero")
     p.add_argument("--t-max", type=float, default=400.0, help="time cap, s (default 400)")
-    p.add_argument("--rtol", type=float, default=1e-4)
-    p.add_argument("--atol", type=float, default=1e-4)
-    p.add_argument("--method", default="Radau", choices=("Radau", "BDF", "LSODA"))
+    p.add_argument("--rtol", type=float, default=1e-4, help="solver relative tolerance (the paper's)")
+    p.add_argument("--atol", type=float, default=1e-4, help="solver absolute tolerance (the paper's)")
+    p.add_argument("--method", default="Radau", choices=("Radau", "BDF", "LSODA"), help="scipy solver")
     p.add_argument("--steady-cycles", type=int, default=2, help="cycles averaged for the steady-state figures")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--joint-limit", type=float, default=defaults.JOINT_LIMIT_DEG,
@@ -148,6 +152,7 @@ def run(args: argparse.Namespace) -> dict:
 
 def format_summary(s: dict) -> str:
     p = s["parameters"]
+    period = 360.0 / p["omega_deg_s"] if p.get("omega_deg_s") else None
     lines = [
         f"underwater snake: n = {p['n']}, {p['gait']}, alpha = {p['alpha_deg']:g} deg, omega = {p['omega_deg_s']:g} "
         f"deg/s, delta = {p['delta_deg']:g} deg, gamma = {p['gamma_deg']:g} deg, preset {p['preset']} "
@@ -155,8 +160,10 @@ def format_summary(s: dict) -> str:
         f"  reached {p['distance']:g} m:      {'yes' if s['reached'] else 'NO'}"
         + (f" after {s['time_to_distance']:.3f} s" if s["reached"] else f" (stopped at {s['end_time']:.1f} s, "
            f"{s['distance']:.3f} m)"),
-        f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (steady state, last {s['steady_cycles']:g} cycles)",
-        f"  average power P_avg:    {s['p_avg']:.4f} W    (steady state)",
+        f"  forward velocity v_bar: {per_cycle(s['v_bar'], '.4f', 'm/s', period)}"
+        + (f"  (steady state, last {s['steady_cycles']:g} cycles)" if s["steady_cycles"] else ""),
+        f"  average power P_avg:    {per_cycle(s['p_avg'], '.4f', 'W', period)}"
+        + ("    (steady state)" if s["steady_cycles"] else ""),
         f"  energy 0..distance:     {s['energy']:.4f} J    (start-up included)",
         f"  cost of transportation: {s['cot']:.5f}",
         f"  heading change:         {math.degrees(s['heading_change']):.2f} deg",
@@ -173,9 +180,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.omega > 0:
             parser.error(f"--omega must be > 0 deg/s, got {args.omega}")
-        if args.preset not in preset_names():
-            parser.error(f"unknown preset {args.preset!r}; available: {', '.join(preset_names())}")
-        n = args.n if args.n is not None else load_preset(args.preset).n
+        try:
+            n = args.n if args.n is not None else load_preset(args.preset).n
+        except ParameterError as exc:
+            parser.error(str(exc))
         if not 2 <= n <= defaults.MAX_LINKS:
             parser.error(f"--n must be 2..{defaults.MAX_LINKS}, got {n}")
         peak = math.degrees(Gait.from_degrees(n, args.alpha, args.omega, args.delta, args.gamma,

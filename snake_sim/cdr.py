@@ -2,8 +2,8 @@
 and the fields of nav_msgs/Odometry the energy monitor reads.
 
 rclpy turns every message it takes or publishes into a Python message object and back (JointState:
-its names, three arrays, a nested header). In a two-process ping-pong that conversion is half the
-CPU of a round trip (about 170 against 95 us per message, docs/ros.md), so the simulator, the
+its names, three arrays, a nested header). In a two-process ping-pong that conversion is about half the
+CPU of a round trip (benchmarks/pingpong.py with and without --raw), so the simulator, the
 controller, the energy monitor and the launcher subscribe raw and publish bytes, which these
 functions read and write. The wire is unchanged: any ROS 2 node, recorder or bag reader sees
 ordinary messages.

@@ -34,13 +34,13 @@ MAX_LINKS = 100  # the closed loop's cost grows as n^3 per step; the study grids
 
 CONTROL_PERIOD = 0.001  # s
 # Streams a user watches rather than integrates (pose, odometry, links, markers, the controller's
-# references) go out every this many control periods: 50 Hz at 1 ms. Each 1 kHz message costs every
-# node that receives it (the recorder too) about 60 us of CPU (docs/ros.md).
+# references) go out every this many control periods: 50 Hz at 1 ms. Each 1 kHz message costs CPU in
+# every node that receives it, the recorder too (docs/ros.md).
 TOPIC_DECIMATION = 20
 # /clock every this many periods (100 Hz at 1 ms): every message carries its stamp, and only nodes
 # with use_sim_time read /clock (gazebo_ros publishes it at 10 Hz by default).
 CLOCK_DECIMATION = 10
-# /snake/markers with every this many poses (10 Hz): publishing the ten-marker array cost the
-# simulator about 100 us each time, a late tick every 20 ms in real time (docs/ros.md).
+# /snake/markers with every this many poses (10 Hz): the marker array is the simulator's most expensive
+# message, and at the pose rate it made late ticks in real time (docs/ros.md).
 MARKER_DECIMATION = 5
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far

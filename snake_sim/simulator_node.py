@@ -33,6 +33,11 @@ from .simulator_config import SimulatorConfig
 DIAGNOSTIC_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
 
+SUMMARY = ("The simulator: the underwater snake robot (eqs. 1-18) stepped one control period per "
+           "/joint_command (lockstep) or on the wall clock (realtime); publishes /joint_states, /clock, "
+           "/snake/odom, /snake/pose, /snake/links, /snake/markers, /snake/applied_work, /diagnostics.")
+
+
 class SimulatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("simulator", **kwargs)
@@ -142,7 +147,7 @@ class SimulatorNode(Node):
     def on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if self.tick_timer is not None and not request.data:
             # The timer's phase is where the session's schedule restarts: otherwise every tick runs a
-            # fixed fraction of a period late (a median lateness of 0.7 ms at 1 ms, all of it phase).
+            # fixed fraction of a period late, all of it phase.
             self.tick_timer.reset()
         self.session.set_paused(request.data)
         response.success = True
@@ -190,7 +195,7 @@ class SimulatorNode(Node):
         if resend or s.k % self.config.clock_decimation == 0:
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         # The decimated topics in two halves, half a decimation apart: each one is a burst of messages
-        # for the monitor, the recorder and the launcher, and one burst every 20 ms set the realtime
+        # for the monitor, the recorder and the launcher, and one burst per decimation set the realtime
         # p99 lateness (docs/ros.md).
         d = self.config.publish_decimation
         if resend or s.k % d == 0:
@@ -230,6 +235,7 @@ class SimulatorNode(Node):
 
 
 def main(args=None) -> None:
+    ros.answer_help("simulator", SUMMARY, SimulatorConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(SimulatorNode, args)
 

@@ -28,6 +28,24 @@ def make(n: int = 10, alpha: float = 20.0, omega: float = 70.0, delta: float = 2
     return model, ctrl
 
 
+def read_all(bag) -> dict[str, list]:
+    """topic -> [(log time, message)] of a bag, read with rosbags (strict CDR sizes)."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([bag]) as reader:
+        for conn, log_time, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((log_time, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def ns(msg) -> int:
+    """A recorded message's header stamp in integer nanoseconds."""
+    from snake_sim.stamps import stamp_ns
+
+    return stamp_ns(msg.header.stamp)
+
+
 @pytest.fixture
 def paper10():
     return make(10)

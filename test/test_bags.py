@@ -9,6 +9,7 @@ import sys
 
 import pytest
 import yaml
+from conftest import ns, read_all
 from ros_helpers import env_for, fresh_domain, listener, spin_until
 from std_msgs.msg import Float64
 
@@ -26,20 +27,6 @@ def swim_bag(tmp_path_factory):
                        env=env_for(domain), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return bag, json.loads(r.stdout.strip().splitlines()[-1])
-
-
-def read_all(bag):
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list] = {}
-    with AnyReader([bag]) as reader:
-        for conn, log_time, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((log_time, reader.deserialize(raw, conn.msgtype)))
-    return out
-
-
-def ns(msg):
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 @pytest.mark.slow
@@ -331,3 +318,38 @@ def test_split_by_size_writes_several_complete_files(tmp_path):
                                                                                    range(len(meta["files"]))]
     assert sum(f["message_count"] for f in meta["files"]) == meta["message_count"] == 3000
     assert _counter_values_topic(bag, "/x") == [float(i) for i in range(3000)]
+
+
+@pytest.mark.slow
+def test_a_swim_joins_a_domain_where_a_recorder_already_runs(tmp_path):
+    domain = fresh_domain()
+    outside = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "record", "-o", str(tmp_path / "outside"),
+                                "-a"], env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True, start_new_session=True)
+    try:
+        from snake_energy.launch.domain import foreign_nodes
+
+        assert spin_wait(lambda: "/recorder" in foreign_nodes(domain, listen=0.5), 60), "the recorder did not start"
+        r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "0.3", "--no-bag", "--json",
+                            "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert f"ROS domain {domain}" in r.stderr and "joining /recorder" in r.stderr
+        summary = json.loads(r.stdout.strip().splitlines()[-1])
+    finally:
+        os.killpg(outside.pid, signal.SIGINT)
+        outside.wait(timeout=60)
+    recorded = read_all(tmp_path / "outside")
+    states = sorted({ns(m) for _, m in recorded["/joint_states"]})  # a quiet lockstep loop resends its state
+    last = round(summary["sim_time"] * 1000)
+    assert states[0] == 0 and states == list(range(0, states[-1] + 1, 1_000_000)) and len(states) >= last
+
+
+def spin_wait(predicate, timeout: float) -> bool:
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+    return predicate()

@@ -162,7 +162,7 @@ def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(
         second = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "0.3", "--no-bag",
                                  "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True,
                                 timeout=60)
-        assert second.returncode == 2 and f"ROS domain {domain} is in use by" in second.stderr
+        assert second.returncode == 2 and f"ROS domain {domain} already has a loop" in second.stderr
         assert "Traceback" not in second.stderr
         out, _ = first.communicate(timeout=120)
     finally:

@@ -167,7 +167,7 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     assert analysis["path_length"] == pytest.approx(6.0)
     assert analysis["energy_per_meter"] == pytest.approx(analysis["energy"] / 6.0)
     assert (bag / "analysis" / "path_following.png").stat().st_size > 10_000
-    from test_bags import read_all
+    from conftest import read_all
 
     recorded = read_all(bag)  # the live monitor's path figures, as it published them
     assert recorded["/snake/energy/energy_per_meter"][-1][1].data == pytest.approx(analysis["energy_per_meter"],

@@ -129,17 +129,19 @@ def test_the_derived_overrides_follow_the_params_files_gait(tmp_path):
     assert float(monitor["gait_period"]) == pytest.approx(math.pi)
 
 
-def test_a_domain_chosen_by_the_user_is_checked_and_one_chosen_here_is_free():
-    busy = {7: ["/recorder"]}
-    assert choose_domain(5, None, nodes_on=lambda d: busy.get(d, [])) == 5
-    assert choose_domain(None, "5", nodes_on=lambda d: []) == 5
-    with pytest.raises(LaunchError, match="ROS domain 7 is in use by /recorder"):
-        choose_domain(7, None, nodes_on=lambda d: busy.get(d, []))
+def test_a_domain_chosen_by_the_user_is_joined_unless_it_has_a_loop_and_one_chosen_here_is_free():
+    graphs = {5: (["/recorder", "/rviz"], []), 7: (["/recorder", "/simulator"], ["/simulator"])}
+    graph = lambda d: graphs.get(d, ([], []))  # noqa: E731
+    assert choose_domain(5, None, graph=graph) == (5, ["/recorder", "/rviz"])
+    assert choose_domain(None, "5", graph=graph)[0] == 5
+    with pytest.raises(LaunchError, match="ROS domain 7 already has a loop: /simulator publishes"):
+        choose_domain(7, None, graph=graph)
     for bad in ("x", "999"):
         with pytest.raises(LaunchError, match="ROS_DOMAIN_ID"):
-            choose_domain(None, bad, nodes_on=lambda d: [])
+            choose_domain(None, bad, graph=graph)
     asked: list[int] = []
-    free = choose_domain(None, None, nodes_on=lambda d: asked.append(d) or (["/other"] if len(asked) < 3 else []))
-    assert free == asked[-1] and len(asked) == 3 and 1 <= free <= 100
+    free, observers = choose_domain(None, None, graph=lambda d: asked.append(d) or (
+        (["/other"], []) if len(asked) < 3 else ([], [])))
+    assert free == asked[-1] and len(asked) == 3 and 1 <= free <= 100 and observers == []
     with pytest.raises(LaunchError, match="no free ROS domain"):
-        choose_domain(None, None, attempts=2, nodes_on=lambda d: ["/other"])
+        choose_domain(None, None, attempts=2, graph=lambda d: (["/other"], []))

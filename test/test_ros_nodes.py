@@ -17,8 +17,9 @@ from snake_sim.cdr import JointStateEncoder
 from snake_sim.fixed_step import FixedStepIntegrator
 from snake_sim.model import SnakeModel
 from snake_sim.params import load_preset
-from snake_sim.ros_interface import joint_names, stamp_ns, to_stamp
+from snake_sim.ros_interface import joint_names, to_stamp
 from snake_sim.session import run_sampled
+from snake_sim.stamps import stamp_ns
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
@@ -58,7 +59,7 @@ def test_lockstep_three_processes_equal_the_ros_free_engine():
 def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
     import json
 
-    from test_bags import ns, read_all
+    from conftest import ns, read_all
 
     domain = fresh_domain()
     bag = tmp_path / "bag"
@@ -84,7 +85,7 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
 def test_the_composed_process_can_record_in_process_too(tmp_path):
     import signal
 
-    from test_bags import ns, read_all
+    from conftest import ns, read_all
 
     from snake_energy.launch.plan import composed_command, derived_overrides
 
@@ -202,8 +203,13 @@ def test_invalid_parameters_are_refused_with_a_reason():
     for module, param, needle in (("snake_sim.simulator_node", "simulator:control_period:=-0.001", "control_period"),
                                   ("snake_sim.simulator_node", "preset:=nope", "unknown robot preset"),
                                   ("snake_control.controller_node", "controller:omega:=-1.0", "omega must be > 0"),
-                                  ("snake_control.controller_node", "controller:gait:=crawl", "unknown gait")):
+                                  ("snake_control.controller_node", "controller:gait:=crawl", "gait must be one of"),
+                                  ("snake_sim.simulator_node", "simulator:substeps:=1000000000", "substeps must be"),
+                                  ("snake_sim.simulator_node", "simulator:n:=2.5", "n"),
+                                  ("snake_energy.monitor_node", "energy_monitor:energy_source:=bogus",
+                                   "energy_source must be one of"),
+                                  ("snake_control.controller_node", "controller:delta:=1e308", "delta must be")):
         r = subprocess.run([sys.executable, "-m", module, "--ros-args", "--params-file", str(PARAMS), "-p", param],
                            env=env_for(domain), capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (param, r.stderr)
-        assert needle in r.stderr and "Traceback" not in r.stderr
+        assert needle in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1

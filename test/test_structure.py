@@ -69,15 +69,73 @@ def run_isolated(code: str) -> str:
     return r.stdout.strip()
 
 
+# The ROS glue and the nodes (docs/architecture.md); every other module is a ROS-free core.
+ROS_MODULES = {"snake_sim.ros_interface", "snake_sim.body_messages", "snake_sim.bag.ros_qos",
+               "snake_energy.composed", "snake_energy.launch.watcher"}
+
+
+def project_modules() -> list[str]:
+    names = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            names.append(module.removesuffix(".__init__").removesuffix(".__main__"))
+    return sorted({m for m in names if not (m.endswith("_node") or m in ROS_MODULES or m.endswith("__main__"))})
+
+
+def test_every_module_outside_the_ros_glue_is_a_core():
+    cores = project_modules()
+    assert "snake_sim.session" in cores and "snake_energy.launch.plan" in cores and "snake_sim.topics" in cores
+    assert not any(m.endswith("_node") for m in cores)
+
+
 @pytest.mark.slow
 def test_the_ros_free_cores_do_not_load_rclpy():
-    modules = ["snake_sim.session", "snake_sim.lateness", "snake_sim.simulator_config", "snake_sim.fixed_step",
-               "snake_sim.fast", "snake_sim.cdr", "snake_sim.bag.reader", "snake_sim.bag.writer",
-               "snake_sim.bag.recover", "snake_sim.bag.msgdefs",
-               "snake_sim.bag.metadata", "snake_control.controller", "snake_energy.monitor", "snake_energy.swim",
-               "snake_energy.fast_swim", "snake_energy.analyze", "snake_sim", "snake_control", "snake_energy"]
-    code = f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\nprint('rclpy' in sys.modules)"
-    assert run_isolated(code) == "False"
+    modules = [m for m in project_modules() if not m.endswith(".__main__")]
+    code = (f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')))")
+    assert run_isolated(code) == "[]"
+
+
+def module_graph() -> dict[str, set[str]]:
+    """module -> the project modules it imports at module level (the imports that run on import)."""
+    graph: dict[str, set[str]] = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            module = ".".join(parts).removesuffix(".__init__")
+            own_package = ".".join(parts[:-1])
+            deps = set()
+            for node in ast.parse(path.read_text()).body:
+                if isinstance(node, ast.ImportFrom):
+                    base = node.module or ""
+                    if node.level:
+                        anchor = own_package.split(".")[: len(own_package.split(".")) - node.level + 1]
+                        base = ".".join(anchor + ([base] if base else []))
+                    deps |= {base} | {f"{base}.{a.name}" for a in node.names}
+                elif isinstance(node, ast.Import):
+                    deps |= {a.name for a in node.names}
+            graph[module] = {d for d in deps if d.split(".")[0] in PACKAGES}
+    return {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+
+
+def test_no_two_modules_import_each_other():
+    graph = module_graph()
+
+    def reaches(start: str, goal: str) -> bool:
+        seen, todo = set(), [start]
+        while todo:
+            for nxt in graph[todo.pop()]:
+                if nxt == goal:
+                    return True
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return False
+
+    circles = sorted(m for m in graph if reaches(m, m) and not m.endswith(("snake_sim", "snake_control",
+                                                                           "snake_energy")))
+    assert not circles, f"import circles through {circles}"
 
 
 def test_swim_yaml_agrees_with_the_defaults():
@@ -96,3 +154,15 @@ def test_swim_yaml_agrees_with_the_defaults():
     for key, value in simulator.items():
         expected_value = config_defaults[key]
         assert value == (list(expected_value) if isinstance(expected_value, tuple) else expected_value), key
+
+
+def test_the_circle_check_finds_a_circle(tmp_path, monkeypatch):
+    for package in PACKAGES:
+        (tmp_path / package).mkdir()
+    (tmp_path / "snake_sim" / "a.py").write_text("from .b import X\n")
+    (tmp_path / "snake_sim" / "b.py").write_text("def f():\n    from . import a\nfrom snake_sim import a\n")
+    (tmp_path / "snake_sim" / "c.py").write_text("def f():\n    from .a import g\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    graph = module_graph()
+    assert graph["snake_sim.a"] == {"snake_sim.b"} and graph["snake_sim.b"] == {"snake_sim.a"}
+    assert graph["snake_sim.c"] == set()  # an import inside a function runs later: no circle at import

@@ -29,10 +29,11 @@ KEYS = ("v_bar", "p_avg", "v_bar_whole_run", "p_avg_whole_run", "energy", "cot",
 
 @pytest.mark.parametrize("method", ["Radau", "TR-BDF2"])
 @pytest.mark.parametrize("n, gait, alpha, omega, delta, feedforward, rates, current", [
-    (5, "eel_like", 30, 90, 40, "acceleration", "gait", (0.0, 0.0)),
+    # The slow tier: the reference takes seconds on these (a slow eel; n = 20).
+    pytest.param(5, "eel_like", 30, 90, 40, "acceleration", "gait", (0.0, 0.0), marks=pytest.mark.slow),
     (10, "lateral_undulation", 20, 70, 20, "velocity", "zero", (0.0, 0.0)),
     (10, "lateral_undulation", 20, 70, 20, "acceleration", "gait", (0.05, -0.02)),
-    (20, "lateral_undulation", 40, 120, 10, "none", "gait", (0.0, 0.0)),
+    pytest.param(20, "lateral_undulation", 40, 120, 10, "none", "gait", (0.0, 0.0), marks=pytest.mark.slow),
 ])
 def test_fast_path_equals_the_reference(n, gait, alpha, omega, delta, feedforward, rates, current, method):
     model = SnakeModel(load_preset("paper", n=n, current=current))
@@ -169,6 +170,15 @@ def test_properties_pass_and_fail_on_synthetic_data():
     assert all(p.passed for p in properties(rows_for(+1)))
     broken = {p.name: p.passed for p in properties(rows_for(-1))}  # P_avg now grows with delta
     assert not broken["Property 2"] and broken["Property 1"] and broken["Property 6"]
+    # A study of one figure decides only what its rows can: the rest is "not computed", never FAIL.
+    only_fig3 = [r for r in rows_for(+1) if r["study"] == "fig3"]
+    verdicts = {p.name: p.verdict for p in properties(only_fig3)}
+    assert verdicts["Property 1"] == verdicts["Property 2"] == "PASS"
+    assert {verdicts[f"Property {k}"] for k in (3, 4, 5, 6)} == {"not computed"}
+    from snake_energy.study.report import delta_max_section
+
+    lateral = [line for line in delta_max_section(only_fig3) if line.startswith("| lateral undulation")]
+    assert lateral and all(line.endswith("| not computed |") for line in lateral)
 
 
 def test_runner_keeps_order_and_reports_failures():

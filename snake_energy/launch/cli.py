@@ -28,14 +28,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_plan_scheduling(plan.scheduling)
         from .domain import choose_domain
 
-        os.environ["ROS_DOMAIN_ID"] = str(choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID")))
+        domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     except LaunchError as exc:
         parser.error(str(exc))
-    return run(plan)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    joined = f", joining {', '.join(observers)}" if observers else ""
+    print(f"swim: ROS domain {domain} (ROS_DOMAIN_ID={domain} to watch it){joined}", file=sys.stderr, flush=True)
+    return run(plan, observers)
 
 
-def run(plan: SwimPlan) -> int:
-    """Start the plan's nodes, follow the swim, stop them; print the summary; the exit code."""
+def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
+    """Start the plan's nodes, follow the swim, stop them; print the summary; the exit code.
+    ``observers``: nodes already on the domain (recorders, viewers) that should hear t = 0 too."""
     from .watcher import watch
 
     def on_signal(_signum, _frame):
@@ -51,7 +55,7 @@ def run(plan: SwimPlan) -> int:
             children.spawn(spec)
         if plan.scheduling.other_cpus is not None:
             os.sched_setaffinity(0, plan.scheduling.other_cpus)  # the launcher follows beside the other nodes
-        summary = watch(plan, children)
+        summary = watch(plan, children, observers)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
         children.stop()  # interrupted: no waiting for the recorder's backlog
@@ -64,7 +68,8 @@ def run(plan: SwimPlan) -> int:
             print(f"swim: {children.last_line('recorder')}", file=sys.stderr)
         return 1
     children.stop(plan.bag)
-    summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed)
+    summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,
+                   gait_period=plan.gait_period)
     if plan.bag is not None:
         summary["bag"] = str(plan.bag)
         summary["analysis"] = analyze_bag(plan.bag)

@@ -1,4 +1,6 @@
-"""Which ROS domain the swim runs on: one where no other swim's nodes would answer its states."""
+"""Which ROS domain the swim runs on: one where no other node closes the loop (publishes states,
+commands or joint offsets), which would answer this swim's states. Observers (recorders, viewers, any
+node that publishes none of those topics) may be there: a swim joins them."""
 
 from __future__ import annotations
 
@@ -14,26 +16,38 @@ from .plan import MAX_DOMAIN_ID, LaunchError
 DISCOVERY_LISTEN = 2.5
 
 
-def foreign_nodes(domain: int, listen: float = DISCOVERY_LISTEN) -> list[str]:
-    """The nodes already on ``domain`` (after ``listen`` seconds of discovery on this machine)."""
+def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], list[str]]:
+    """(every node on ``domain``, the nodes among them that publish a loop topic), after ``listen``
+    seconds of discovery on this machine (less when nodes show up early)."""
     import rclpy
+
+    from snake_sim import topics
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node("swim_domain_check", context=context)
     names: set[str] = set()
+    looping: set[str] = set()
     try:
         start = time.monotonic()
         while time.monotonic() < start + listen:
             names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
                       if name != "swim_domain_check"}
-            if names and time.monotonic() > start + 0.3:  # a moment more: name them all
+            for topic in topics.LOOP_INPUTS:
+                looping |= {f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                            for i in node.get_publishers_info_by_topic(topic)}
+            if looping or (names and time.monotonic() > start + 1.0):  # a moment more for their endpoints
                 break
             time.sleep(0.1)
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
-    return sorted(names)
+    return sorted(names), sorted(looping)
+
+
+def foreign_nodes(domain: int, listen: float = DISCOVERY_LISTEN) -> list[str]:
+    """The nodes already on ``domain``."""
+    return graph_on(domain, listen)[0]
 
 
 def requested_domain(requested: int | None, environment: str | None) -> int | None:
@@ -50,19 +64,21 @@ def requested_domain(requested: int | None, environment: str | None) -> int | No
 
 
 def choose_domain(requested: int | None, environment: str | None, attempts: int = 5,
-                  nodes_on: Callable[[int], list[str]] = foreign_nodes) -> int:
-    """A domain no other node uses: two swims on one domain would answer each other's states and both
-    report the same wrong numbers. A domain the user chose (--domain-id or $ROS_DOMAIN_ID) is checked and
-    refused when busy; one chosen here is replaced by another free one."""
+                  graph: Callable[[int], tuple[list[str], list[str]]] = graph_on) -> tuple[int, list[str]]:
+    """A domain where no other node closes the loop: two swims on one domain would answer each other's
+    states and both report the same wrong numbers. A domain the user chose (--domain-id or
+    $ROS_DOMAIN_ID) is refused only when another node publishes a loop topic there (observers may
+    watch and record); one chosen here has no nodes at all. Returns the domain and the observers on it."""
     chosen = requested_domain(requested, environment)
     if chosen is not None:
-        busy = nodes_on(chosen)
+        observers, busy = graph(chosen)
         if busy:
-            raise LaunchError(f"ROS domain {chosen} is in use by {', '.join(busy[:4])}"
-                              f"{' ...' if len(busy) > 4 else ''} (another swim?); choose another --domain-id")
-        return chosen
+            raise LaunchError(f"ROS domain {chosen} already has a loop: {', '.join(busy[:4])}"
+                              f"{' ...' if len(busy) > 4 else ''} publishes states, commands or joint offsets "
+                              "(another swim?); choose another --domain-id")
+        return chosen, observers
     for _ in range(attempts):
         domain = random.randint(1, 100)
-        if not nodes_on(domain):
-            return domain
+        if not graph(domain)[0]:
+            return domain, []
     raise LaunchError(f"no free ROS domain found in {attempts} tries; give --domain-id")

@@ -77,6 +77,7 @@ class SwimPlan:
     time_limit: float  # s of wall time
     composed: bool
     energy_source: str
+    gait_period: float  # s
     nodes: tuple[NodeSpec, ...]  # in start order
     scheduling: Scheduling
     bag: Path | None = None
@@ -270,6 +271,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
         mode = args.mode or simulator_mode(params_file)
         overrides = derived_overrides(params_file, args.distance, mode)
         energy_source = monitor_energy_source(params_file)
+        period, _ = gait_period(params_file)
     except (ValueError, TypeError) as exc:
         raise LaunchError(f"{params_file}: {exc}") from None
     overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
@@ -293,8 +295,8 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
         nodes.append(NodeSpec("guidance", tuple(node_command("guidance", params_file, overrides["guidance"]))))
     return SwimPlan(params_file=params_file, mode=mode, distance=args.distance, duration=args.duration,
                     time_limit=args.time_limit, composed=args.composed, energy_source=energy_source,
-                    nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom, path=path,
-                    json=args.json, log_dir=args.log_dir, domain_id=args.domain_id)
+                    gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
+                    path=path, json=args.json, log_dir=args.log_dir, domain_id=args.domain_id)
 
 
 def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[str, Sequence[str]], mode: str,

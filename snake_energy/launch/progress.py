@@ -9,6 +9,7 @@ import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
+from snake_energy.json_output import per_cycle
 from snake_sim import topics
 
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
@@ -159,6 +160,7 @@ class SwimProgress:
 
 
 def format_summary(s: Mapping, distance: float) -> str:
+    period = s.get("gait_period")
     if "path_length" in s:
         head = [f"swim: path {'complete' if s['reached'] else 'NOT complete'} ({s['waypoints_reached']} waypoints "
                 f"reached, {s['path_length']:.3f} m of path, at t = {s['path_time']:.3f} s)",
@@ -172,8 +174,8 @@ def format_summary(s: Mapping, distance: float) -> str:
              f"{s.get('mode', 'lockstep')} through ROS 2 topics)")
     return "\n".join(head + [
         first,
-        f"  forward velocity v_bar: {s['v_bar']:.4f} m/s  (last complete gait cycle)",
-        f"  average power P_avg:    {s['p_avg']:.4f} W    (last complete gait cycle)",
+        f"  forward velocity v_bar: {per_cycle(s['v_bar'], '.4f', 'm/s', period)}  (last complete gait cycle)",
+        f"  average power P_avg:    {per_cycle(s['p_avg'], '.4f', 'W', period)}    (last complete gait cycle)",
         f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
         f"  cost of transportation: {s['cot']:.5f}",
         f"  distance:               {s['distance']:.4f} m",

@@ -14,13 +14,16 @@ from .processes import Children
 from .progress import SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
 
 RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
+# s after the simulator's publishers appear that observers already on the domain get to subscribe:
+# recorders poll discovery (rosbag2 every 0.1 s by default, snake-bag record every second).
+JOIN_GRACE = 2.0
 PROGRESS_EVERY = 5.0  # s of wall time between progress lines
 
 
 class Watcher:
     """rclpy node and executor in a private context; ``run`` follows the swim and returns its summary."""
 
-    def __init__(self, plan: SwimPlan, children: Children) -> None:
+    def __init__(self, plan: SwimPlan, children: Children, observers=()) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
@@ -31,6 +34,8 @@ class Watcher:
         from snake_sim import ros_interface as ros
 
         self.plan, self.children = plan, children
+        self.observers = {name.rsplit("/", 1)[-1] for name in observers}
+        self.simulator_seen: float | None = None
         self.progress = SwimProgress(plan.distance, plan.duration, follows_path=plan.path is not None)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -98,8 +103,13 @@ class Watcher:
 
         if not_listening(subscribers, self.children.procs, self.plan.recording, self.plan.energy_source):
             return False, []
+        if self.observers:
+            if self.simulator_seen is None and self.node.count_publishers(topics.JOINT_STATES):
+                self.simulator_seen = time.monotonic()
+            if self.simulator_seen is None or time.monotonic() < self.simulator_seen + JOIN_GRACE:
+                return False, []
         ours = set(self.children.procs) | {"controller", "energy_monitor", "simulator", "guidance", "recorder",
-                                           self.node.get_name()}
+                                           self.node.get_name()} | self.observers
         expected = {t: sum(1 for i in self.node.get_subscriptions_info_by_topic(t) if i.node_name in ours)
                     for t in topics.SIMULATOR_STATE}
         waiting = unmatched_by_simulator(expected, self.progress.simulator_status)
@@ -160,8 +170,8 @@ class Watcher:
         rclpy.shutdown(context=self.context)
 
 
-def watch(plan: SwimPlan, children: Children) -> dict:
-    watcher = Watcher(plan, children)
+def watch(plan: SwimPlan, children: Children, observers=()) -> dict:
+    watcher = Watcher(plan, children, observers)
     try:
         return watcher.run(quiet=plan.json)
     finally:

@@ -116,8 +116,17 @@ class PropertyResult:
     checks: list[Check]
 
     @property
+    def computed(self) -> list[Check]:
+        """The checks these data can decide (a study that ran none of a check's series cannot)."""
+        return [c for c in self.checks if c.total > 0]
+
+    @property
     def passed(self) -> bool:
-        return bool(self.checks) and all(c.passed for c in self.checks)
+        return bool(self.computed) and all(c.passed for c in self.computed)
+
+    @property
+    def verdict(self) -> str:
+        return "not computed" if not self.computed else "PASS" if self.passed else "FAIL"
 
 
 def properties(rows: list[dict]) -> list[PropertyResult]:

@@ -15,6 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from snake_sim import defaults
+from snake_sim.cli_format import DefaultsHelpFormatter
 
 from .grid import FIGURES, GridError, study_cases, variant_cases
 from .report import figure, write_csv, write_report
@@ -37,7 +38,8 @@ class _Task:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="snake-study", description="The paper's parameter studies (Figs. 2-7).")
+    parser = argparse.ArgumentParser(prog="snake-study", formatter_class=DefaultsHelpFormatter,
+                                     description="The paper's parameter studies (Figs. 2-7).")
     parser.add_argument("name", choices=STUDIES)
     parser.add_argument("--out", type=Path, default=None, help="output directory (default out/study_NAME)")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")

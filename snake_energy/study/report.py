@@ -82,8 +82,8 @@ def delta_max_section(rows: list[dict]) -> list[str]:
             typical = typical_delta_max(table, gait, n)
             paper = PAPER_DELTA_MAX[(gait, n)]
             cells = " | ".join(_fmt(table.get((gait, n, w), math.nan)) for w in omegas)
-            out.append(f"| {GAIT_TITLES[gait]} | {n} | {cells} | {_fmt(typical)} | {paper:g} | "
-                       f"{'yes' if typical == paper else 'no'} |")
+            match = "not computed" if not math.isfinite(typical) else "yes" if typical == paper else "no"
+            out.append(f"| {GAIT_TITLES[gait]} | {n} | {cells} | {_fmt(typical)} | {paper:g} | {match} |")
     return out + [""]
 
 
@@ -92,10 +92,11 @@ def properties_section(rows: list[dict]) -> list[str]:
            f"A series counts as monotone when no step goes against the stated direction by more than "
            f"{0.1:g} % (solver noise).", ""]
     for p in properties(rows):
-        if not any(c.total for c in p.checks):
-            continue
-        out.append(f"- **{p.name}: {'PASS' if p.passed else 'FAIL'}** ({p.text})")
+        out.append(f"- **{p.name}: {p.verdict}** ({p.text})")
         for c in p.checks:
+            if not c.total:
+                out.append(f"  - {c.statement}: not computed (this study ran none of its series)")
+                continue
             line = f"  - {c.statement}: {c.holding}/{c.total} series"
             if c.worst:
                 line += f"; most against it: {c.worst}"

@@ -251,9 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude, polled=True, regex=args.regex,
                         exclude_topics=args.exclude_topics)
-    # No executor: one wake-up per message cost 665-706 us of CPU per 1 kHz period on the classic
-    # executor and 261 us on the EventsExecutor; taking whatever has arrived every POLL_INTERVAL costs
-    # a fraction of that (bench_realtime), and the middleware's queue holds what arrives in between.
+    # No executor: a wake-up per message costs more CPU than the message itself at 1 kHz (on either
+    # executor); taking whatever has arrived every POLL_INTERVAL costs a fraction of that
+    # (benchmarks/bench_realtime.py), and the middleware's queue holds what arrives in between.
     take = polled(node)
     try:
         next_discovery = time.monotonic() + node.discovery_interval()

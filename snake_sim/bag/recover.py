@@ -270,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="recover", description="Rebuild an unfinished bag (recorder killed) "
+    parser = argparse.ArgumentParser(prog="snake-bag recover",
+                                     description="Rebuild an unfinished bag (recorder killed) "
                                      "or its metadata.yaml (reindex).")
     parser.add_argument("bag", type=Path, help="bag directory")
     parser.add_argument("--no-progress", action="store_true")

@@ -111,10 +111,10 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequ
 class McapWriter(_LibraryWriter):
     """The ``mcap`` library's writer with the message record written in one piece into its chunk.
 
-    The library's ``add_message`` builds a record object and writes it field by field: 4.6-4.9 us per
-    message, where the recorder has about 40 us per message for everything at 1 kHz (docs/ros.md).
-    This one does the same bookkeeping (statistics, the chunk's time range and message index) and
-    writes the same bytes (tested against the library's own path) in 2.6 us. It reaches into the
+    The library's ``add_message`` builds a record object and writes it field by field, a large share of
+    the recorder's budget per message at 1 kHz. This one does the same bookkeeping (statistics, the
+    chunk's time range and message index) and writes the same bytes (tested against the library's own
+    path) with one write. It reaches into the
     library's private state; where that is not what it expects (another version), or chunking is
     off, it uses the library's method."""
 

@@ -42,7 +42,7 @@ def test_snake_swim_human_summary():
     (["--alpha", "80", "--gamma", "15"], "joint angles of 95 deg"),
     (["--omega", "0"], "--omega must be > 0"),
     (["--alpha", "nan"], "alpha must be a finite number"),
-    (["--preset", "nope"], "unknown preset"),
+    (["--preset", "nope"], "unknown robot preset"),
     (["--gait", "crawl"], "invalid choice"),
     (["--distance", "-2"], "distance must be a positive number"),
 ])
