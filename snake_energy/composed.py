@@ -28,7 +28,11 @@ from .monitor_node import EnergyMonitorNode
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     own = rclpy.utilities.remove_ros_args(argv)[1:]
-    record = recorder_node.parse_args(own) if own else None
+    if own and own[0] in ("-h", "--help"):
+        print(__doc__.strip() + "\n\nThe recording options are snake-bag record's; each node's parameters: "
+              "simulator --help, controller --help, energy_monitor --help.")
+        return 0
+    record = recorder_node.parse_args(own, prog="composed") if own else None
     ros.ensure_localhost_discovery()
     writer = None
     if record is not None:

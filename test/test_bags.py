@@ -353,3 +353,80 @@ def spin_wait(predicate, timeout: float) -> bool:
         if predicate():
             return True
     return predicate()
+
+
+@pytest.mark.slow
+def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(swim_bag):
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from snake_sim.bag.reader import BagReader
+
+    bag, _ = swim_bag
+    with BagReader(bag) as reader:
+        start = reader.start_time
+        odom = [m.log_time for m in reader.messages(topics=["/snake/odom"])]
+    offset = (odom[0] - start) * 1e-9 + 0.3  # past the first odometry, counted from the bag's first message
+    lo, hi = start + round(offset * 1e9), start + round((offset + 0.5) * 1e9)
+    expected = sum(lo <= t < hi for t in odom)
+    assert 0 < expected < len(odom)
+    domain = fresh_domain()
+    got: list[int] = []
+    clocks: list[int] = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(Odometry, "/other/odom", lambda m: got.append(ns(m)), 1000)
+        node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+        player = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "play", str(bag), "--clock",
+                                   "--topics", "/snake/odom", "/clock", "--start-offset", repr(offset),
+                                   "--playback-duration", "0.5", "--remap", "/snake/odom:=/other/odom",
+                                   "--wait-for-subscriber", "/snake/odom"],
+                                  env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        spin_until(ex, lambda: player.poll() is not None, timeout=120)
+        spin_until(ex, lambda: False, timeout=0.5)
+    assert player.returncode == 0, player.stderr
+    assert len(got) == expected and f"published {expected} messages" in player.stderr
+    # One clock, from the log times (wall time: about 1.8e18 ns), never the recorded sim time beside it.
+    assert clocks and clocks == sorted(clocks) and min(clocks) >= lo
+
+
+def test_the_bag_verbs_take_ros2_bags_flags():
+    from snake_sim.bag import player_node, recorder_node
+
+    rec = recorder_node.parse_args(["-o", "b", "-s", "mcap", "--topics", "/a", "/b", "-b", "1000", "-d", "2",
+                                    "--use-sim-time"])
+    assert rec.topics == ["/a", "/b"] and rec.max_bag_size == 1000 and rec.max_bag_duration == 2.0 and rec.use_sim_time
+    play = player_node.parse_args(["b", "-l", "--playback-duration", "3", "--remap", "/a:=/c", "-r", "2"])
+    assert play.loop and play.playback_duration == 3.0 and play.remap == {"/a": "/c"} and play.rate == 2.0
+    for bad in (["b", "-r", "1e-300"], ["b", "--start-offset", "nan"], ["b", "--remap", "a:=b"],
+                ["b", "--playback-duration", "0"]):
+        with pytest.raises(SystemExit):
+            player_node.parse_args(bad)
+
+
+def test_the_flags_docs_bags_md_lists_are_the_verbs_own():
+    import contextlib
+    import io
+    import re
+    from pathlib import Path
+
+    from snake_energy import bag_cli
+
+    text = Path(__file__).resolve().parent.parent.joinpath("docs", "bags.md").read_text()
+    table = text.split("| `ros2 bag` (Jazzy) | `snake-bag` | notes |", 1)[1].split("\n\n", 1)[0]
+    checked = 0
+    for row in table.splitlines()[2:]:
+        cells = row.split(" | ")
+        ours = cells[1] if len(cells) > 2 else ""
+        ours = cells[0].strip("| ") if ours == "same" else ours
+        verb = re.match(r"`(\w+)", ours.strip())
+        if verb is None:
+            continue
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
+            bag_cli.main([verb.group(1), "--help"])
+        for flag in re.findall(r"(?<![\w-])(--?[a-z][a-z-]*)", ours):
+            assert re.search(rf"(?<![\w-]){re.escape(flag)}\b", out.getvalue()), (verb.group(1), flag)
+            checked += 1
+    assert checked >= 20  # the table was found and read

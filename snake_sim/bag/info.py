@@ -9,6 +9,7 @@ metadata.yaml when there is one, else the files themselves.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -45,7 +46,19 @@ def _service_type(topic_type: str) -> str:
     return topic_type[:-len("_Event")] if topic_type.endswith("_Event") else topic_type
 
 
-def format_info(bag: BagReader, meta: BagMetadata) -> str:
+def service_counts(bag: BagReader, topic: str) -> tuple[int, int]:
+    """(requests, responses) among a service-event topic's messages: the event type is the first byte
+    after the CDR header (service_msgs/ServiceEventInfo: REQUEST_SENT 0, REQUEST_RECEIVED 1,
+    RESPONSE_SENT 2, RESPONSE_RECEIVED 3)."""
+    requests = responses = 0
+    for m in bag.messages(topics=[topic]):
+        kind = m.data[4] if len(m.data) > 4 else 255
+        requests += kind in (0, 1)
+        responses += kind in (2, 3)
+    return requests, responses
+
+
+def format_info(bag: BagReader, meta: BagMetadata, verbose: bool = False) -> str:
     size = sum(f.stat().st_size for f in bag.files)
     topics = [t for t in bag.topics.values() if not t.is_service_event]
     services = [t for t in bag.topics.values() if t.is_service_event]
@@ -62,8 +75,15 @@ def format_info(bag: BagReader, meta: BagMetadata) -> str:
             f"Serialization Format: {t.serialization_format}" for t in topics]
     lines.append("Topic information: " + (f"\n{INDENT}".join(rows)))
     lines.append(f"Services:          {len(services)}")
-    rows = [f"Service: {t.name[:-len(SERVICE_EVENT_SUFFIX)]} | Type: {_service_type(t.type)} | "
-            f"Event Count: {t.message_count} | Serialization Format: {t.serialization_format}" for t in services]
+    rows = []
+    for t in services:
+        head = f"Service: {t.name[:-len(SERVICE_EVENT_SUFFIX)]} | Type: {_service_type(t.type)} | "
+        if verbose:  # as ros2 bag info -v: requests and responses instead of events
+            requests, responses = service_counts(bag, t.name)
+            counts = f"Request Count: {requests} | Response Count: {responses}"
+        else:
+            counts = f"Event Count: {t.message_count}"
+        rows.append(f"{head}{counts} | Serialization Format: {t.serialization_format}")
     lines.append("Service information: " + (f"\n{INDENT}".join(rows)))
     if bag.custom_data:
         lines.append("Custom data:       " + ", ".join(f"{k}={v}" for k, v in sorted(bag.custom_data.items())))
@@ -73,6 +93,9 @@ def format_info(bag: BagReader, meta: BagMetadata) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="snake-bag info", description="What a bag holds (`ros2 bag info`).")
     parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
+    parser.add_argument("-t", "--topic-name", action="store_true", help="only the topic names, one per line")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="services' request and response counts (reads their messages)")
     args = parser.parse_args(argv)
     try:
         with BagReader(args.bag) as bag:
@@ -80,10 +103,16 @@ def main(argv: list[str] | None = None) -> int:
             if bag.metadata is None and args.bag.is_dir():
                 print(f"snake-bag info: {args.bag} has no metadata.yaml; read from the files "
                       "(`snake-bag reindex` writes one)", file=sys.stderr)
-            print(format_info(bag, meta))
+            if args.topic_name:
+                text = "\n".join(t.name for t in bag.topics.values() if not t.is_service_event)
+            else:
+                text = format_info(bag, meta, verbose=args.verbose)
+        print(text, flush=True)
     except BagError as exc:
         print(f"snake-bag info: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `snake-bag info BAG | head -1`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 

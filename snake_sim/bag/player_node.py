@@ -1,9 +1,12 @@
 """``player``: republish a bag's messages with their recorded types and QoS, paced by log time.
 
-    player BAG [--rate R] [--loop] [--topics T ...] [--start-offset S] [--clock [HZ]]
-               [--wait-for-subscriber TOPIC ...] [--skip-damaged] [--ros-args ...]
+    player BAG [--rate R] [--loop] [--topics T ...] [--start-offset S] [--playback-duration S]
+               [--clock [HZ]] [--remap FROM:=TO ...] [--wait-for-subscriber TOPIC ...] [--skip-damaged]
+               [--ros-args ...]
 
-With --clock it publishes /clock from the log times, so that nodes with use_sim_time run on bag time.
+As ``ros2 bag play``: --start-offset and --playback-duration count in bag time from the bag's first
+message (any topic); --clock publishes /clock from the log times, so that nodes with use_sim_time run
+on bag time, and leaves the recorded /clock out (two clocks would jump back and forth).
 The recorded CDR bytes are published unchanged. Topics whose type is not installed here are skipped
 with one warning each; the rest play. Every chunk's CRC is checked: a damaged chunk stops
 the player with one line naming it (exit 2), or with --skip-damaged is logged and skipped.
@@ -22,6 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from snake_sim import ros_interface as ros
+from snake_sim.cli_format import DefaultsHelpFormatter
 from snake_sim.topics import CLOCK
 
 from . import msgdefs
@@ -34,14 +38,19 @@ DRAIN_SECONDS = 1.0  # after the last message: reliable delivery needs the proce
 WRITER_DEPTH = 2000
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="player", description="Play a rosbag2 MCAP bag back onto ROS 2 topics.")
+def parse_args(argv: list[str], prog: str = "player") -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=prog, formatter_class=DefaultsHelpFormatter,
+                                     description="Play a rosbag2 MCAP bag back onto ROS 2 topics.")
     parser.add_argument("bag", help="bag directory (or .mcap file)")
     parser.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
-    parser.add_argument("-l", "--loop", action="store_true")
+    parser.add_argument("-l", "--loop", action="store_true", help="play the bag again and again")
     parser.add_argument("--topics", nargs="+", default=None, help="only these topics")
     parser.add_argument("--start-offset", "--start", dest="start", type=float, default=0.0, metavar="S",
-                        help="skip the first S seconds of the bag")
+                        help="start S seconds after the bag's first message")
+    parser.add_argument("--playback-duration", type=float, default=None, metavar="S",
+                        help="play S seconds of bag time from the start (default: to the end)")
+    parser.add_argument("-m", "--remap", nargs="+", default=[], metavar="FROM:=TO",
+                        help="publish topic FROM under the name TO")
     parser.add_argument("--clock", type=float, nargs="?", const=100.0, default=None, metavar="HZ",
                         help="publish /clock from the log times (default 100 Hz)")
     parser.add_argument("--wait-for-subscriber", nargs="+", default=[], metavar="TOPIC",
@@ -51,40 +60,57 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error("--rate must be > 0")
-    if args.start < 0 or (args.clock is not None and not args.clock > 0):
-        parser.error("--start must be >= 0 and --clock > 0")
+    import math
+
+    if not (math.isfinite(args.rate) and args.rate >= 1e-6):
+        parser.error(f"--rate must be a finite number >= 1e-6, got {args.rate}")
+    if not (math.isfinite(args.start) and args.start >= 0):
+        parser.error(f"--start-offset must be a finite number >= 0, got {args.start}")
+    if args.clock is not None and not (math.isfinite(args.clock) and args.clock > 0):
+        parser.error(f"--clock must be > 0 Hz, got {args.clock}")
+    if args.playback_duration is not None and not (math.isfinite(args.playback_duration)
+                                                    and args.playback_duration > 0):
+        parser.error(f"--playback-duration must be > 0 s, got {args.playback_duration}")
+    remaps = {}
+    for pair in args.remap:
+        old, sep, new = pair.partition(":=")
+        if not (sep and old.startswith("/") and new.startswith("/")):
+            parser.error(f"--remap {pair!r}: expected /from:=/to")
+        remaps[old] = new
+    args.remap = remaps
     return args
 
 
 class PlayerNode(Node):
-    def __init__(self, topics) -> None:
+    def __init__(self, topics, remap: dict[str, str] | None = None) -> None:
         super().__init__("player")
         self.publishers_by_topic = {}
         for topic in topics.values():
             qos = profile_to_qos(topic.offered_qos_profiles[0] if topic.offered_qos_profiles else QosProfile())
             # A reliable keep-last writer overwrites what a lagging reader has not received: keep 1 s or more.
             qos.depth = max(qos.depth, WRITER_DEPTH)
+            name = (remap or {}).get(topic.name, topic.name)
             self.publishers_by_topic[topic.name] = self.create_publisher(msgdefs.message_class(topic.type),
-                                                                         topic.name, qos)
+                                                                         name, qos)
         self.pub_clock = self.create_publisher(Clock, CLOCK, ros.QOS_CLOCK)
 
 
 def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict,
          on_damaged: Callable[[DamagedChunk], None] | None = None) -> int:
     played = 0
+    first = bag.start_time
+    if first is None:  # files without statistics: the first message of any topic
+        first = next((m.log_time for m in bag.messages(on_damaged=on_damaged)), 0)
+    t0_log = first + round(args.start * 1e9)
+    end = None if args.playback_duration is None else t0_log + round(args.playback_duration * 1e9)
     while True:
-        messages = bag.messages(topics=node.publishers_by_topic, on_damaged=on_damaged)
-        t0_log = wall0 = None
+        messages = bag.messages(topics=node.publishers_by_topic, start=t0_log, stop=end, on_damaged=on_damaged)
+        wall0 = time.monotonic()
         last_clock = None
         clock_step = None if args.clock is None else int(1e9 / args.clock)
         for m in messages:
             if stop["signal"] is not None:
                 return played
-            if t0_log is None:
-                t0_log = m.log_time + int(args.start * 1e9)
-                wall0 = time.monotonic()
-            if m.log_time < t0_log:
-                continue
             delay = wall0 + (m.log_time - t0_log) * 1e-9 / args.rate - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
@@ -120,7 +146,8 @@ def playable_topics(bag: BagReader, wanted: list[str] | None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
-    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    own = rclpy.utilities.remove_ros_args(argv)
+    args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "player")
     ros.ensure_localhost_discovery()
     try:
         bag = BagReader(args.bag).open()
@@ -128,12 +155,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"player: {exc}", file=sys.stderr)
         return 2
     topics = playable_topics(bag, args.topics)
+    if args.clock is not None and CLOCK in topics and CLOCK not in args.remap:
+        del topics[CLOCK]  # --clock publishes the bag's time itself
     if not topics:
         print(f"player: nothing to play in {args.bag}", file=sys.stderr)
         return 2
     stop = ros.stop_on_signals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = PlayerNode(topics)
+    node = PlayerNode(topics, args.remap)
     try:
         deadline = time.monotonic() + 30.0
         for topic in args.wait_for_subscriber:

@@ -131,6 +131,12 @@ class BagReader:
         return self
 
     @property
+    def start_time(self) -> int | None:
+        """The bag's earliest log time (ns), from its files' statistics; None where they have none."""
+        starts = [s.message_start_time for s in self._file_stats if s is not None and s.message_count]
+        return min(starts) if starts else None
+
+    @property
     def custom_data(self) -> dict[str, str]:
         """metadata.yaml's custom_data, else the one in the files' ``rosbag2`` records (written when the
         bag opened and again when it closed), so a bag rebuilt after a crash keeps it."""

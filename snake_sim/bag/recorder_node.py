@@ -24,10 +24,12 @@ from pathlib import Path
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from snake_sim import ros_interface as ros
+from snake_sim.cli_format import DefaultsHelpFormatter
 
 from . import msgdefs
 from .errors import BagError
@@ -53,8 +55,11 @@ class RecorderNode(Node):
     :meth:`discover` from the recorder's own loop (``polled=True``)."""
 
     def __init__(self, writer: BagWriter, topics: list[str], record_all: bool, exclude: str | None,
-                 polled: bool = False, regex: str | None = None, exclude_topics: list[str] | None = None) -> None:
-        super().__init__("recorder")
+                 polled: bool = False, regex: str | None = None, exclude_topics: list[str] | None = None,
+                 use_sim_time: bool = False) -> None:
+        super().__init__("recorder", parameter_overrides=[Parameter("use_sim_time", value=True)]
+                         if use_sim_time else [])
+        self.sim_time = use_sim_time
         self.writer = writer
         self.wanted = [t if t.startswith("/") else "/" + t for t in topics]
         self.record_all = record_all
@@ -127,8 +132,8 @@ class RecorderNode(Node):
                 if got is None:
                     break
                 data, info = got
-                self.on_message(topic, data, info.get("received_timestamp") or None,
-                                info.get("source_timestamp") or None)
+                received = None if self.sim_time else info.get("received_timestamp") or None
+                self.on_message(topic, data, received, info.get("source_timestamp") or None)
                 taken += 1
         return taken
 
@@ -145,21 +150,29 @@ class RecorderNode(Node):
         self.received += 1
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="recorder", description="Record ROS 2 topics to a rosbag2 MCAP bag.")
+def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=prog, formatter_class=DefaultsHelpFormatter,
+                                     description="Record ROS 2 topics to a rosbag2 MCAP bag.")
     parser.add_argument("-o", "--output", required=True, help="bag directory to create")
     parser.add_argument("topics", nargs="*", help="topics to record")
+    parser.add_argument("--topics", dest="more_topics", nargs="+", default=[], metavar="TOPIC",
+                        help="topics to record (as the positional list)")
+    parser.add_argument("-s", "--storage", choices=("mcap",), default="mcap", help="storage plugin")
+    parser.add_argument("--use-sim-time", action="store_true",
+                        help="log times from /clock (the node's sim time) instead of the receive time")
     parser.add_argument("-a", "--all", action="store_true", help="every topic, including ones that appear later")
     parser.add_argument("-e", "--regex", default=None, help="also record every topic this expression matches")
     parser.add_argument("-x", "--exclude-regex", "--exclude", dest="exclude", default=None,
                         help="regular expression of topics not to record")
     parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC", help="topics not to record")
     parser.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk")
-    parser.add_argument("--max-bag-size", type=int, default=0, help="split after this many bytes (0: never)")
-    parser.add_argument("--max-bag-duration", type=float, default=0.0, help="split after this many s (0: never)")
+    parser.add_argument("-b", "--max-bag-size", type=int, default=0, help="split after this many bytes (0: never)")
+    parser.add_argument("-d", "--max-bag-duration", type=float, default=0.0,
+                        help="split after this many s (0: never)")
     parser.add_argument("--custom-data", nargs="*", default=[], metavar="KEY=VALUE",
                         help="stored in metadata.yaml custom_data")
     args = parser.parse_args(argv)
+    args.topics = [*args.topics, *args.more_topics]
     if not args.topics and not args.all and not args.regex:
         parser.error("give topics to record, --regex or --all")
     for flag, value in (("--regex", args.regex), ("--exclude-regex", args.exclude)):
@@ -240,7 +253,8 @@ def finish(writer: BagWriter, node: RecorderNode) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
-    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    own = rclpy.utilities.remove_ros_args(argv)
+    args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "recorder")
     ros.ensure_localhost_discovery()
     try:
         writer = open_writer(args)
@@ -250,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = ros.stop_on_signals(exit_after=DRAIN_LIMIT + 60.0)  # draining, then writing the summary
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode(writer, args.topics, args.all, args.exclude, polled=True, regex=args.regex,
-                        exclude_topics=args.exclude_topics)
+                        exclude_topics=args.exclude_topics, use_sim_time=args.use_sim_time)
     # No executor: a wake-up per message costs more CPU than the message itself at 1 kHz (on either
     # executor); taking whatever has arrived every POLL_INTERVAL costs a fraction of that
     # (benchmarks/bench_realtime.py), and the middleware's queue holds what arrives in between.
