@@ -1,20 +1,22 @@
-"""The robot's body as ROS messages in the ``odom`` frame (REP 105): CM pose, odometry, link poses and
-link markers (Foxglove's 3D panel draws them; there is no tf2 on PyPI)."""
+"""The robot's body as ROS messages in the ``odom`` frame (REP 105): CM pose, odometry, link poses, link
+markers and the TF tree of :mod:`snake_sim.robot_description`."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .cdr import MessageTemplate
 from .model import SnakeModel
+from .robot_description import BASE_FRAME, ODOM_FRAME, frames
 
 HEAD_COLOUR, BODY_COLOUR = (0.9, 0.5, 0.1, 1.0), (0.2, 0.5, 0.9, 1.0)
-FRAME, CHILD_FRAME = "odom", "base_link"
+FRAME, CHILD_FRAME = ODOM_FRAME, BASE_FRAME
 _PLANAR_POSE = ("position.x", "position.y", "orientation.z", "orientation.w")  # the rest stays 0
 
 
@@ -61,6 +63,16 @@ class BodyMessages:
         self._marker_stamps = [self.markers.stamp_offset(f"markers[{i}].header.stamp") for i in range(n)]
         self._link_poses = planar_poses(np.zeros(n), np.zeros(n), np.zeros(n))
         self._stamp_ns = 0
+        zero = np.zeros(n)
+        tree = frames(zero, zero, zero, (0.0, 0.0), 0.0, model.params.l)
+        tf = TFMessage(transforms=[TransformStamped(child_frame_id=t.child) for t in tree])
+        for stamped, t in zip(tf.transforms, tree, strict=True):
+            stamped.header.frame_id = t.parent
+            stamped.transform.rotation.w = 1.0
+        self.tf = MessageTemplate(tf)
+        self._tf_at = np.array([[self.tf.index(f"transforms[{i}].transform.{leaf}") for leaf in
+                                 ("translation.x", "translation.y", "rotation.z", "rotation.w")] for i in range(n + 1)])
+        self._tf_stamps = [self.tf.stamp_offset(f"transforms[{i}].header.stamp") for i in range(n + 1)]
 
     def odometry(self, x: np.ndarray, stamp_ns: int) -> bytes:
         """/snake/odom of state ``x`` at ``stamp_ns``."""
@@ -86,6 +98,17 @@ class BodyMessages:
         self.links.set_stamp(self._links_stamp, stamp_ns)
         self._stamp_ns = stamp_ns
         return self.pose.encode(), self.links.encode()
+
+    def transforms(self, x: np.ndarray, stamp_ns: int) -> bytes:
+        """/tf of state ``x`` at ``stamp_ns``: the frames of snake_sim.robot_description."""
+        model = self.model
+        theta, p, _, _ = model.split(x)
+        X, Y = model.link_positions(x)
+        tree = frames(theta, X, Y, p, model.heading(x), model.params.l)
+        self.tf.doubles[self._tf_at] = planar_poses(*np.array([(t.x, t.y, t.yaw) for t in tree]).T)
+        for offset in self._tf_stamps:
+            self.tf.set_stamp(offset, stamp_ns)
+        return self.tf.encode()
 
     def marker_bytes(self) -> bytes:
         """/snake/markers: a box per link at the pose of the last :meth:`view` (the head in orange)."""

@@ -28,6 +28,8 @@ QOS_DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, histor
 # Gains are state: late joiners get the last value.
 QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# /tf as tf2_ros's TransformBroadcaster offers it.
+QOS_TF = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def joint_names(n: int) -> list[str]:
@@ -160,6 +162,24 @@ def spin(executor, keep_going: Callable[[], bool], ticks: Ticks | None = None) -
         if left is not None:
             wait = max(0.0, min(wait, left))
         executor.spin_once(timeout_sec=wait)
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(the program's own arguments, argv[0] with the --ros-args sections for rclpy.init). Unlike
+    rclpy's remove_ros_args this leaves a ``FROM:=TO`` among the program's own arguments alone (rcl
+    would take it for a deprecated remap rule)."""
+    argv = list(argv)
+    own, ros = argv[:1], argv[:1]
+    inside = False
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            inside = True
+            ros.append(arg)
+        elif inside and arg == "--":
+            inside = False
+        else:
+            (ros if inside else own).append(arg)
+    return own, ros
 
 
 def answer_help(node: str, summary: str, config_class, args=None) -> None:

@@ -19,13 +19,15 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
+from .robot_description import urdf
 from .servo import JointCommand
 from .session import Event
 from .simulator_config import SimulatorConfig
@@ -65,9 +67,13 @@ class SimulatorNode(Node):
         self.body = BodyMessages(self.model)
         self.pub_links = pub(PoseArray, topics.LINKS, 10)
         self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
+        self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
+        # The URDF, latched as robot_state_publisher offers it: RViz's RobotModel and Foxglove read it.
+        self.pub_description = self.create_publisher(String, topics.ROBOT_DESCRIPTION, ros.QOS_LATCHED)
+        self.pub_description.publish(String(data=urdf(self.model.params)))
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.state_publishers = (self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work,
-                                 self.pub_links, self.pub_markers)
+                                 self.pub_links, self.pub_markers, self.pub_tf)
         self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
         self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -210,11 +216,13 @@ class SimulatorNode(Node):
         self.pub_odom.publish(self.body.odometry(s.x, s.stamp_ns))
 
     def publish_view(self, markers: bool) -> None:
-        """/snake/pose, /snake/links and (if ``markers``) /snake/markers: for watching and for the launcher."""
+        """/snake/pose, /snake/links, /tf and (if ``markers``) /snake/markers: for watching and for the
+        launcher."""
         s = self.session
         pose, links = self.body.view(s.x, s.stamp_ns)
         self.pub_pose.publish(pose)
         self.pub_links.publish(links)
+        self.pub_tf.publish(self.body.transforms(s.x, s.stamp_ns))
         if markers:
             self.pub_markers.publish(self.body.marker_bytes())
 

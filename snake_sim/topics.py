@@ -24,6 +24,8 @@ MARKERS = "/snake/markers"  # visualization_msgs/MarkerArray
 APPLIED_WORK = "/snake/applied_work"
 APPLIED_WORK_NAME = "applied_work"
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray, once a second
+TF = "/tf"  # tf2_msgs/TFMessage: odom -> base_link -> link_1 -> ... -> link_n (snake_sim.robot_description)
+ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String: the URDF, transient local
 
 # Steering.
 JOINT_OFFSET = "/snake/joint_offset"  # std_msgs/Float64, rad: the heading controller's phi_0
@@ -50,7 +52,7 @@ SIMULATOR_PAUSE = "/simulator/pause"  # std_srvs/SetBool
 SIMULATOR_RESET = "/simulator/reset"  # std_srvs/Trigger
 
 # What the simulator publishes from its state (every subscriber must get their t = 0 messages).
-SIMULATOR_STATE = (JOINT_STATES, CLOCK, ODOM, APPLIED_WORK, POSE, LINKS, MARKERS)
+SIMULATOR_STATE = (JOINT_STATES, CLOCK, ODOM, APPLIED_WORK, POSE, LINKS, MARKERS, TF)
 # The topics whose publishers close the loop: a second publisher of one of them means two swims mix.
 LOOP_INPUTS = (JOINT_STATES, JOINT_COMMAND, JOINT_OFFSET, JOINT_OFFSET_STAMPED)
 

@@ -6,6 +6,7 @@ import shutil
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -138,7 +139,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
             player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
                                      "--clock", "--topics", *inputs, "--wait-for-subscriber", *inputs],
                                     env=env, capture_output=True, text=True, timeout=300)
-            assert player.returncode == 0, player.stderr
+            assert player.returncode == 0, player.stderr.read()
             # The three come on separate topics: wait for all of them (the player has finished).
             spin_until(ex, lambda: all(latest.get(k) == live[k] for k in ("p_avg", "cot", "energy")), timeout=10)
     finally:
@@ -367,7 +368,7 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
     with BagReader(bag) as reader:
         start = reader.start_time
         odom = [m.log_time for m in reader.messages(topics=["/snake/odom"])]
-    offset = (odom[0] - start) * 1e-9 + 0.3  # past the first odometry, counted from the bag's first message
+    offset = (odom[len(odom) // 2] - start) * 1e-9  # mid-swim, counted from the bag's first message
     lo, hi = start + round(offset * 1e9), start + round((offset + 0.5) * 1e9)
     expected = sum(lo <= t < hi for t in odom)
     assert 0 < expected < len(odom)
@@ -385,8 +386,9 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
                                   env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         spin_until(ex, lambda: player.poll() is not None, timeout=120)
         spin_until(ex, lambda: False, timeout=0.5)
-    assert player.returncode == 0, player.stderr
-    assert len(got) == expected and f"published {expected} messages" in player.stderr
+    errors = player.stderr.read()
+    assert player.returncode == 0, errors
+    assert len(got) == expected and f"published {expected} messages" in errors
     # One clock, from the log times (wall time: about 1.8e18 ns), never the recorded sim time beside it.
     assert clocks and clocks == sorted(clocks) and min(clocks) >= lo
 
@@ -430,3 +432,47 @@ def test_the_flags_docs_bags_md_lists_are_the_verbs_own():
             assert re.search(rf"(?<![\w-]){re.escape(flag)}\b", out.getvalue()), (verb.group(1), flag)
             checked += 1
     assert checked >= 20  # the table was found and read
+
+
+@pytest.mark.slow
+def test_the_swim_publishes_tf_and_a_robot_description_that_match_its_links(swim_bag):
+    import json as json_module
+    import math
+
+    import tf2_msgs
+    from rosbags.typesys import Stores, get_typestore
+    from urdf_parser_py.urdf import URDF
+
+    from snake_sim.bag.reader import BagReader
+
+    bag, _ = swim_bag
+    with BagReader(bag) as reader:
+        tf_topic = reader.topics["/tf"]
+    jazzy = get_typestore(Stores.ROS2_JAZZY).hash_rihs01("tf2_msgs/msg/TFMessage")
+    generated = json_module.loads((Path(tf2_msgs.__file__).parents[3] / ".." / "share" / "tf2_msgs" / "msg"
+                                   / "TFMessage.json").resolve().read_text())["type_hashes"][0]["hash_string"]
+    assert tf_topic.type == "tf2_msgs/msg/TFMessage" and tf_topic.type_description_hash == jazzy == generated
+    recorded = read_all(bag)
+    (_, description), = recorded["/robot_description"]
+    robot = URDF.from_xml_string(description.data)
+    assert len(robot.links) == 10 and [j.name for j in robot.joints] == [f"joint_{i}" for i in range(1, 10)]
+    links = {ns(m): m.poses for _, m in recorded["/snake/links"]}
+    compared = 0
+    for _, msg in recorded["/tf"]:
+        stamps = {ns(t) for t in msg.transforms}
+        assert len(stamps) == 1 and [t.header.frame_id for t in msg.transforms][:2] == ["odom", "base_link"]
+        stamp = stamps.pop()
+        if stamp not in links:
+            continue
+        x = y = yaw = 0.0
+        for k, t in enumerate(msg.transforms):
+            tr, q = t.transform.translation, t.transform.rotation
+            c, s = math.cos(yaw), math.sin(yaw)
+            x, y, yaw = x + c * tr.x - s * tr.y, y + s * tr.x + c * tr.y, yaw + 2 * math.atan2(q.z, q.w)
+            if k >= 1:  # link_k's frame sits at its tail end; its CM, l = 0.07 m along its x
+                pose = links[stamp][k - 1]
+                assert t.child_frame_id == f"link_{k}"
+                assert (x + 0.07 * math.cos(yaw), y + 0.07 * math.sin(yaw)) == pytest.approx(
+                    (pose.position.x, pose.position.y), abs=1e-12)
+        compared += 1
+    assert compared >= 10

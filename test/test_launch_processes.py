@@ -88,3 +88,10 @@ def test_the_recorder_keeps_its_last_line_for_the_error_report(tmp_path):
     children.logs["recorder"] = log
     assert children.last_line("recorder") == "recorder: disk full"
     assert children.last_line("simulator") == "(the simulator said nothing)"
+
+
+def test_a_programs_own_arguments_are_split_from_its_ros_arguments():
+    from snake_sim.ros_interface import split_ros_args
+
+    own, ros = split_ros_args(["play", "BAG", "--remap", "/a:=/b", "--ros-args", "-p", "x:=1", "--", "-l"])
+    assert own == ["play", "BAG", "--remap", "/a:=/b", "-l"] and ros == ["play", "--ros-args", "-p", "x:=1"]

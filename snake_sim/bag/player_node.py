@@ -145,8 +145,7 @@ def playable_topics(bag: BagReader, wanted: list[str] | None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv if argv is None else argv)
-    own = rclpy.utilities.remove_ros_args(argv)
+    own, ros_args = ros.split_ros_args(sys.argv if argv is None else argv)
     args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "player")
     ros.ensure_localhost_discovery()
     try:
@@ -161,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"player: nothing to play in {args.bag}", file=sys.stderr)
         return 2
     stop = ros.stop_on_signals()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = PlayerNode(topics, args.remap)
     try:
         deadline = time.monotonic() + 30.0
