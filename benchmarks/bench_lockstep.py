@@ -7,7 +7,7 @@ wall time, and prints the step rate and where the time goes: per-process CPU tim
 cross-process round trip (executor wake-ups, DDS transport). In the same run: the bare two-process
 ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an rclpy node takes
 them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
-exchange them since session 8), the same with the recorder taking both topics (what a recording
+exchange them), the same with the recorder taking both topics (what a recording
 costs the transport itself, before any node does any work), lockstep with the recorder on every
 topic, and the same with the three nodes composed in one process (`swim --composed`). The recorder
 and the energy monitor yield to the loop as `swim` starts them (`--background-nice`). Target:

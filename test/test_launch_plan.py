@@ -120,6 +120,17 @@ def test_the_simulator_pinned_alone_leaves_the_rest_to_everyone_else():
     assert plan.scheduling.cpus_for("simulator") == {1} and plan.scheduling.cpus_for("recorder") == {0}
 
 
+def test_realtime_pins_the_simulator_by_default_and_lockstep_does_not():
+    realtime = plan_for("--no-bag", "--mode", "realtime").scheduling
+    assert realtime.cpus_for("simulator") == {1} and realtime.cpus_for("controller") == {0}
+    assert plan_for("--no-bag", "--mode", "realtime", "--no-pin").scheduling.cpus_for("simulator") is None
+    assert plan_for("--no-bag").scheduling.cpus_for("simulator") is None
+    assert plan_for("--no-bag", "--mode", "realtime", cpus={0}).scheduling.cpus_for("simulator") is None
+    assert plan_for("--no-bag", "--mode", "realtime", "--cpus", "0").scheduling.cpus_for("simulator") == {0}
+    with pytest.raises(LaunchError, match="contradict"):
+        plan_for("--no-bag", "--mode", "realtime", "--no-pin", "--simulator-cpus", "1")
+
+
 def test_the_derived_overrides_follow_the_params_files_gait(tmp_path):
     params = tmp_path / "swim.yaml"
     data = yaml.safe_load(PARAMS.read_text())

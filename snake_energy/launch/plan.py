@@ -204,20 +204,28 @@ def parse_cpus(text: str, allowed: set[int], flag: str = "--cpus") -> frozenset[
     return frozenset(cpus)
 
 
-def scheduling_from(args: argparse.Namespace, allowed: set[int]) -> Scheduling:
+def scheduling_from(args: argparse.Namespace, allowed: set[int], mode: str = "lockstep") -> Scheduling:
+    """The processes' placement and priorities. In realtime on two or more CPUs the simulator runs alone
+    on the last one and everything else on the rest (its deadlines then wait for no other node's turn;
+    benchmarks/bench_realtime.py), unless --no-pin, --cpus or --simulator-cpus say otherwise."""
     if not 0 <= args.background_nice <= 19:
         raise LaunchError(f"--background-nice must be 0-19, got {args.background_nice}")
     if args.realtime_priority is not None and not 1 <= args.realtime_priority <= 98:
         raise LaunchError(f"--realtime-priority must be 1-98, got {args.realtime_priority}")
     loop = parse_cpus(args.cpus, allowed) if args.cpus else None
     simulator = other = None
-    if args.simulator_cpus is not None:
+    placed = args.simulator_cpus
+    if placed is not None and args.no_pin:
+        raise LaunchError("--no-pin and --simulator-cpus contradict each other: give one")
+    if placed is None and mode == "realtime" and not args.no_pin and not loop and len(allowed) >= 2:
+        placed = str(max(allowed))
+    if placed is not None:
         if loop:
             raise LaunchError("--cpus and --simulator-cpus both place the simulator: give one")
-        simulator = parse_cpus(args.simulator_cpus, allowed, "--simulator-cpus")
+        simulator = parse_cpus(placed, allowed, "--simulator-cpus")
         other = frozenset(allowed - simulator)
         if not other:
-            raise LaunchError(f"--simulator-cpus {args.simulator_cpus!r} leaves no CPU for the other nodes "
+            raise LaunchError(f"--simulator-cpus {placed!r} leaves no CPU for the other nodes "
                               f"(this process may use {sorted(allowed)})")
     return Scheduling(args.realtime_priority, loop, simulator, other, args.background_nice)
 
@@ -266,9 +274,9 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
     if not params_file.is_file():
         raise LaunchError(f"params file not found: {params_file}")
     path = load_path(args.path) if args.path is not None else None
-    scheduling = scheduling_from(args, allowed_cpus)
     try:
         mode = args.mode or simulator_mode(params_file)
+        scheduling = scheduling_from(args, allowed_cpus, mode)
         overrides = derived_overrides(params_file, args.distance, mode)
         energy_source = monitor_energy_source(params_file)
         period, _ = gait_period(params_file)
@@ -354,5 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
              "(0-19; 0 leaves them alone): they yield the CPU to the simulator and the controller")
     add("--simulator-cpus", default=None, metavar="LIST",
         help="the simulator alone on these CPUs, every other process on the rest (no privilege needed; "
-             "lowers realtime lateness, benchmarks/bench_realtime.py)")
+             "lowers realtime lateness, benchmarks/bench_realtime.py); in realtime on 2 or more CPUs the "
+             "default is the last CPU")
+    add("--no-pin", action="store_true", help="realtime: leave the simulator to the scheduler like every "
+        "other process instead of alone on a CPU")
     return parser
