@@ -70,7 +70,7 @@ class GuidanceNode(Node):
         # that odometry is answered: a lockstep controller holds the next state until the answer, so the
         # swim ends exactly there (what path_swim reports), however late anyone else hears of it.
         self.pause_on_complete = config.pause_on_complete
-        self.pause_client = self.create_client(SetBool, "/simulator/pause") if self.pause_on_complete else None
+        self.pause_client = self.create_client(SetBool, topics.SIMULATOR_PAUSE) if self.pause_on_complete else None
         self.pause_requested = False
         self.get_logger().info(f"guidance: {self.spec.guidance}, {len(self.spec.waypoints)} waypoints, "
                                f"{self.spec.length:.3f} m")

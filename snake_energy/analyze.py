@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_sim import defaults
+from snake_sim import topics as names
 from snake_sim.cli_format import DefaultsHelpFormatter
 from snake_sim.stamps import stamp_seconds
 
@@ -31,7 +32,7 @@ from .json_output import json_safe, per_cycle
 from .monitor import COMMAND_WAIT, EnergyBook, GuidanceTrack
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
-STAMP_ORDER = {"/joint_states": 0, "/joint_command": 1, "/snake/applied_work": 2, "/snake/odom": 3}
+STAMP_ORDER = {names.JOINT_STATES: 0, names.JOINT_COMMAND: 1, names.APPLIED_WORK: 2, names.ODOM: 3}
 REORDER_WINDOW = 20_000  # messages held to put the energy topics in stamp order (5 s at 1 kHz)
 MAX_PLOT_POINTS = 20_000  # per plotted series
 VALIDITY_BLOCK = 4096  # states per block of the joint-limit and crossing scan
@@ -219,7 +220,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
 
     reader = open_bag(bag)
     topics = reader.topics
-    if "/joint_states" not in topics:  # before asking for anything else: nothing to analyse at all
+    if names.JOINT_STATES not in topics:  # before asking for anything else: nothing to analyse at all
         raise AnalysisError(f"{bag} has no /joint_states (topics: {', '.join(sorted(topics)) or 'none'})")
     extra = reader.custom_data
     period = gait_period or float(extra.get("gait_period", 0) or 0)
@@ -236,16 +237,16 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                           energy_source=str(extra.get("energy_source", "joint_states")))
     except ValueError as exc:
         raise AnalysisError(f"bad custom_data command_wait or energy_source: {exc}") from None
-    if book.energy_source == "applied_work" and "/snake/applied_work" not in topics:
+    if book.energy_source == "applied_work" and names.APPLIED_WORK not in topics:
         raise AnalysisError(f"{bag}: its monitor counted /snake/applied_work, which was not recorded")
     decoder = Decoder(topics)
     count = {name: t.message_count for name, t in topics.items()}
-    states = count["/joint_states"]
+    states = count[names.JOINT_STATES]
     series = {"phi": Decimated(states), "power": Decimated(states), "energy": Decimated(states),
-              "p_avg": Decimated(states), "phi_ref": Decimated(count.get("/snake/joint_reference", 0)),
-              "odom": Decimated(count.get("/snake/odom", 0)), "v": Decimated(count.get("/snake/odom", 0))}
+              "p_avg": Decimated(states), "phi_ref": Decimated(count.get(names.REFERENCE, 0)),
+              "odom": Decimated(count.get(names.ODOM, 0)), "v": Decimated(count.get(names.ODOM, 0))}
     scan = ValidityScan(robot)
-    links_total = count.get("/snake/links", 0)
+    links_total = count.get(names.LINKS, 0)
     keep_links = set(np.linspace(0, links_total - 1, min(links_total, max(6, frames))).astype(int).tolist()
                      if links_total else [])
     links: list[tuple[float, np.ndarray]] = []
@@ -260,7 +261,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
 
     def consume(topic: str, msg) -> None:
         nonlocal first_t, last_t
-        if topic == "/joint_states":
+        if topic == names.JOINT_STATES:
             full = len(msg.velocity) and len(msg.effort)
             if full and book.add_joint_sample(t := stamp_seconds(msg.header.stamp), msg.effort, msg.velocity):
                 first_t = t if first_t is None else first_t
@@ -270,11 +271,11 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                 series["power"].add(t, [book.power])
                 series["energy"].add(t, [book.energy])
                 series["p_avg"].add(t, [book.p_avg])
-        elif topic == "/joint_command" and len(msg.effort):
+        elif topic == names.JOINT_COMMAND and len(msg.effort):
             book.add_command(stamp_seconds(msg.header.stamp), msg.effort)
-        elif topic == "/snake/applied_work" and len(msg.position) == 1 and len(msg.velocity) == 1:
+        elif topic == names.APPLIED_WORK and len(msg.position) == 1 and len(msg.velocity) == 1:
             book.add_applied_work(stamp_seconds(msg.header.stamp), float(msg.position[0]), float(msg.velocity[0]))
-        elif topic == "/snake/odom":
+        elif topic == names.ODOM:
             p = msg.pose.pose.position
             if book.add_pose_sample(t := stamp_seconds(msg.header.stamp), p.x, p.y, msg.twist.twist.linear.x):
                 series["odom"].add(t, [p.x, p.y])
@@ -289,9 +290,9 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         consume(topic, msg)
 
     guidance = GuidanceTrack()
-    cross_track = Decimated(count.get("/snake/guidance", 0))
-    needed = set(STAMP_ORDER) | {"/snake/joint_reference", "/snake/links", "/snake/guidance"}
-    needed |= {f"/snake/energy/{k}" for k in ENERGY_TOPICS}
+    cross_track = Decimated(count.get(names.GUIDANCE, 0))
+    needed = set(STAMP_ORDER) | {names.REFERENCE, names.LINKS, names.GUIDANCE}
+    needed |= {names.energy(k) for k in ENERGY_TOPICS}
     wanted = None if tables is not None else [t for t in topics if t in needed]
     total_bytes = sum(f.stat().st_size for f in reader.files)
     try:
@@ -310,18 +311,18 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                     heapq.heappush(window, (key, topic, msg))
                     if len(window) > REORDER_WINDOW:
                         release(*heapq.heappop(window))
-                elif topic == "/snake/joint_reference":
+                elif topic == names.REFERENCE:
                     msg = decoder.decode(topic, m.data)
                     series["phi_ref"].add(stamp_seconds(msg.header.stamp), msg.position)
-                elif topic == "/snake/links":
+                elif topic == names.LINKS:
                     if links_seen in keep_links:
                         msg = decoder.decode(topic, m.data)
                         links.append((stamp_seconds(msg.header.stamp),
                                       np.array([[q.position.x, q.position.y] for q in msg.poses])))
                     links_seen += 1
-                elif topic.startswith("/snake/energy/") and topic.rsplit("/", 1)[1] in ENERGY_TOPICS:
+                elif topic.startswith(names.ENERGY_PREFIX + "/") and topic.rsplit("/", 1)[1] in ENERGY_TOPICS:
                     monitor_raw[topic.rsplit("/", 1)[1]] = (topic, m.data)  # only the last one counts
-                elif topic == "/snake/guidance":
+                elif topic == names.GUIDANCE:
                     msg = decoder.decode(topic, m.data)
                     values = {kv.key: kv.value for st in msg.status for kv in st.values}
                     guidance.add(stamp_seconds(msg.header.stamp), values)
@@ -338,7 +339,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         if tables is not None:
             tables.close()
     if first_t is None:
-        raise AnalysisError("/joint_states carries no velocity and effort: nothing to integrate")
+        raise AnalysisError(f"{names.JOINT_STATES} carries no velocity and effort: nothing to integrate")
     monitor = {k: float(decoder.decode(topic, data).data) for k, (topic, data) in monitor_raw.items()}
     summary = {"v_bar": book.v_bar, "p_avg": book.p_avg, "energy": book.energy, "cot": book.cot,
                "distance": book.distance, "sim_time": last_t - first_t,

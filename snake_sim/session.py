@@ -291,19 +291,27 @@ class SimulationSession:
         self.waiting_since = self.clock()
         self._report(Event.RESEND)
 
-    def set_paused(self, paused: bool) -> None:
+    def set_paused(self, paused: bool) -> bool:
+        """Pause or run; False (and it stays paused) when asked to run on past the stop distance, which
+        would change a result already reported: raise stop_distance or reset first."""
+        if not paused and self.past_stop_distance():
+            return False
         self.paused = bool(paused)
         if self.paused:
-            return
+            return True
         if self.mode == "realtime":
             self.wall_start = self.clock() - self.k * self.dt  # simulated time resumes where it stopped
             self._report(Event.RESEND)  # whoever joined during the pause (a recorder) gets this state too
-            return
+            return True
         self.waiting_since = self.clock()
         self._report(Event.RESEND)  # whoever joined during the pause sees the current state
         if self.held is not None and not self.failed:
             command, self.held = self.held, None
             self.step(command)
+        return True
+
+    def past_stop_distance(self) -> bool:
+        return self.stop_distance > 0 and self.distance() >= self.stop_distance
 
     # --- reporting --------------------------------------------------------------------------------
     def diagnose(self) -> Diagnosis:

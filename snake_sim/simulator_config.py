@@ -57,6 +57,8 @@ class SimulatorConfig:
     stop_distance: float = param(0.0, "stop (pause) when the CM is this far from its start; 0: never", "m", low=0,
                                  runtime=True)
     start_paused: bool = param(False, "hold t = 0 until ~/pause false")
+    allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
+                              "from one run", runtime=True)
 
     def changed(self, changes: dict) -> SimulatorConfig:
         """This configuration with runtime ``changes`` applied; ValueError naming the first one refused."""

@@ -144,6 +144,11 @@ class SimulatorNode(Node):
             self._reject("effort command", str(exc))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.config.allow_reset:
+            response.success = False
+            response.message = ("reset refused: allow_reset is false (swim sets it: a swim's energy and distance "
+                                "come from one run)")
+            return response
         self.session.reset()
         response.success = True
         response.message = (f"state reset to the initial state at sim time {self.session.t:.3f} s "
@@ -155,9 +160,9 @@ class SimulatorNode(Node):
             # The timer's phase is where the session's schedule restarts: otherwise every tick runs a
             # fixed fraction of a period late, all of it phase.
             self.tick_timer.reset()
-        self.session.set_paused(request.data)
-        response.success = True
-        response.message = "paused" if self.session.paused else "running"
+        response.success = self.session.set_paused(request.data)
+        response.message = ("paused" if request.data else "running") if response.success else (
+            "stays stopped: the stop distance is reached (raise stop_distance or reset to run on)")
         return response
 
     def on_set_parameters(self, params) -> SetParametersResult:

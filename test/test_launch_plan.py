@@ -156,3 +156,11 @@ def test_a_domain_chosen_by_the_user_is_joined_unless_it_has_a_loop_and_one_chos
     assert free == asked[-1] and len(asked) == 3 and 1 <= free <= 100 and observers == []
     with pytest.raises(LaunchError, match="no free ROS domain"):
         choose_domain(None, None, attempts=2, graph=lambda d: (["/other"], []))
+
+
+def test_a_realtime_duration_sets_the_time_limit_or_a_too_short_one_is_refused():
+    assert plan_for("--no-bag").time_limit == 600.0
+    assert plan_for("--no-bag", "--mode", "realtime", "--duration", "1200").time_limit >= 1200 * 1.1
+    assert plan_for("--no-bag", "--duration", "1200").time_limit == 600.0  # lockstep runs faster than real time
+    with pytest.raises(LaunchError, match="cannot hold a realtime --duration of 1200 s"):
+        plan_for("--no-bag", "--mode", "realtime", "--duration", "1200", "--time-limit", "600")

@@ -95,3 +95,9 @@ def test_a_programs_own_arguments_are_split_from_its_ros_arguments():
 
     own, ros = split_ros_args(["play", "BAG", "--remap", "/a:=/b", "--ros-args", "-p", "x:=1", "--", "-l"])
     assert own == ["play", "BAG", "--remap", "/a:=/b", "-l"] and ros == ["play", "--ros-args", "-p", "x:=1"]
+
+
+def test_a_childs_end_is_described_by_its_code_or_its_signal():
+    assert processes.exit_description(2) == "exited with code 2"
+    assert processes.exit_description(-9) == "was killed by SIGKILL"
+    assert processes.exit_description(-15) == "was killed by SIGTERM"

@@ -176,6 +176,13 @@ def test_stop_at_distance_pauses_and_reports_reached(robot):
     k = s.k
     s.offer(answer(robot, s), s.stamp_ns)
     assert s.k == k  # held, not stepped
+    # Un-pausing past the stop distance would change a result already reported: it stays stopped ...
+    assert s.set_paused(False) is False and s.paused and s.k == k
+    s.offer(answer(robot, s), s.stamp_ns)
+    assert s.k == k
+    # ... until the stop distance is raised.
+    s.stop_distance = 1.0
+    assert s.set_paused(False) is True and not s.paused
 
 
 def test_reset_returns_to_the_initial_state_and_keeps_time(robot):

@@ -66,6 +66,8 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
         recorder = children.procs.get("recorder")
         if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
             print(f"swim: {children.last_line('recorder')}", file=sys.stderr)
+            if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
+                print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
         return 1
     children.stop(plan.bag)
     summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,

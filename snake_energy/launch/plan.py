@@ -36,6 +36,7 @@ BACKGROUND_NICE = 5
 MAX_DOMAIN_ID = 232  # the highest id whose Fast DDS ports fit below 65535 with the default port mapping
 MAX_CPU = 4096  # a CPU number beyond any machine's: a longer list is a typing error, refused before it is built
 DEFAULT_TIME_LIMIT = 600.0  # s of wall time
+REALTIME_MARGIN = 60.0  # s of wall time beyond a realtime duration: start-up, release, the bag's analysis
 
 
 class LaunchError(RuntimeError):
@@ -256,7 +257,7 @@ def load_path(path_file: Path):
 def check_numbers(args: argparse.Namespace) -> None:
     if not (args.distance > 0 and math.isfinite(args.distance)):
         raise LaunchError("--distance must be > 0")
-    if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+    if args.time_limit is not None and not (args.time_limit > 0 and math.isfinite(args.time_limit)):
         raise LaunchError("--time-limit must be > 0")
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise LaunchError("--duration must be > 0 s")
@@ -283,6 +284,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
     except (ValueError, TypeError) as exc:
         raise LaunchError(f"{params_file}: {exc}") from None
     overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
+    overrides["simulator"].append("allow_reset:=false")  # the summary and the bag describe one run
     if args.initial_pose is not None:
         x, y, yaw = args.initial_pose
         overrides["simulator"].append(f"initial_pose:=[{x!r},{y!r},{math.radians(yaw)!r}]")
@@ -302,9 +304,23 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
     if path is not None:
         nodes.append(NodeSpec("guidance", tuple(node_command("guidance", params_file, overrides["guidance"]))))
     return SwimPlan(params_file=params_file, mode=mode, distance=args.distance, duration=args.duration,
-                    time_limit=args.time_limit, composed=args.composed, energy_source=energy_source,
+                    time_limit=time_limit(args.time_limit, mode, args.duration), composed=args.composed,
+                    energy_source=energy_source,
                     gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
                     path=path, json=args.json, log_dir=args.log_dir, domain_id=args.domain_id)
+
+
+def time_limit(given: float | None, mode: str, duration: float | None) -> float:
+    """Wall seconds the swim may take. In realtime a duration takes its own length of wall time, so the
+    limit follows it (a margin for start-up and the bag); a limit shorter than that is refused before
+    anything starts rather than ending the swim early."""
+    needed = None if mode != "realtime" or duration is None else 1.1 * duration + REALTIME_MARGIN
+    if given is None:
+        return max(DEFAULT_TIME_LIMIT, needed or 0.0)
+    if needed is not None and given < needed:
+        raise LaunchError(f"--time-limit {given:g} s cannot hold a realtime --duration of {duration:g} s (it "
+                          f"needs at least {needed:g} s of wall time)")
+    return given
 
 
 def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[str, Sequence[str]], mode: str,
@@ -336,7 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     add = parser.add_argument
     add("--params-file", type=Path, default=None, help="ROS params file (default: config/swim.yaml)")
     add("--distance", type=float, default=defaults.DISTANCE, help="m of CM displacement that ends the swim")
-    add("--time-limit", type=float, default=DEFAULT_TIME_LIMIT, help="s of wall time")
+    add("--time-limit", type=float, default=None, help=f"s of wall time (default {DEFAULT_TIME_LIMIT:g}; in "
+        "realtime with --duration, the duration plus a margin)")
     add("--mode", choices=("lockstep", "realtime"), default=None,
         help="simulator timing mode (default: the params file's, lockstep)")
     add("--duration", type=float, default=None,

@@ -153,6 +153,16 @@ class Children:
         stop_processes({k: p for k, p in self.procs.items() if k != "recorder"})
 
 
+def exit_description(returncode: int) -> str:
+    """'exited with code 2', or 'was killed by SIGKILL' for a process a signal ended."""
+    if returncode < 0:
+        try:
+            return f"was killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with code {returncode}"
+
+
 def stop_processes(procs: dict[str, subprocess.Popen]) -> None:
     """SIGTERM, then SIGKILL: nobody is left behind. Not SIGINT: a node still importing when a start-up
     fails would print a KeyboardInterrupt traceback; SIGTERM ends it silently, and a running node

@@ -10,7 +10,7 @@ import sys
 import time
 
 from .plan import LaunchError, SwimPlan
-from .processes import Children
+from .processes import Children, exit_description
 from .progress import SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
 
 RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
@@ -91,8 +91,8 @@ class Watcher:
     def check_children(self, during: str) -> None:
         dead = self.children.dead()
         if dead:
-            codes = ", ".join(str(self.children.procs[k].returncode) for k in dead)
-            raise LaunchError(f"node(s) {', '.join(dead)} exited {during} (code {codes})")
+            what = "; ".join(f"{k} {exit_description(self.children.procs[k].returncode)}" for k in dead)
+            raise LaunchError(f"{what} {during}")
 
     def ready(self) -> tuple[bool, list[str]]:
         """(every listener subscribed and matched by the simulator, the topics it has not matched yet)."""
@@ -150,7 +150,7 @@ class Watcher:
         while True:
             self.spin()
             now = time.monotonic()
-            self.check_children("early")
+            self.check_children("before the swim ended")
             if self.progress.errors:
                 raise LaunchError("; ".join(self.progress.errors))
             action = self.progress.step(now)
