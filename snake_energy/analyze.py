@@ -32,6 +32,7 @@ from .json_output import json_safe, per_cycle
 from .monitor import COMMAND_WAIT, EnergyBook, GuidanceTrack
 
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
+MIN_GAIT_PERIOD, MAX_GAIT_PERIOD = 1e-3, 3600.0  # s: shorter than a control period or an hour is no gait
 STAMP_ORDER = {names.JOINT_STATES: 0, names.JOINT_COMMAND: 1, names.APPLIED_WORK: 2, names.ODOM: 3}
 REORDER_WINDOW = 20_000  # messages held to put the energy topics in stamp order (5 s at 1 kHz)
 MAX_PLOT_POINTS = 20_000  # per plotted series
@@ -223,10 +224,21 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
     if names.JOINT_STATES not in topics:  # before asking for anything else: nothing to analyse at all
         raise AnalysisError(f"{bag} has no /joint_states (topics: {', '.join(sorted(topics)) or 'none'})")
     extra = reader.custom_data
-    period = gait_period or float(extra.get("gait_period", 0) or 0)
+    if gait_period is not None and not (math.isfinite(gait_period)
+                                        and MIN_GAIT_PERIOD <= gait_period <= MAX_GAIT_PERIOD):
+        raise AnalysisError(f"--gait-period must be {MIN_GAIT_PERIOD:g} to {MAX_GAIT_PERIOD:g} s, got {gait_period}")
+    try:
+        recorded_period = float(extra.get("gait_period", 0) or 0)
+        recorded_n = int(extra["n"]) if "n" in extra else None
+    except ValueError as exc:
+        raise AnalysisError(f"bad custom_data gait_period or n: {exc}") from None
+    period = gait_period or recorded_period
     if not period > 0:
         raise AnalysisError("the gait period is unknown: the bag has no custom_data gait_period; give --gait-period")
-    n = n or int(extra.get("n", defaults.N_LINKS))
+    if n is not None and recorded_n is not None and n != recorded_n:
+        raise AnalysisError(f"--n {n} contradicts the bag, recorded with n = {recorded_n} (its COT would be off "
+                            f"by {recorded_n / n:g}x)")
+    n = n or recorded_n or defaults.N_LINKS
     try:
         robot = load_preset(preset or extra.get("preset", defaults.PRESET), n=n)
     except ParameterError as exc:

@@ -306,5 +306,15 @@ class GuidanceTrack:
     def summary(self) -> dict:
         return {"cross_track_final": float(self.last.get("cross_track_error", math.nan)),
                 "cross_track_rms": math.sqrt(self.square_sum / self.after) if self.after else math.nan,
-                "settled_at": self.settled_at, "waypoints_reached": int(self.last.get("waypoints_reached", 0)),
+                "settled_at": self.settled_at,
+                "waypoints_reached": whole_number(self.last.get("waypoints_reached")),
                 "path_complete": self.last.get("complete") == "True"}
+
+
+def whole_number(text: object) -> int:
+    """A count another node sent as text ("3"); 0 for anything that is not a whole number ("1.5",
+    missing): a malformed field must not stop the monitor or the analysis."""
+    try:
+        return int(str(text))
+    except ValueError:
+        return 0

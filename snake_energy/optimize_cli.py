@@ -229,13 +229,17 @@ def report(result: OptimizationResult, grid: list[Evaluation], args, path: Path,
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_sim.params import ParameterError, load_preset
+
     args = parse_args(argv)
     try:
+        if args.current is not None and not all(math.isfinite(v) for v in args.current):
+            raise ValueError(f"--current must be two finite numbers (m/s), got {args.current}")
+        if args.n is not None and not 2 <= args.n <= defaults.MAX_LINKS:
+            raise ValueError(f"--n must be 2..{defaults.MAX_LINKS}, got {args.n}")
         space = SearchSpace(args.gait, tuple(args.alpha), tuple(args.omega), tuple(args.delta), tuple(args.envelope))
         robot = Robot(args.preset, args.n, None if args.current is None else tuple(args.current), args.distance,
                       args.joint_limit, args.max_torque)
-        from snake_sim.params import ParameterError, load_preset
-
         n = load_preset(args.preset, n=args.n).n
     except (ValueError, ParameterError) as exc:
         print(f"snake-optimize: {exc}", file=sys.stderr)

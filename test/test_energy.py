@@ -206,3 +206,13 @@ def test_energy_book_from_applied_work_reads_cycle_boundaries_off_the_hermite_cu
     assert not book.add_applied_work(0.5, 1.0, 1.0) and not book.add_applied_work(7.0, math.nan, 1.0)
     with pytest.raises(ValueError, match="energy_source"):
         EnergyBook(1.0, 1.0, energy_source="guess")
+
+
+def test_a_malformed_guidance_field_is_read_as_nothing_not_a_crash():
+    from snake_energy.monitor import GuidanceTrack, whole_number
+
+    assert whole_number("3") == 3 and whole_number("1.5") == 0 and whole_number(None) == 0
+    track = GuidanceTrack()
+    track.add(0.0, {"cross_track_error": "0.1", "waypoints_reached": "1.5", "path_length": "2.0"})
+    track.add(0.1, {"cross_track_error": "not a number", "waypoints_reached": "x"})
+    assert track.summary()["waypoints_reached"] == 0

@@ -164,3 +164,15 @@ def test_a_realtime_duration_sets_the_time_limit_or_a_too_short_one_is_refused()
     assert plan_for("--no-bag", "--duration", "1200").time_limit == 600.0  # lockstep runs faster than real time
     with pytest.raises(LaunchError, match="cannot hold a realtime --duration of 1200 s"):
         plan_for("--no-bag", "--mode", "realtime", "--duration", "1200", "--time-limit", "600")
+
+
+def test_a_misspelled_parameter_is_a_warning_naming_the_close_match(tmp_path):
+    params = tmp_path / "swim.yaml"
+    data = yaml.safe_load(PARAMS.read_text())
+    data["simulator"]["ros__parameters"]["contol_period"] = 0.001
+    data["controller"]["ros__parameters"]["use_sim_time"] = False
+    params.write_text(yaml.safe_dump(data))
+    plan = plan_for("--no-bag", "--params-file", str(params))
+    assert len(plan.warnings) == 1
+    assert "simulator: unknown parameter 'contol_period' (did you mean 'control_period'?)" in plan.warnings[0]
+    assert plan_for("--no-bag").warnings == ()

@@ -131,3 +131,18 @@ def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
     assert swim.returncode == 0, swim.stderr
     result = json.loads(swim.stdout.splitlines()[-1])
     assert result["distance"] >= 0.05 and best["gait"] == "envelope"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--alpha", "50", "5"], "alpha bounds must be finite with low <= high"),
+    (["--omega", "-10", "10"], "omega must be > 0"),
+    (["--current", "nan", "0"], "--current must be two finite numbers"),
+    (["--n", "1000"], "--n must be 2..100"),
+    (["--preset", "/nonexistent/robot.yaml"], "robot file not found"),
+])
+def test_impossible_search_settings_are_one_line_errors(argv, message, capsys):
+    from snake_energy.optimize_cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

@@ -25,6 +25,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         plan = make_plan(args, os.sched_getaffinity(0))
+        for line in plan.warnings:
+            print(f"swim: warning: {line}", file=sys.stderr)
         check_plan_scheduling(plan.scheduling)
         from .domain import choose_domain
 

@@ -87,6 +87,7 @@ class SwimPlan:
     json: bool = False
     log_dir: Path | None = None
     domain_id: int | None = None  # as asked; None: $ROS_DOMAIN_ID or a free one
+    warnings: tuple[str, ...] = ()  # one line each, printed before the swim starts
 
     @property
     def recording(self) -> bool:
@@ -110,6 +111,43 @@ def node_parameters(params_file: Path, node: str) -> dict:
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters") or {}, dict):
             raise LaunchError(f"{params_file}: {key}: expected a mapping with ros__parameters")
         out.update(section.get("ros__parameters") or {})
+    return out
+
+
+ROS_BUILTIN_PARAMETERS = {"use_sim_time", "start_type_description_service"}  # every rclpy node declares these
+
+
+def node_configs() -> dict[str, type]:
+    from snake_control.controller_config import ControllerConfig
+    from snake_control.guidance_config import GuidanceConfig
+    from snake_energy.monitor_config import MonitorConfig
+
+    return {"simulator": SimulatorConfig, "controller": ControllerConfig, "energy_monitor": MonitorConfig,
+            "guidance": GuidanceConfig}
+
+
+def unknown_parameters(params_file: Path) -> list[str]:
+    """One warning per key of the params file that no node of the suite declares, naming the closest
+    known one: rcl ignores such a key silently, so a misspelling would go unnoticed."""
+    import difflib
+
+    from snake_sim.node_params import parameters
+
+    data = yaml.safe_load(params_file.read_text()) or {}
+    known = {node: {f.name for f, _ in parameters(config)} | ROS_BUILTIN_PARAMETERS
+             for node, config in node_configs().items()}
+    everyone = set().union(*known.values())
+    out = []
+    for section, content in data.items():
+        node = str(section).lstrip("/")
+        names = everyone if node == "**" else known.get(node)
+        if names is None or not isinstance(content, dict):
+            continue
+        for key in (content.get("ros__parameters") or {}):
+            if key not in names:
+                close = difflib.get_close_matches(str(key), sorted(names), n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                out.append(f"{params_file}: {section}: unknown parameter {key!r}{hint}; it is ignored")
     return out
 
 
@@ -281,6 +319,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
         overrides = derived_overrides(params_file, args.distance, mode)
         energy_source = monitor_energy_source(params_file)
         period, _ = gait_period(params_file)
+        warnings = tuple(unknown_parameters(params_file))
     except (ValueError, TypeError) as exc:
         raise LaunchError(f"{params_file}: {exc}") from None
     overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
@@ -307,7 +346,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
                     time_limit=time_limit(args.time_limit, mode, args.duration), composed=args.composed,
                     energy_source=energy_source,
                     gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
-                    path=path, json=args.json, log_dir=args.log_dir, domain_id=args.domain_id)
+                    path=path, json=args.json, log_dir=args.log_dir, domain_id=args.domain_id, warnings=warnings)
 
 
 def time_limit(given: float | None, mode: str, duration: float | None) -> float:

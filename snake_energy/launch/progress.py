@@ -10,6 +10,7 @@ from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
 from snake_energy.json_output import per_cycle
+from snake_energy.monitor import whole_number
 from snake_sim import topics
 
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
@@ -153,7 +154,7 @@ class SwimProgress:
             g = self.guidance
             out.update(reached=self.path_complete, ended="path complete" if self.path_complete else "time limit",
                        path_time=float(g.get("sim_time", "nan")), path_length=path.length,
-                       waypoints_reached=int(float(g.get("waypoints_reached", 0))),
+                       waypoints_reached=whole_number(g.get("waypoints_reached")),
                        cross_track_final=float(g.get("cross_track_error", "nan")),
                        energy_per_meter=out["energy"] / path.length)
         return out
