@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -21,7 +22,7 @@ from snake_control.pd import JointPD
 from snake_sim import defaults
 from snake_sim.geometry import first_crossing, max_joint_angle
 from snake_sim.model import SnakeModel, closed_form_accelerations
-from snake_sim.params import load_preset
+from snake_sim.params import RobotParams, load_preset
 
 from .metrics import SwimMetrics, swim_metrics
 
@@ -237,14 +238,21 @@ def simulate_swim(
     distance: float = defaults.DISTANCE, preset: str = defaults.PRESET,
     current: tuple[float, float] | None = None, kp: float = defaults.KP, kd: float = defaults.KD,
     feedforward: str = defaults.FEEDFORWARD, options: SwimOptions | None = None,
+    robot: RobotParams | str | Path | None = None,
 ) -> SwimResult:
-    """One swim in the paper's units: a robot preset (its own n and current unless given: n links, a
-    current in m/s), the eq. (19) gait
+    """One swim in the paper's units: a robot (``robot``: a RobotParams, a path to a robot YAML file or
+    a preset name; default ``preset``; its own n and current unless given: n links, a current in m/s),
+    the eq. (19) gait
     with alpha, delta, gamma in degrees and omega in degrees per second, the eq. (20) gains; swims
     until the CM has moved ``distance`` m (or ``options.t_max``). Returns the metrics (v_bar, P_avg,
     energy, COT, time to distance) and the trajectory as arrays (``x``, ``position``, ``joint_angles``,
     ``heading``, ``energy`` at the times ``t``). ``options`` sets the solver (its distance is replaced)."""
-    model = SnakeModel(load_preset(preset, n=n, current=None if current is None else tuple(current)))
+    current = None if current is None else tuple(current)
+    if isinstance(robot, RobotParams):
+        params = robot.with_links(n) if n is not None else robot
+        model = SnakeModel(params.with_current(*current) if current is not None else params)
+    else:
+        model = SnakeModel(load_preset(str(robot if robot is not None else preset), n=n, current=current))
     controller = GaitController(Gait.from_degrees(model.n, alpha, omega, delta, gamma, shape=gait),
                                 JointPD.create(model.n - 1, kp, kd, feedforward))
     return swim(model, controller, replace(options or SwimOptions(), distance=distance))

@@ -1,5 +1,6 @@
 """The swim's plan from arguments and params files, without starting anything (the unit tier)."""
 
+import json
 import math
 from pathlib import Path
 
@@ -176,3 +177,12 @@ def test_a_misspelled_parameter_is_a_warning_naming_the_close_match(tmp_path):
     assert len(plan.warnings) == 1
     assert "simulator: unknown parameter 'contol_period' (did you mean 'control_period'?)" in plan.warnings[0]
     assert plan_for("--no-bag").warnings == ()
+
+
+def test_a_long_path_goes_to_the_recorder_in_a_file_not_on_its_command_line(tmp_path):
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump({"waypoints": [[0.5 * k, (k % 2) * 0.5] for k in range(7000)]}))
+    plan = plan_for("--bag", str(tmp_path / "bag"), "--path", str(path))
+    recorder = plan.node("recorder").argv
+    assert sum(len(a) for a in recorder) < 2000 and "--custom-data-file" in recorder
+    assert len(json.loads(plan.custom_data["path_waypoints"])) == 7000

@@ -84,3 +84,12 @@ def test_the_summary_says_what_was_reached():
     p.on_sim_time(16.0)
     text = format_summary({**p.summary(wall=8.0), "mode": "lockstep"}, 4.0)
     assert text.startswith("swim: reached 4 m (three nodes, lockstep") and "real-time factor 2.00" in text
+
+
+def test_the_swim_fails_when_its_summary_and_its_bag_disagree():
+    from snake_energy.launch.cli import disagreements
+
+    live = {"energy": 4.598, "cot": 0.02, "p_avg": float("nan"), "v_bar": 0.2, "distance": 2.0}
+    assert disagreements(live, dict(live)) == ""
+    assert disagreements(live, {**live, "energy": 5.471}) == "energy 4.598 against 5.471"
+    assert disagreements(live, {"error": "not a bag"}) == ""  # reported as the analysis's failure

@@ -73,3 +73,17 @@ def test_bad_options_are_refused():
         SwimOptions(distance=-1)
     with pytest.raises(ValueError, match="dynamics"):
         SwimOptions(dynamics="euler")  # type: ignore[arg-type]
+
+
+def test_simulate_swim_takes_a_robot_as_parameters_a_file_or_a_name(tmp_path):
+    import shutil
+
+    from snake_energy import simulate_swim
+    from snake_sim.params import config_dir, load_preset
+
+    shutil.copy(config_dir() / "robots" / "paper.yaml", tmp_path / "mine.yaml")
+    kwargs = dict(n=5, distance=0.05)
+    by_name = simulate_swim(**kwargs).metrics.energy
+    by_file = simulate_swim(robot=tmp_path / "mine.yaml", **kwargs).metrics.energy
+    by_params = simulate_swim(robot=load_preset("paper"), **kwargs).metrics.energy
+    assert by_name == by_file == by_params > 0

@@ -13,9 +13,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import yaml
+
 from snake_energy.json_output import json_safe
 
-from .plan import LaunchError, SwimPlan, build_parser, make_plan
+from .plan import LaunchError, SwimPlan, build_parser, custom_data_file, make_plan
 from .processes import Children, check_plan_scheduling
 
 
@@ -53,6 +55,7 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     try:
         if plan.bag is not None:
             plan.bag.parent.mkdir(parents=True, exist_ok=True)
+            custom_data_file(plan.bag).write_text(yaml.safe_dump(dict(plan.custom_data)))
         for spec in plan.nodes:
             children.spawn(spec)
         if plan.scheduling.other_cpus is not None:
@@ -61,9 +64,11 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
         children.stop()  # interrupted: no waiting for the recorder's backlog
+        remove_custom_data_file(plan)
         return 130
     except LaunchError as exc:
         children.stop()
+        remove_custom_data_file(plan)
         print(f"swim: {exc}", file=sys.stderr)
         recorder = children.procs.get("recorder")
         if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
@@ -72,14 +77,44 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
                 print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
         return 1
     children.stop(plan.bag)
+    remove_custom_data_file(plan)
     summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,
                    gait_period=plan.gait_period)
+    disagreement = None
     if plan.bag is not None:
         summary["bag"] = str(plan.bag)
         summary["analysis"] = analyze_bag(plan.bag)
+        disagreement = disagreements(summary, summary["analysis"])
     print_summary(plan, summary)
+    if disagreement:
+        print(f"swim: the monitor's figures and the bag's analysis disagree ({disagreement}): a node other than "
+              "the suite's may have published into the run; the result is not trusted", file=sys.stderr)
+        return 1
     ran_its_time = plan.duration is not None and summary["sim_time"] >= plan.duration - 0.05
     return 0 if summary["reached"] or ran_its_time else 1
+
+
+AGREEMENT = 1e-6  # relative: the monitor and the analysis do the same sums on the same messages (test_bags: 1e-9)
+
+
+def disagreements(summary: dict, analysis: dict) -> str:
+    """The figures on which the swim's summary (the live monitor) and the bag's analysis differ, as text
+    ('' when they agree, or when the analysis failed, which is reported on its own)."""
+    import math
+
+    out = []
+    for key in ("energy", "cot", "p_avg", "v_bar", "distance"):
+        live, recorded = summary.get(key), analysis.get(key)
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (live, recorded)):
+            continue
+        if abs(live - recorded) > AGREEMENT * max(abs(live), abs(recorded), 1e-12):
+            out.append(f"{key} {live:.6g} against {recorded:.6g}")
+    return ", ".join(out)
+
+
+def remove_custom_data_file(plan: SwimPlan) -> None:
+    if plan.bag is not None:
+        custom_data_file(plan.bag).unlink(missing_ok=True)
 
 
 def print_summary(plan: SwimPlan, summary: dict) -> None:

@@ -220,10 +220,16 @@ def composed_command(params_file: Path, overrides: Mapping[str, Sequence[str]]) 
 
 
 def recorder_command(bag: Path, custom: Mapping[str, str]) -> list[str]:
-    # Wall-clock log times, as `ros2 bag record` writes them: distinct and in receive order (sim time
-    # would give many messages the same log time; their stamps carry sim time anyway).
-    return [sys.executable, "-m", NODE_MODULES["recorder"], "-o", str(bag), "--all", "--custom-data",
-            *(f"{k}={v}" for k, v in custom.items())]
+    """The recorder's command line; the custom data goes in :func:`custom_data_file` (written before the
+    start), since a long path's waypoints do not fit a command line. Wall-clock log times, as
+    `ros2 bag record` writes them: distinct and in receive order (sim time would give many messages the
+    same log time; their stamps carry sim time anyway)."""
+    return [sys.executable, "-m", NODE_MODULES["recorder"], "-o", str(bag), "--all",
+            "--custom-data-file", str(custom_data_file(bag))]
+
+
+def custom_data_file(bag: Path) -> Path:
+    return bag.parent / f".{bag.name}.custom_data.yaml"
 
 
 def parse_cpus(text: str, allowed: set[int], flag: str = "--cpus") -> frozenset[int]:

@@ -171,6 +171,8 @@ def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
                         help="split after this many s (0: never)")
     parser.add_argument("--custom-data", nargs="*", default=[], metavar="KEY=VALUE",
                         help="stored in metadata.yaml custom_data")
+    parser.add_argument("--custom-data-file", type=Path, default=None, metavar="FILE.yaml",
+                        help="more custom data, a YAML mapping of strings (for values too long for a command line)")
     args = parser.parse_args(argv)
     args.topics = [*args.topics, *args.more_topics]
     if not args.topics and not args.all and not args.regex:
@@ -183,6 +185,17 @@ def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
     for item in args.custom_data:
         if "=" not in item:
             parser.error(f"--custom-data expects KEY=VALUE, got {item!r}")
+    args.custom = dict(item.split("=", 1) for item in args.custom_data)
+    if args.custom_data_file is not None:
+        import yaml
+
+        try:
+            extra = yaml.safe_load(args.custom_data_file.read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            parser.error(f"--custom-data-file {args.custom_data_file}: {' '.join(str(exc).split())}")
+        if not isinstance(extra, dict):
+            parser.error(f"--custom-data-file {args.custom_data_file}: expected a mapping")
+        args.custom.update({str(k): str(v) for k, v in extra.items()})
     return args
 
 
@@ -198,7 +211,7 @@ def open_writer(args: argparse.Namespace) -> BagWriter:
     try:
         return BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
                          max_file_duration_ns=int(args.max_bag_duration * 1e9),
-                         custom_data=dict(item.split("=", 1) for item in args.custom_data))
+                         custom_data=args.custom)
     except BagError as exc:
         raise RecorderStartError(f"recorder: {exc}", 2) from None
     except OSError as exc:  # a full disk or a read-only place before the first message
