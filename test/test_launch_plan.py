@@ -186,3 +186,11 @@ def test_a_long_path_goes_to_the_recorder_in_a_file_not_on_its_command_line(tmp_
     recorder = plan.node("recorder").argv
     assert sum(len(a) for a in recorder) < 2000 and "--custom-data-file" in recorder
     assert len(json.loads(plan.custom_data["path_waypoints"])) == 7000
+
+
+def test_a_params_file_is_read_as_rcl_reads_it(tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text("controller:\n  ros__parameters:\n    kd: 1.0e9\n    kp: 1e3\n    alpha: 0.3\n"
+                      "    gait: eel_like\n")
+    got = node_parameters(params, "controller")
+    assert got == {"kd": 1e9, "kp": 1e3, "alpha": 0.3, "gait": "eel_like"} and isinstance(got["kd"], float)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -97,10 +98,24 @@ class SwimPlan:
         return next(n for n in self.nodes if n.name == name)
 
 
+class RclLoader(yaml.SafeLoader):
+    """YAML read as rcl reads a params file: ``1e9`` and ``1.0e9`` are numbers (YAML 1.1, PyYAML's default,
+    makes them strings and wants ``1.0e+9``)."""
+
+
+RclLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"), list("-+0123456789."))
+
+
+def read_params_file(params_file: Path) -> object:
+    return yaml.load(params_file.read_text(), Loader=RclLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def node_parameters(params_file: Path, node: str) -> dict:
     """The parameters a node gets from the file: the ``/**`` wildcard merged with its own section."""
     try:
-        data = yaml.safe_load(params_file.read_text()) or {}
+        data = read_params_file(params_file) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise LaunchError(f"{params_file}: {' '.join(str(exc).split())}") from None
     if not isinstance(data, dict):
@@ -133,7 +148,7 @@ def unknown_parameters(params_file: Path) -> list[str]:
 
     from snake_sim.node_params import parameters
 
-    data = yaml.safe_load(params_file.read_text()) or {}
+    data = read_params_file(params_file) or {}
     known = {node: {f.name for f, _ in parameters(config)} | ROS_BUILTIN_PARAMETERS
              for node, config in node_configs().items()}
     everyone = set().union(*known.values())
