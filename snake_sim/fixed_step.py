@@ -41,6 +41,7 @@ from .methods import (
     RK4_STABILITY_LIMIT,
     ROSENBROCK_GAMMA,
     ROSENBROCK_MAX_SUBSTEP,
+    ROSENBROCK_STIFFNESS_LIMIT,
 )
 from .model import SnakeModel
 from .servo import CommandAnchor, JointCommand, impedance_torque
@@ -120,7 +121,8 @@ class FixedStepIntegrator:
             self._compiled_period = fast.rk4_period if integrator == "rk4" else fast.rosenbrock_period
             self._fast_constants = fast.constants(model)
         self._cached_kd: Array | None = None
-        self._cached_h: float = math.inf
+        self._cached_rate: float = 0.0
+        self._cached_source: object = None
 
     def warm_up(self, x: Array, dt: float) -> None:
         """Load (or compile) the compiled period now, not in the first real-time period: loading numba's
@@ -135,28 +137,43 @@ class FixedStepIntegrator:
 
     # --- substep choice ---------------------------------------------------------------------------
     def substep_count(self, x: Array, dt: float, kd: Array) -> int:
-        """Substeps for one period of dt under gains kd; ValueError if that would exceed MAX_SUBSTEPS."""
+        """Substeps for one period of dt under gains kd; ValueError if that would exceed MAX_SUBSTEPS, or
+        if given substeps leave the W-method beyond ROSENBROCK_STIFFNESS_LIMIT (wrong work, not a crash)."""
         if self.substeps != "auto":
-            return int(self.substeps)
+            steps = int(self.substeps)
+            if self.integrator == "rosenbrock" and self.mode == "impedance":
+                stiffness = self._fastest_rate(x, kd) * dt / steps
+                if stiffness > ROSENBROCK_STIFFNESS_LIMIT:
+                    raise ValueError(f"with {steps} substeps these gains put the servo's |lambda| h at {stiffness:.3g} "
+                                     f"(at most {ROSENBROCK_STIFFNESS_LIMIT:g} for a right energy): use substeps: 0 "
+                                     "(automatic) or lower kd")
+            return steps
         h_max = self.max_substep if self.max_substep is not None else self._auto_substep(x, kd)
         steps = max(1, math.ceil(dt / h_max - 1e-9))
         if steps > MAX_SUBSTEPS:
             raise ValueError(f"{self.integrator} would need {steps} substeps per {dt * 1e3:g} ms period with these "
-                             f"gains (at most {MAX_SUBSTEPS}): lower kd, or use the rosenbrock integrator")
+                             f"gains (at most {MAX_SUBSTEPS}): lower kd")
         return steps
+
+    def _fastest_rate(self, x: Array, kd: Array) -> float:
+        """|lambda| of the servo's fastest mode under kd (cached per set of gains, at the state in hand)."""
+        if kd is not self._cached_source and (self._cached_kd is None or not np.array_equal(kd, self._cached_kd)):
+            self._cached_rate = closed_loop_fastest_rate(self.model, x, kd) if self.mode == "impedance" else 0.0
+            self._cached_kd = np.array(kd, float)
+        self._cached_source = kd  # the session passes the same gains array every period: no comparison then
+        return self._cached_rate
 
     def _auto_substep(self, x: Array, kd: Array) -> float:
         if self.integrator == "stable_pd":
             return 1e-4  # accuracy, not stability, sets it: first order
+        rate = self._fastest_rate(x, kd)
         if self.integrator == "rosenbrock":
-            return ROSENBROCK_MAX_SUBSTEP  # accuracy sets it: L-stable for the servo's fast mode
-        if self._cached_kd is None or not np.array_equal(kd, self._cached_kd):
-            # Computed once per set of gains at the state in hand; safety covers configuration changes.
-            rate = closed_loop_fastest_rate(self.model, x, kd) if self.mode == "impedance" else 0.0
-            rate += 1.0 / 1e-3  # the fluid and feedforward dynamics: never coarser than 1 ms
-            self._cached_h = self.safety * RK4_STABILITY_LIMIT / rate
-            self._cached_kd = kd.copy()
-        return self._cached_h
+            # L-stable for the servo's fast mode: accuracy sets the substep, and for stiff gains the
+            # accuracy of the joint work (ROSENBROCK_STIFFNESS_LIMIT).
+            return min(ROSENBROCK_MAX_SUBSTEP, ROSENBROCK_STIFFNESS_LIMIT / rate if rate > 0 else math.inf)
+        # RK4: stability; safety covers configuration changes. The fluid and feedforward dynamics: never
+        # coarser than 1 ms.
+        return self.safety * RK4_STABILITY_LIMIT / (rate + 1.0 / 1e-3)
 
     def effort_mode_stability(self, x: Array, dt: float, kd: Array) -> float:
         """|lambda| dt for a torque held over dt; above 2 the sampled PD loop is unstable."""

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 from conftest import make
@@ -43,7 +45,7 @@ def test_auto_substeps_solve_the_sampled_problem(reference):
     assert np.max(np.abs(stable.x[-1] - fine.x[-1])) < 1e-3 * scale
 
 
-def test_rosenbrock_converges_at_second_order_and_ignores_the_gains_for_its_step(reference):
+def test_rosenbrock_converges_at_second_order_and_keeps_its_work_accurate_for_stiff_gains(reference):
     model, ctrl, x0, _ = reference
     fine = run_sampled(model, ctrl, x0, 1e-3, 0.1, FixedStepIntegrator(model, integrator="rk4", max_substep=1e-5))
     errs = []
@@ -52,7 +54,11 @@ def test_rosenbrock_converges_at_second_order_and_ignores_the_gains_for_its_step
         errs.append(np.max(np.abs(run.x[-1] - fine.x[-1])))
     assert errs[2] < errs[1] / 3 < errs[0] / 9  # about 4x per halving, at least 3x
     stiff = FixedStepIntegrator(model)
-    assert stiff.substep_count(x0, 1e-3, ctrl.pd.kd * 1e6) == stiff.substep_count(x0, 1e-3, ctrl.pd.kd) == 3
+    assert stiff.substep_count(x0, 1e-3, ctrl.pd.kd) == stiff.substep_count(x0, 1e-3, ctrl.pd.kd * 2) == 3
+    rate = closed_loop_fastest_rate(model, x0, ctrl.pd.kd * 100)  # |lambda| h = 20 per substep from here on
+    assert stiff.substep_count(x0, 1e-3, ctrl.pd.kd * 100) == math.ceil(rate * 1e-3 / 20)
+    with pytest.raises(ValueError, match="at most 1000"):
+        stiff.substep_count(x0, 1e-3, ctrl.pd.kd * 1e6)
 
 
 def test_stable_pd_converges_at_first_order(reference):

@@ -242,8 +242,15 @@ def test_gains_an_integrator_cannot_follow_are_refused_and_extreme_torques_fail_
     assert rk4.kd.tolist() == [1.0] * 4  # the last valid gains stay
     with pytest.raises(ValueError, match="substeps"):
         SimulationSession(model, FixedStepIntegrator(model, integrator="rk4"), x0, DT_NS, kd=np.full(4, 1e9))
-    stiff = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, kd=np.full(4, 1e9))
-    assert stiff.step(stiff.zero_command) is Event.STEPPED  # rosenbrock: L-stable, 3 substeps whatever kd
+    # rosenbrock is L-stable whatever kd, but its joint work goes wrong once the servo's |lambda| h is
+    # large: stiffer gains get more substeps, and gains beyond MAX_SUBSTEPS are refused, not run.
+    with pytest.raises(ValueError, match="substeps"):
+        SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, kd=np.full(4, 1e9))
+    stiff = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, kd=np.full(4, 500.0))
+    assert stiff.integrator.substep_count(x0, 1e-3, stiff.kd) > 3
+    assert stiff.step(stiff.zero_command) is Event.STEPPED
+    with pytest.raises(ValueError, match="lambda"):
+        FixedStepIntegrator(model, substeps=3).substep_count(x0, 1e-3, np.full(4, 500.0))
     for integrator in ("rk4", "rosenbrock"):
         s = SimulationSession(model, FixedStepIntegrator(model, integrator=integrator), x0, DT_NS)
         assert s.step(JointCommand.pure_torque(np.full(4, 1e6))) is Event.FAILED
