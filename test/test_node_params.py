@@ -37,7 +37,8 @@ def test_ranges_name_the_parameter_its_bound_and_its_unit():
 
 def test_what_may_change_at_runtime():
     assert set(runtime_names(SimulatorConfig)) == {"stop_distance", "command_timeout", "stall_error_after",
-                                                   "publish_decimation", "clock_decimation", "marker_decimation"}
+                                                   "publish_decimation", "clock_decimation", "marker_decimation",
+                                                   "allow_reset"}
     assert {"kp", "kd", "omega", "gait"} <= set(runtime_names(ControllerConfig))
     assert "n" not in runtime_names(ControllerConfig) and not runtime_names(MonitorConfig)
 

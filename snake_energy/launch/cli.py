@@ -55,7 +55,11 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     try:
         if plan.bag is not None:
             plan.bag.parent.mkdir(parents=True, exist_ok=True)
-            custom_data_file(plan.bag).write_text(yaml.safe_dump(dict(plan.custom_data)))
+            try:
+                custom_data_file(plan.bag).write_text(yaml.safe_dump(dict(plan.custom_data)))
+            except OSError as exc:
+                raise LaunchError(f"cannot hand the recorder its custom data ({custom_data_file(plan.bag)}): "
+                                  f"{exc.strerror or exc}") from None
         for spec in plan.nodes:
             children.spawn(spec)
         if plan.scheduling.other_cpus is not None:

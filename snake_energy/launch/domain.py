@@ -14,6 +14,7 @@ from .plan import MAX_DOMAIN_ID, LaunchError
 # machine, but a running lockstep swim saturates both cores and its participants then answer a newcomer
 # late. A busy domain ends the listen early.
 DISCOVERY_LISTEN = 2.5
+DOMAIN_CHECK_NODE = "swim_domain_check"
 
 
 def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], list[str]]:
@@ -25,14 +26,14 @@ def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], 
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("swim_domain_check", context=context)
+    node = rclpy.create_node(DOMAIN_CHECK_NODE, context=context)
     names: set[str] = set()
     looping: set[str] = set()
     try:
         start = time.monotonic()
         while time.monotonic() < start + listen:
             names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
-                      if name != "swim_domain_check"}
+                      if name != DOMAIN_CHECK_NODE}
             for topic in topics.LOOP_INPUTS:
                 looping |= {f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                             for i in node.get_publishers_info_by_topic(topic)}

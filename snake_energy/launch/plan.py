@@ -244,7 +244,13 @@ def recorder_command(bag: Path, custom: Mapping[str, str]) -> list[str]:
 
 
 def custom_data_file(bag: Path) -> Path:
-    return bag.parent / f".{bag.name}.custom_data.yaml"
+    """Where the launcher hands the recorder its custom data: the temporary directory, not beside the
+    bag, so that a full disk there is reported by the recorder as for the bag itself."""
+    import hashlib
+    import tempfile
+
+    key = hashlib.sha256(str(bag).encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / f"underwater_snake_custom_data_{key}.yaml"
 
 
 def parse_cpus(text: str, allowed: set[int], flag: str = "--cpus") -> frozenset[int]:

@@ -9,7 +9,8 @@ import functools
 import sys
 import time
 
-from .plan import LaunchError, SwimPlan
+from .domain import DOMAIN_CHECK_NODE
+from .plan import CLOSED_LOOP, LaunchError, SwimPlan
 from .processes import Children, exit_description
 from .progress import SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
 
@@ -103,13 +104,16 @@ class Watcher:
 
         if not_listening(subscribers, self.children.procs, self.plan.recording, self.plan.energy_source):
             return False, []
+        # Observers: the nodes the domain check saw, and any other node this graph shows by now that is
+        # not one of the swim's (the domain check's discovery may have been too short to see them).
+        suite = set(self.children.procs) | set(CLOSED_LOOP) | {self.node.get_name(), DOMAIN_CHECK_NODE}
+        self.observers |= {name for name, _ in self.node.get_node_names_and_namespaces()} - suite
         if self.observers:
             if self.simulator_seen is None and self.node.count_publishers(topics.JOINT_STATES):
                 self.simulator_seen = time.monotonic()
             if self.simulator_seen is None or time.monotonic() < self.simulator_seen + JOIN_GRACE:
                 return False, []
-        ours = set(self.children.procs) | {"controller", "energy_monitor", "simulator", "guidance", "recorder",
-                                           self.node.get_name()} | self.observers
+        ours = suite | self.observers
         expected = {t: sum(1 for i in self.node.get_subscriptions_info_by_topic(t) if i.node_name in ours)
                     for t in topics.SIMULATOR_STATE}
         waiting = unmatched_by_simulator(expected, self.progress.simulator_status)
