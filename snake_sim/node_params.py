@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -79,11 +79,6 @@ def check_ranges(config: Any) -> None:
 
 def runtime_names(config_class: type) -> tuple[str, ...]:
     return tuple(f.name for f, info in parameters(config_class) if info.runtime)
-
-
-def unknown_keys(config_class: type, given: Mapping[str, Any]) -> list[str]:
-    names = {f.name for f, _ in parameters(config_class)}
-    return sorted(k for k in given if k not in names)
 
 
 def help_text(node: str, summary: str, config_class: type) -> str:

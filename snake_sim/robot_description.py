@@ -31,7 +31,8 @@ def link_names(n: int) -> list[str]:
 
 
 def joint_names(n: int) -> list[str]:
-    """joint_1 .. joint_{n-1}, as in /joint_states."""
+    """joint_1 .. joint_{n-1}, as in /joint_states; joint i sits between link i and link i+1 (joint 1 at
+    the tail)."""
     return [f"joint_{i}" for i in range(1, n)]
 
 

@@ -15,6 +15,7 @@ from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from . import topics
+from .robot_description import joint_names  # noqa: F401 - the nodes call it ros.joint_names
 
 SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
 
@@ -30,11 +31,6 @@ QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durabi
 QOS_CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 # /tf as tf2_ros's TransformBroadcaster offers it.
 QOS_TF = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def joint_names(n: int) -> list[str]:
-    """joint_1 .. joint_{n-1}; joint i sits between link i and link i+1 (joint 1 at the tail)."""
-    return [f"joint_{i}" for i in range(1, n)]
 
 
 def to_stamp(nanoseconds: int) -> Time:
