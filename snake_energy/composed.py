@@ -62,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
                  and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
         if recorder is not None:
+            # The loop stops first: spinning the simulator while draining would keep it stepping, and
+            # the recorder would chase it until the drain limit.
+            for node in nodes:
+                if node is not recorder:
+                    executor.remove_node(node)
             recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
     finally:
         recorded = recorder_node.finish(writer, recorder) if recorder is not None else 0  # 3: not written

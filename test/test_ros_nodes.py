@@ -13,6 +13,7 @@ from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
 from snake_energy.swim import SwimOptions, initial_state, swim
+from snake_sim import topics
 from snake_sim.cdr import JointStateEncoder
 from snake_sim.fixed_step import FixedStepIntegrator
 from snake_sim.model import SnakeModel
@@ -37,8 +38,8 @@ def test_lockstep_three_processes_equal_the_ros_free_engine():
     domain = fresh_domain()
     states: dict[int, JointState] = {}
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/joint_states", lambda m: states.setdefault(stamp_ns(m.header.stamp), m),
-                                 DEEP)
+        node.create_subscription(JointState, topics.JOINT_STATES,
+                                 lambda m: states.setdefault(stamp_ns(m.header.stamp), m), DEEP)
         with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}):
             unpause(node, ex)
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
@@ -69,7 +70,7 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["composed"] and summary["reached"]
-    states = {ns(m): m for _, m in read_all(bag)["/joint_states"]}
+    states = {ns(m): m for _, m in read_all(bag)[topics.JOINT_STATES]}
     model, ctrl = paper_case()
     duration = 2.0
     run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model))
@@ -88,6 +89,7 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
     from conftest import ns, read_all
 
     from snake_energy.launch.plan import composed_command, derived_overrides
+    from snake_sim.bag.recorder_node import DRAIN_LIMIT
 
     domain = fresh_domain()
     overrides = derived_overrides(PARAMS, 1000.0, "lockstep")
@@ -99,18 +101,20 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
     try:
         with listener(domain) as (node, ex):
             states: list = []
-            node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+            node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
             spin_until(ex, lambda: "recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(
-                "/joint_states")}, timeout=60)
+                topics.JOINT_STATES)}, timeout=60)
             unpause(node, ex)
             assert spin_until(ex, lambda: len(states) > 2000, timeout=60)
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        # The loop stops at the signal and the recorder drains what came: it never chases a simulator
+        # that goes on stepping until the drain limit.
+        _, err = proc.communicate(timeout=DRAIN_LIMIT / 2)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0 and "recorder: wrote" in err, err
-    stamps = sorted({ns(m) for _, m in read_all(tmp_path / "bag")["/joint_states"]})
+    stamps = sorted({ns(m) for _, m in read_all(tmp_path / "bag")[topics.JOINT_STATES]})
     assert stamps[0] == 0 and stamps == list(range(0, stamps[-1] + 1, 1_000_000)) and len(stamps) > 2000
 
 
@@ -125,8 +129,8 @@ def test_a_monitor_on_joint_states_alone_agrees_with_the_work_the_simulator_appl
         sources.update(kv.value for st in msg.status for kv in st.values if kv.key == "energy_source")
 
     with listener(domain) as (node, ex):
-        node.create_subscription(Float64, "/snake/energy/p_avg", lambda m: p_avg.append(m.data), DEEP)
-        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
+        node.create_subscription(Float64, topics.energy("p_avg"), lambda m: p_avg.append(m.data), DEEP)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 100)
         with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [],
                             "energy_monitor": ["energy_source:=joint_states"]}):
             unpause(node, ex)
@@ -147,7 +151,7 @@ def test_lockstep_swim_matches_the_continuous_model():
     latest: dict[str, float] = {}
     with listener(domain) as (node, ex):
         for k in ("p_avg", "v_bar", "distance", "energy"):
-            node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data), DEEP)
+            node.create_subscription(Float64, topics.energy(k), lambda m, k=k: latest.__setitem__(k, m.data), DEEP)
         with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [], "energy_monitor": []}, distance=4.0):
             unpause(node, ex)
             ok = spin_until(ex, lambda: latest.get("distance", 0.0) >= 4.0, timeout=400)
@@ -170,9 +174,9 @@ def test_bad_commands_are_rejected_and_the_simulation_continues():
     domain = fresh_domain()
     states, diags = [], []
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-        pub = node.create_publisher(JointState, "/joint_command", DEEP)
+        node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        pub = node.create_publisher(JointState, topics.JOINT_COMMAND, DEEP)
         with nodes(domain, {"simulator": []}):
             assert spin_until(ex, lambda: bool(states) and pub.get_subscription_count() > 0, timeout=60)
             names = joint_names(N)
