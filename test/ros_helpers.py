@@ -116,10 +116,10 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
     from std_srvs.srv import SetBool
 
     diags: list = []
-    watch = node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
-    client = node.create_client(SetBool, "/simulator/pause")
+    watch = node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 10)
+    client = node.create_client(SetBool, topics.SIMULATOR_PAUSE)
     assert client.wait_for_service(timeout_sec=timeout), "simulator did not come up"
-    spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in ("/joint_states",)), timeout)
+    spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in (topics.JOINT_STATES,)), timeout)
     spin_until(ex, lambda: False, 0.5)  # the other processes' subscriptions show up in this graph
     # ... and the simulator has matched every one of them (its diagnostics say), so all get t = 0.
     assert spin_until(ex, lambda: not unmatched_by_simulator(

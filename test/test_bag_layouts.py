@@ -17,6 +17,7 @@ import yaml
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from snake_sim import topics
 from snake_sim.bag import msgdefs
 from snake_sim.bag.metadata import read_metadata
 from snake_sim.bag.reader import BagReader
@@ -98,14 +99,14 @@ class Rosbag2Like:
 def swim_messages(bag: Rosbag2Like, ks: range, t0_ns: int = 1_700_000_000_000_000_000) -> None:
     for k in ks:
         state = joint_state(k)
-        bag.write("/joint_states", t0_ns + k * 1_000_000, cdr(state, JOINT_STATE))
+        bag.write(topics.JOINT_STATES, t0_ns + k * 1_000_000, cdr(state, JOINT_STATE))
         command = joint_state(k)
-        bag.write("/joint_command", t0_ns + k * 1_000_000 + 500, cdr(command, JOINT_STATE))
+        bag.write(topics.JOINT_COMMAND, t0_ns + k * 1_000_000 + 500, cdr(command, JOINT_STATE))
 
 
 def swim_topics(bag: Rosbag2Like) -> None:
-    bag.topic("/joint_states", JOINT_STATE)
-    bag.topic("/joint_command", JOINT_STATE)
+    bag.topic(topics.JOINT_STATES, JOINT_STATE)
+    bag.topic(topics.JOINT_COMMAND, JOINT_STATE)
 
 
 def metadata_yaml(bag_dir: Path, files: list[Rosbag2Like], version: int = 9, custom: dict | None = None) -> None:

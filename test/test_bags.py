@@ -14,6 +14,7 @@ from conftest import ns, read_all
 from ros_helpers import env_for, fresh_domain, listener, spin_until
 from std_msgs.msg import Float64
 
+from snake_sim import topics
 from snake_sim.bag import msgdefs
 
 SWIM_DISTANCE = 1.5  # m: more than one gait cycle (5.1 s), so P_avg exists
@@ -53,12 +54,12 @@ def test_recorded_swim_is_a_complete_rosbag2_bag(swim_bag):
     assert sum(counts.values()) == meta["message_count"]
 
     # Sequence check: every control period's state, command and every decimated odometry is there.
-    states = sorted({ns(m) for _, m in msgs["/joint_states"]})
+    states = sorted({ns(m) for _, m in msgs[topics.JOINT_STATES]})
     last = states[-1]
     assert states == list(range(0, last + 1, 1_000_000))
-    commands = {ns(m) for _, m in msgs["/joint_command"]}
+    commands = {ns(m) for _, m in msgs[topics.JOINT_COMMAND]}
     assert set(range(0, last, 1_000_000)) <= commands
-    odom = {ns(m) for _, m in msgs["/snake/odom"]}
+    odom = {ns(m) for _, m in msgs[topics.ODOM]}
     assert set(range(0, last + 1, 20_000_000)) <= odom
     assert last * 1e-9 == pytest.approx(summary["sim_time"], abs=2e-3)
 
@@ -118,7 +119,8 @@ def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
 @pytest.mark.slow
 def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
     bag, _ = swim_bag
-    live = {t.rsplit("/", 1)[1]: v[-1][1].data for t, v in read_all(bag).items() if t.startswith("/snake/energy/")}
+    live = {t.rsplit("/", 1)[1]: v[-1][1].data for t, v in read_all(bag).items()
+            if t.startswith(topics.ENERGY_PREFIX + "/")}
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     domain = fresh_domain()
     latest: dict[str, float] = {}
@@ -129,12 +131,12 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
                                 "-p", f"command_wait:={custom['command_wait']}",
                                 "-p", f"energy_source:={custom['energy_source']}"],
                                env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    inputs = (["/snake/applied_work", "/snake/odom"] if custom["energy_source"] == "applied_work"
-              else ["/joint_states", "/joint_command", "/snake/odom"])
+    inputs = ([topics.APPLIED_WORK, topics.ODOM] if custom["energy_source"] == "applied_work"
+              else [topics.JOINT_STATES, topics.JOINT_COMMAND, topics.ODOM])
     try:
         with listener(domain) as (node, ex):
             for k in ("p_avg", "cot", "energy"):
-                node.create_subscription(Float64, f"/snake/energy/{k}", lambda m, k=k: latest.__setitem__(k, m.data),
+                node.create_subscription(Float64, topics.energy(k), lambda m, k=k: latest.__setitem__(k, m.data),
                                          100)
             player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
                                      "--clock", "--topics", *inputs, "--wait-for-subscriber", *inputs],
@@ -341,7 +343,7 @@ def test_a_swim_joins_a_domain_where_a_recorder_already_runs(tmp_path):
         os.killpg(outside.pid, signal.SIGINT)
         outside.wait(timeout=60)
     recorded = read_all(tmp_path / "outside")
-    states = sorted({ns(m) for _, m in recorded["/joint_states"]})  # a quiet lockstep loop resends its state
+    states = sorted({ns(m) for _, m in recorded[topics.JOINT_STATES]})  # a quiet lockstep loop resends its state
     last = round(summary["sim_time"] * 1000)
     assert states[0] == 0 and states == list(range(0, states[-1] + 1, 1_000_000)) and len(states) >= last
 
@@ -367,7 +369,7 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
     bag, _ = swim_bag
     with BagReader(bag) as reader:
         start = reader.start_time
-        odom = [m.log_time for m in reader.messages(topics=["/snake/odom"])]
+        odom = [m.log_time for m in reader.messages(topics=[topics.ODOM])]
     offset = (odom[len(odom) // 2] - start) * 1e-9  # mid-swim, counted from the bag's first message
     lo, hi = start + round(offset * 1e9), start + round((offset + 0.5) * 1e9)
     expected = sum(lo <= t < hi for t in odom)
@@ -377,12 +379,12 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
     clocks: list[int] = []
     with listener(domain) as (node, ex):
         node.create_subscription(Odometry, "/other/odom", lambda m: got.append(ns(m)), 1000)
-        node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+        node.create_subscription(Clock, topics.CLOCK, lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
         player = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "play", str(bag), "--clock",
-                                   "--topics", "/snake/odom", "/clock", "--start-offset", repr(offset),
-                                   "--playback-duration", "0.5", "--remap", "/snake/odom:=/other/odom",
-                                   "--wait-for-subscriber", "/snake/odom"],
+                                   "--topics", topics.ODOM, topics.CLOCK, "--start-offset", repr(offset),
+                                   "--playback-duration", "0.5", "--remap", f"{topics.ODOM}:=/other/odom",
+                                   "--wait-for-subscriber", topics.ODOM],
                                   env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         spin_until(ex, lambda: player.poll() is not None, timeout=120)
         spin_until(ex, lambda: False, timeout=0.5)
@@ -447,18 +449,18 @@ def test_the_swim_publishes_tf_and_a_robot_description_that_match_its_links(swim
 
     bag, _ = swim_bag
     with BagReader(bag) as reader:
-        tf_topic = reader.topics["/tf"]
+        tf_topic = reader.topics[topics.TF]
     jazzy = get_typestore(Stores.ROS2_JAZZY).hash_rihs01("tf2_msgs/msg/TFMessage")
     generated = json_module.loads((Path(tf2_msgs.__file__).parents[3] / ".." / "share" / "tf2_msgs" / "msg"
                                    / "TFMessage.json").resolve().read_text())["type_hashes"][0]["hash_string"]
     assert tf_topic.type == "tf2_msgs/msg/TFMessage" and tf_topic.type_description_hash == jazzy == generated
     recorded = read_all(bag)
-    (_, description), = recorded["/robot_description"]
+    (_, description), = recorded[topics.ROBOT_DESCRIPTION]
     robot = URDF.from_xml_string(description.data)
     assert len(robot.links) == 10 and [j.name for j in robot.joints] == [f"joint_{i}" for i in range(1, 10)]
-    links = {ns(m): m.poses for _, m in recorded["/snake/links"]}
+    links = {ns(m): m.poses for _, m in recorded[topics.LINKS]}
     compared = 0
-    for _, msg in recorded["/tf"]:
+    for _, msg in recorded[topics.TF]:
         stamps = {ns(t) for t in msg.transforms}
         assert len(stamps) == 1 and [t.header.frame_id for t in msg.transforms][:2] == ["odom", "base_link"]
         stamp = stamps.pop()

@@ -10,6 +10,8 @@ import pytest
 from ros_helpers import ROOT, env_for, fresh_domain, listener, spin_until
 from sensor_msgs.msg import JointState
 
+from snake_sim import topics
+
 pytestmark = pytest.mark.slow  # every test here starts processes
 
 EXECUTABLES = ("simulator", "controller", "energy_monitor", "swim")
@@ -49,7 +51,7 @@ def test_colcon_build_installs_what_ros2_run_finds(tmp_path):
     states = []
     try:
         with listener(domain) as (node, ex):
-            node.create_subscription(JointState, "/joint_states", states.append, 10)
+            node.create_subscription(JointState, topics.JOINT_STATES, states.append, 10)
             assert spin_until(ex, lambda: bool(states), timeout=60)
     finally:
         proc.terminate()

@@ -39,7 +39,7 @@ def test_a_dead_controller_turns_lockstep_diagnostics_to_warn_then_error_and_a_n
     domain = fresh_domain()
     diags = []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
         with nodes(domain, {"simulator": ["command_timeout:=0.5", "stall_error_after:=2.5"]}):
             with nodes(domain, {"controller": []}) as (controller,):
                 assert spin_until(ex, lambda: int(simulator_status(diags).get("steps", 0)) > 200, timeout=60)
@@ -59,10 +59,10 @@ def test_an_extreme_command_and_impossible_gains_under_rk4_do_not_kill_or_hang_t
     domain = fresh_domain()
     diags, states = [], []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
-        gains = node.create_publisher(Float64MultiArray, "/joint_command/gains", QOS_LATCHED)
-        commands = node.create_publisher(JointState, "/joint_command", DEEP)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
+        gains = node.create_publisher(Float64MultiArray, topics.GAINS, QOS_LATCHED)
+        commands = node.create_publisher(JointState, topics.JOINT_COMMAND, DEEP)
         with nodes(domain, {"simulator": ["integrator:=rk4"]}) as (sim,):
             assert spin_until(ex, lambda: bool(states) and commands.get_subscription_count() > 0
                               and gains.get_subscription_count() > 0, timeout=60)
@@ -175,7 +175,7 @@ def test_two_simulators_on_one_domain_both_report_an_error():
     domain = fresh_domain()
     diags = []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
         with nodes(domain, {"simulator": ["start_paused:=true"]}), nodes(domain, {"simulator": ["start_paused:=true"]}):
             def errors():
                 return [st.message for m in diags for st in m.status
@@ -189,7 +189,7 @@ def test_a_monitor_that_joins_a_running_swim_says_so():
     domain = fresh_domain()
     diags = []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
         with nodes(domain, {"simulator": [], "controller": []}):
             assert spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 0.5, timeout=60)
             with nodes(domain, {"energy_monitor": []}):
@@ -388,12 +388,12 @@ def test_a_paused_simulator_reports_which_subscriptions_it_has_matched():
     domain = fresh_domain()
     diags = []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
         with nodes(domain, {"simulator": ["start_paused:=true"]}):
             assert spin_until(ex, lambda: simulator_status(diags).get("subscribers /snake/applied_work") == "0", 60)
-            node.create_subscription(JointState, "/snake/applied_work", lambda m: None, DEEP)
+            node.create_subscription(JointState, topics.APPLIED_WORK, lambda m: None, DEEP)
             assert spin_until(ex, lambda: simulator_status(diags).get("subscribers /snake/applied_work") == "1", 30)
-            assert not unmatched_by_simulator({"/snake/applied_work": 1, "/joint_states": 0}, simulator_status(diags))
-    assert unmatched_by_simulator({"/snake/applied_work": 2}, simulator_status(diags)) == ["/snake/applied_work"]
-    assert unmatched_by_simulator({"/snake/odom": 0}, {}) == ["/snake/odom"]  # no report yet: wait for one
-    assert unmatched_by_simulator({"/snake/odom": 1}, {"subscribers /snake/odom": "?"}) == ["/snake/odom"]
+            assert not unmatched_by_simulator({topics.APPLIED_WORK: 1, topics.JOINT_STATES: 0}, simulator_status(diags))
+    assert unmatched_by_simulator({topics.APPLIED_WORK: 2}, simulator_status(diags)) == [topics.APPLIED_WORK]
+    assert unmatched_by_simulator({topics.ODOM: 0}, {}) == [topics.ODOM]  # no report yet: wait for one
+    assert unmatched_by_simulator({topics.ODOM: 1}, {"subscribers /snake/odom": "?"}) == [topics.ODOM]

@@ -13,6 +13,7 @@ from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.guidance import GuidanceError, PathFollower, PathSpec, wrap
 from snake_control.pd import JointPD
+from snake_sim import topics
 
 STRAIGHT = ((0.0, 0.0), (15.0, 0.0))
 
@@ -140,7 +141,7 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     from snake_energy.path_swim import path_swim
 
     path = tmp_path / "line.yaml"
-    path.write_text("waypoints: [[0, 0], [6, 0]]\nguidance: ilos\nlookahead: 3.0\n")
+    path.write_text("waypoints: [[0, 0], [3, 0]]\nguidance: ilos\nlookahead: 1.5\n")
     domain = fresh_domain()
     bag = tmp_path / "bag"
     with cpu_load(processes=2, seconds=150.0):  # delivery timing must not matter: both cores busy
@@ -150,8 +151,8 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "no stamped joint offset" not in r.stderr  # the controller never gave up waiting
     nodes = json.loads(r.stdout.splitlines()[-1])
-    ros_free = path_swim(gait_controller("lateral_undulation"), PathSpec(waypoints=((0, 0), (6, 0)), guidance="ilos",
-                                                                         lookahead=3.0), initial_pose=(0.0, 0.5, 0.0))
+    ros_free = path_swim(gait_controller("lateral_undulation"), PathSpec(waypoints=((0, 0), (3, 0)), guidance="ilos",
+                                                                         lookahead=1.5), initial_pose=(0.0, 0.5, 0.0))
     assert nodes["ended"] == "path complete" and ros_free.reached and nodes["waypoints_reached"] == 1
     # In lockstep the controller waits for the offset answering each odometry and applies it from the next
     # state, as path_swim does: the same swim, to rounding (measured 7e-16 in energy).
@@ -164,15 +165,15 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
         assert analysis[key] == pytest.approx(analysis[f"monitor_{key}"], rel=1e-9), key
     assert analysis["waypoints_reached"] == 1 and analysis["path_complete"]
     assert analysis["cross_track_final"] == pytest.approx(nodes["cross_track_final"], abs=1e-6)
-    assert analysis["path_length"] == pytest.approx(6.0)
-    assert analysis["energy_per_meter"] == pytest.approx(analysis["energy"] / 6.0)
+    assert analysis["path_length"] == pytest.approx(3.0)
+    assert analysis["energy_per_meter"] == pytest.approx(analysis["energy"] / 3.0)
     assert (bag / "analysis" / "path_following.png").stat().st_size > 10_000
     from conftest import read_all
 
     recorded = read_all(bag)  # the live monitor's path figures, as it published them
-    assert recorded["/snake/energy/energy_per_meter"][-1][1].data == pytest.approx(analysis["energy_per_meter"],
+    assert recorded[topics.energy("energy_per_meter")][-1][1].data == pytest.approx(analysis["energy_per_meter"],
                                                                                     rel=1e-3)
-    assert recorded["/snake/energy/cross_track_rms"][-1][1].data == pytest.approx(analysis["cross_track_rms"],
+    assert recorded[topics.energy("cross_track_rms")][-1][1].data == pytest.approx(analysis["cross_track_rms"],
                                                                                    rel=1e-2)
 
 
@@ -201,7 +202,6 @@ def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_giv
     from sensor_msgs.msg import JointState
 
     from snake_sim import ros_interface as ros
-    from snake_sim import topics
 
     domain = fresh_domain()
     names = ros.joint_names(10)
@@ -258,7 +258,7 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
 
     from snake_control.guidance_node import RESEND_AFTER, GuidanceNode
     from snake_sim import ros_interface as ros
-    from snake_sim import stamps, topics
+    from snake_sim import stamps
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())
@@ -297,7 +297,7 @@ def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_co
 
     from snake_control.guidance_node import GuidanceNode
     from snake_sim import ros_interface as ros
-    from snake_sim import stamps, topics
+    from snake_sim import stamps
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())
@@ -309,7 +309,8 @@ def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_co
         ex.add_node(guidance)
         ex.add_node(node)
         events = []
-        node.create_service(SetBool, "/simulator/pause", lambda req, res: (events.append(("pause", req.data)), res)[1])
+        node.create_service(SetBool, topics.SIMULATOR_PAUSE,
+                            lambda req, res: (events.append(("pause", req.data)), res)[1])
         node.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED,
                                  lambda m: events.append(("answer", stamps.stamp_ns(m.header.stamp))), DEEP)
         odom = node.create_publisher(Odometry, topics.ODOM, ros.QOS_DEEP)

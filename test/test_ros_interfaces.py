@@ -35,8 +35,8 @@ def test_realtime_mode_with_the_controller_keeps_up_and_stays_stable():
     domain = fresh_domain()
     diags, worst = [], [0.0]
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-        node.create_subscription(JointState, "/joint_states", lambda m: worst.__setitem__(
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        node.create_subscription(JointState, topics.JOINT_STATES, lambda m: worst.__setitem__(
             0, max(worst[0], float(np.max(np.abs(m.position))))), DEEP)
         with nodes(domain, {"simulator": ["mode:=realtime"], "controller": []}):
             ok = spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 4.0, timeout=60)
@@ -64,18 +64,18 @@ def test_pause_and_reset_services():
 
     phi0 = Gait.from_degrees(N, 20, 70, 20).reference(0.0)[0]
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/joint_states", on_state, DEEP)
+        node.create_subscription(JointState, topics.JOINT_STATES, on_state, DEEP)
         with nodes(domain, {"simulator": [], "controller": []}):
             assert spin_until(ex, lambda: max(stamps, default=0) > 300_000_000, timeout=60)
-            assert call(node, ex, SetBool, "/simulator/pause", SetBool.Request(data=True)).success
+            assert call(node, ex, SetBool, topics.SIMULATOR_PAUSE, SetBool.Request(data=True)).success
             spin_until(ex, lambda: False, timeout=0.3)
             held = max(stamps)
             spin_until(ex, lambda: False, timeout=0.7)
             assert max(stamps) == held  # nothing advances while paused
-            assert call(node, ex, SetBool, "/simulator/pause", SetBool.Request(data=False)).success
+            assert call(node, ex, SetBool, topics.SIMULATOR_PAUSE, SetBool.Request(data=False)).success
             assert spin_until(ex, lambda: max(stamps) > held + 50_000_000, timeout=30)
             before = len(states)
-            answer = call(node, ex, Trigger, "/simulator/reset", Trigger.Request())
+            answer = call(node, ex, Trigger, topics.SIMULATOR_RESET, Trigger.Request())
             assert answer.success and "reset" in answer.message
             # Lockstep keeps running while the request travels: wait for the reset state itself.
             assert spin_until(ex, lambda: any(np.allclose(m.position, phi0, atol=1e-12) for m in states[before:]),
@@ -94,10 +94,10 @@ def test_controller_refuses_impossible_parameters_and_changes_omega_phase_contin
     domain = fresh_domain()
     refs: dict[int, list] = {}
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/snake/joint_reference",
+        node.create_subscription(JointState, topics.REFERENCE,
                                  lambda m: refs.setdefault(stamp_ns(m.header.stamp), []).append(list(m.position)),
                                  DEEP)
-        pub = node.create_publisher(JointState, "/joint_states", DEEP)
+        pub = node.create_publisher(JointState, topics.JOINT_STATES, DEEP)
         with nodes(domain, {"controller": ["reference_decimation:=1"]}):
             assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=60)
             spin_until(ex, lambda: False, timeout=0.3)
@@ -128,9 +128,9 @@ def test_effort_controller_commands_drive_the_joints_in_realtime():
     domain = fresh_domain()
     states, diags = [], []
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-        pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        pub = node.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS, 10)
         with nodes(domain, {"simulator": ["mode:=realtime"]}):
             assert spin_until(ex, lambda: bool(states) and pub.get_subscription_count() > 0, timeout=60)
             torque = [0.01 * (i + 1) for i in range(N - 1)]
@@ -148,8 +148,8 @@ def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_garbag
     domain = fresh_domain()
     diags, states = [], []
     with listener(domain) as (node, ex):
-        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-        node.create_subscription(JointState, "/joint_states", states.append, DEEP)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
         with nodes(domain, {"simulator": ["command_mode:=effort"], "controller": []}):
             def stopped():
                 return any(st.name == topics.SIMULATOR_STATUS and st.level == DiagnosticStatus.ERROR
@@ -170,7 +170,7 @@ def test_simulator_refuses_parameters_that_cannot_change_at_runtime_and_applies_
     domain = fresh_domain()
     with listener(domain) as (node, ex):
         with nodes(domain, {"simulator": ["start_paused:=true"]}):
-            assert spin_until(ex, lambda: node.count_publishers("/joint_states") > 0, timeout=60)
+            assert spin_until(ex, lambda: node.count_publishers(topics.JOINT_STATES) > 0, timeout=60)
             refused = call(node, ex, SetParameters, "/simulator/set_parameters",
                            SetParameters.Request(parameters=[_double("control_period", -0.001)])).results[0]
             assert not refused.successful and "read-only parameter: control_period" in refused.reason
@@ -187,9 +187,9 @@ def test_the_controller_rejects_bytes_that_are_no_joint_state_and_answers_the_ne
     answers, raw_answers = [], []
     names = joint_names(N)
     with listener(domain) as (node, ex):
-        node.create_subscription(JointState, "/joint_command", answers.append, DEEP)
-        node.create_subscription(JointState, "/joint_command", raw_answers.append, DEEP, raw=True)
-        states = node.create_publisher(JointState, "/joint_states", DEEP)
+        node.create_subscription(JointState, topics.JOINT_COMMAND, answers.append, DEEP)
+        node.create_subscription(JointState, topics.JOINT_COMMAND, raw_answers.append, DEEP, raw=True)
+        states = node.create_publisher(JointState, topics.JOINT_STATES, DEEP)
         with nodes(domain, {"controller": []}) as (controller,):
             assert spin_until(ex, lambda: states.get_subscription_count() > 0, timeout=60)
             spin_until(ex, lambda: False, timeout=0.5)

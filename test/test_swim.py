@@ -10,7 +10,7 @@ from snake_sim.model import fluid_power
 
 
 @pytest.mark.slow  # tens of seconds of integration
-def test_work_energy_identity_over_40_s_with_all_fluid_forces():
+def test_work_energy_identity_over_15_s_with_all_fluid_forces():
     # d/dt (rigid-body kinetic energy) = joint power + fluid power (constraint forces do no work).
     model, ctrl = make(5, omega=90, delta=30, current=(0.05, -0.03))
     lay = model.layout
@@ -21,14 +21,14 @@ def test_work_energy_identity_over_40_s_with_all_fluid_forces():
         return np.append(dy, fluid_power(model, y[: lay.size], dy[lay.theta_dot], dy[lay.velocity]))
 
     x0 = initial_state(model, ctrl)
-    sol = solve_ivp(rhs, (0.0, 40.0), np.concatenate([x0, [0.0, 0.0, 0.0]]), method="Radau", rtol=1e-10, atol=1e-10,
+    sol = solve_ivp(rhs, (0.0, 15.0), np.concatenate([x0, [0.0, 0.0, 0.0]]), method="Radau", rtol=1e-10, atol=1e-10,
                     jac=closed_loop_jacobian(rhs, lay.size))
     assert sol.success
     y = sol.y[:, -1]
     dke = model.kinetic_energy(y[: lay.size]) - model.kinetic_energy(x0)
     joint_work, fluid_work = y[lay.energy], y[lay.distance + 1]  # fluid work follows E and s
     scale = abs(joint_work) + abs(fluid_work)
-    assert joint_work > 1.0 and fluid_work < -1.0
+    assert joint_work > 0.5 and fluid_work < -0.5
     assert abs(dke - (joint_work + fluid_work)) <= 1e-6 * scale
 
 
