@@ -73,11 +73,14 @@ class ControllerNode(Node):
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
         self.offsets = OffsetSchedule(config.joint_offset_sync_period, config.joint_offset_rate)
         self.sync_wait = config.joint_offset_wait
-        self.create_subscription(Float64, topics.JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
+        # The offsets' first publisher is locked in: a stray one is refused (and logged as an ERROR).
+        self.inputs = ros.TrustedInputs(self)
+        self.inputs.subscribe(Float64, topics.JOINT_OFFSET, self.on_joint_offset, ros.QOS_DEEP)
         self.held: cdr.JointStateData | None = None  # the state waiting for its offset
         self.held_since = 0.0
-        self.create_subscription(JointState, topics.JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped,
-                                 ros.QOS_DEEP)
+        self.newest_state = 0.0  # s: the latest state stamp seen, held or answered
+        self.inputs.subscribe(JointState, topics.JOINT_OFFSET_STAMPED, self.on_joint_offset_stamped, ros.QOS_DEEP)
+        self.create_timer(1.0, self.inputs.problems)
         if self.offsets.synchronised:
             self.create_timer(0.05, self.check_held)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -139,9 +142,14 @@ class ControllerNode(Node):
             self.get_logger().warn(f"rejected stamped joint offset: needs name [{topics.JOINT_OFFSET_NAME!r}] and "
                                    "one position", throttle_duration_sec=1.0)
             return
-        value = float(msg.position[0])
+        value, stamp = float(msg.position[0]), stamps.stamp_seconds(msg.header.stamp)
+        if not self.offsets.plausible(stamp, self.newest_state):
+            self.rejected += 1
+            self.get_logger().warn(f"rejected stamped joint offset: stamped t = {stamp:.9g} s, after the newest state "
+                                   f"(t = {self.newest_state:.3f} s) and its odometry", throttle_duration_sec=1.0)
+            return
         # A rejected value still answers its odometry.
-        self.offsets.answer(stamps.stamp_seconds(msg.header.stamp), value if self.valid_offset(value) else None)
+        self.offsets.answer(stamp, value if self.valid_offset(value) else None)
         if self.held is not None and self.offsets.ready(stamps.stamp_seconds(self.held.stamp_ns)):
             held, self.held = self.held, None
             self.answer(held)
@@ -163,6 +171,7 @@ class ControllerNode(Node):
         except cdr.CdrError as exc:
             self.reject_state(exc)
             return
+        self.newest_state = max(self.newest_state, stamps.stamp_seconds(msg.stamp_ns))
         if not self.offsets.ready(stamps.stamp_seconds(msg.stamp_ns)):
             if self.held is None:
                 self.held_since = time.monotonic()

@@ -60,7 +60,9 @@ class GuidanceNode(Node):
         self.pub_offset = self.create_publisher(Float64, topics.JOINT_OFFSET, ros.QOS_DEEP)
         self.pub_offset_stamped = self.create_publisher(JointState, topics.JOINT_OFFSET_STAMPED, ros.QOS_DEEP)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.GUIDANCE, ros.QOS_DEEP)
-        self.create_subscription(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP)
+        self.inputs = ros.TrustedInputs(self)  # the simulator's odometry only: a stray one is refused
+        self.inputs.subscribe(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP)
+        self.create_timer(1.0, self.inputs.problems)
         self.create_subscription(PathMsg, topics.PATH, self.on_path, ros.QOS_LATCHED)
         self.offset_msg = Float64()
         self.offset_stamped_msg = JointState(name=[topics.JOINT_OFFSET_NAME], position=[0.0])

@@ -40,6 +40,14 @@ class OffsetSchedule:
         if value is not None:
             self.target = value
 
+    def plausible(self, odometry_stamp: float, newest_state: float) -> bool:
+        """Whether an answer stamped ``odometry_stamp`` can answer an odometry of this run, given the
+        newest state seen: the odometry at t_o is published with the state at t_o, which the controller
+        has seen or is about to see, so an answer from further ahead than one sync period is no answer
+        (held, it would mark every later true answer a repeat, silently ending the synchronisation)."""
+        return math.isfinite(odometry_stamp) and (
+            not self.synchronised or odometry_stamp <= newest_state + self.sync_period * (1 + 1e-6))
+
     def answer(self, odometry_stamp: float, value: float | None) -> bool:
         """The guidance's answer to the odometry at ``odometry_stamp`` (None: rejected, but it still
         answers); False for a repeat of an answer already held. Unsynchronised, it acts at once."""

@@ -38,6 +38,9 @@ from .metrics import GRAVITY, cost_of_transportation, joint_power
 # several states before the commands that arrived between them.
 COMMAND_WAIT = 200
 ENERGY_SOURCES = ("joint_states", "applied_work")
+# s of simulated time one input stream's stamp may run ahead of the other's: far more than any lag the
+# monitor's 1 s queues allow, far less than a stamp from another run.
+MAX_STAMP_LEAD = 10.0
 
 
 @dataclass
@@ -149,12 +152,27 @@ class EnergyBook:
         self._pending_poses: deque[tuple[float, float]] = deque()  # (t, distance) waiting for E(t)
         self.cot_sample: tuple[float, float, float] | None = None  # (t, E(t), COT(t)) of the newest pose
         self._power_stamp: float | None = None
+        self._newest_pose: float | None = None
+        self._newest_energy: float | None = None
+        self.stamps_ahead = 0  # samples refused as stamped beyond the other stream (MAX_STAMP_LEAD)
+
+    def _ahead(self, t: float, other: float | None) -> bool:
+        """Whether stamp t lies more than MAX_STAMP_LEAD past the other stream's newest: the simulator
+        stamps its energy and its odometry from one clock, so such a sample is from outside this run
+        (kept, its stamp would make every later true sample look old)."""
+        if other is not None and t > other + MAX_STAMP_LEAD:
+            self.stamps_ahead += 1
+            return True
+        return False
 
     def add_applied_work(self, t: float, work: float, power: float) -> bool:
         """The simulator's cumulative applied joint work at stamp t (J) and the joint power there (W).
         Used only with energy_source="applied_work"; False if ignored or not new."""
         if self.energy_source != "applied_work" or not (math.isfinite(work) and math.isfinite(power)):
             return False
+        if self._ahead(t, self._newest_pose):
+            return False
+        self._newest_energy = t if self._newest_energy is None else max(t, self._newest_energy)
         if self._work_origin is None:
             self._work_origin = work
             if self.forward_integral.origin is None:
@@ -169,6 +187,9 @@ class EnergyBook:
 
     def add_joint_sample(self, t: float, u: ArrayLike, phid: ArrayLike) -> bool:
         """A joint state (torque in force just before t). False if its stamp is not new."""
+        if self._ahead(t, self._newest_pose):
+            return False
+        self._newest_energy = t if self._newest_energy is None else max(t, self._newest_energy)
         if self.energy_source == "applied_work":  # the power shown; the energy comes from the simulator
             if self._power_stamp is not None and t <= self._power_stamp:
                 return False
@@ -232,6 +253,9 @@ class EnergyBook:
             self.cot_sample = (t, energy, cost_of_transportation(energy, self.total_mass, distance, self.g))
 
     def add_pose_sample(self, t: float, px: float, py: float, forward_velocity: float) -> bool:
+        if self._ahead(t, self._newest_energy):
+            return False
+        self._newest_pose = t if self._newest_pose is None else max(t, self._newest_pose)
         if self.p0 is None:
             self.p0 = (px, py)
         ok = self.forward_integral.add(t, forward_velocity)

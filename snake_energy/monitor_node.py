@@ -28,7 +28,7 @@ from snake_sim import ros_interface as ros
 from snake_sim.node_params import check_ranges
 from snake_sim.params import ParameterError, load_preset
 
-from .monitor import EnergyBook, GuidanceTrack
+from .monitor import MAX_STAMP_LEAD, EnergyBook, GuidanceTrack
 from .monitor_config import MonitorConfig
 
 SUMMARY = ("The energy monitor: joint power, energy, P_avg, v_bar, COT and distance (eqs. 22-24) on "
@@ -61,20 +61,29 @@ class EnergyMonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         # 1 s queues: on a busy machine the monitor may lag the loop and must not drop a sample. Deeper
         # reader histories are slow in these wheels (docs/ros.md).
+        # Every input's first publisher is locked in: a stray one is refused and turns the status to ERROR.
+        self.inputs = ros.TrustedInputs(self)
+        subscribe = self.inputs.subscribe
         if source == "applied_work":
             self.work_decoder = cdr.JointStateDecoder([topics.APPLIED_WORK_NAME])
-            self.create_subscription(JointState, topics.APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
+            subscribe(JointState, topics.APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
         else:
-            # Two 1 kHz streams: read as CDR bytes, without rclpy's message objects (snake_sim.cdr).
+            # Two 1 kHz streams: read as CDR bytes, without rclpy's message objects (snake_sim.cdr); their
+            # publishers are counted once a second, not at every message.
             self.decoder = cdr.JointStateDecoder(self.names)
-            self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True)
-            self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True)
-        self.create_subscription(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP, raw=True)
+            subscribe(JointState, topics.JOINT_STATES, self.on_joints, ros.QOS_DEEP, raw=True, each_message=False)
+            subscribe(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_DEEP, raw=True, each_message=False)
+        subscribe(Odometry, topics.ODOM, self.on_odom, ros.QOS_DEEP, raw=True)
         self.guidance = GuidanceTrack()
         self.pub_per_meter, self.pub_cot_path = pub("energy_per_meter"), pub("cot_path")
         self.pub_cross_track_rms = pub("cross_track_rms")
-        self.create_subscription(DiagnosticArray, topics.GUIDANCE, self.on_guidance, ros.QOS_DEEP)
+        subscribe(DiagnosticArray, topics.GUIDANCE, self.on_guidance, ros.QOS_DEEP)
         self.create_timer(1.0, self.publish_diagnostics)
+
+    def _check_stamps(self, what: str, before: int) -> None:
+        if self.book.stamps_ahead > before:
+            self._reject(what, ValueError(f"stamped more than {MAX_STAMP_LEAD:g} s after the newest message of "
+                                          "the simulator's other stream"))
 
     def _reject(self, what: str, exc: Exception) -> None:
         self.rejected += 1
@@ -88,7 +97,9 @@ class EnergyMonitorNode(Node):
         except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("joint state", exc)
             return
+        ahead = self.book.stamps_ahead
         if not self.book.add_joint_sample(stamps.stamp_seconds(msg.stamp_ns), u, phid):
+            self._check_stamps("joint state", ahead)
             return
         self.samples += 1
         if self.samples % self.decimation == 0:
@@ -104,7 +115,9 @@ class EnergyMonitorNode(Node):
         except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("applied work", exc)
             return
+        ahead = self.book.stamps_ahead
         if not self.book.add_applied_work(stamps.stamp_seconds(msg.stamp_ns), work, power):
+            self._check_stamps("applied work", ahead)
             return
         self.pub_power.publish(cdr.encode_float64(power))
         self._publish_energy(self.book.energy)
@@ -149,8 +162,10 @@ class EnergyMonitorNode(Node):
         if not all(math.isfinite(a) for a in (x, y, v)):
             self._reject("odometry", ValueError("NaN or inf"))
             return
-        before = len(self.book.forward_integral.completed)
-        if self.book.add_pose_sample(stamps.stamp_seconds(msg.stamp_ns), float(x), float(y), v):
+        before, ahead = len(self.book.forward_integral.completed), self.book.stamps_ahead
+        if not self.book.add_pose_sample(stamps.stamp_seconds(msg.stamp_ns), float(x), float(y), v):
+            self._check_stamps("odometry", ahead)
+        else:
             self.pub_distance.publish(cdr.encode_float64(self.book.distance))
             if len(self.book.forward_integral.completed) > before:
                 self.pub_v_bar.publish(cdr.encode_float64(self.book.v_bar))
@@ -173,9 +188,12 @@ class EnergyMonitorNode(Node):
         if b.first_stamp:  # it joined a run already under way: say so, the numbers start there
             st.level = DiagnosticStatus.WARN
             st.message = f"joined late: energy, P_avg and COT count from t = {b.first_stamp:.3f} s; " + st.message
+        if problems := self.inputs.problems():
+            st.level, st.message = DiagnosticStatus.ERROR, "; ".join(problems)
         st.values = [KeyValue(key=k, value=f"{v:.6g}") for k, v in (
             ("energy_J", b.energy), ("p_avg_W", b.p_avg), ("v_bar_m_s", b.v_bar), ("cot", b.cot),
             ("distance_m", b.distance), ("gait_period_s", b.period), ("rejected", self.rejected),
+            ("refused_foreign", sum(lock.refused for lock in self.inputs.locks.values())),
             ("first_stamp_s", math.nan if b.first_stamp is None else b.first_stamp))]
         st.values.append(KeyValue(key="energy_source", value=b.energy_source))
         if self.guidance.samples:

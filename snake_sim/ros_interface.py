@@ -15,6 +15,7 @@ from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from . import topics
+from .publisher_lock import PublisherLock
 from .robot_description import joint_names  # noqa: F401 - the nodes call it ros.joint_names
 
 SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
@@ -89,12 +90,51 @@ def declare_fields(node, config_class) -> dict:
 
 
 def domain_conflict(node) -> str | None:
-    """Why this ROS domain seems to hold more than one swim (their states and commands would mix), or None."""
-    if node.count_publishers(topics.JOINT_STATES) > 1:
-        return "another node publishes /joint_states: a second simulator on this ROS domain?"
-    if node.count_publishers(topics.JOINT_COMMAND) > 1:
-        return "several nodes publish /joint_command: two controllers on this ROS domain?"
+    """Why this ROS domain seems to hold more than one swim (their messages would mix), or None: a
+    second publisher of a topic that only one node of a swim publishes."""
+    for topic in topics.SINGLE_PUBLISHER:
+        if node.count_publishers(topic) > 1:
+            names = sorted(i.node_name for i in node.get_publishers_info_by_topic(topic))
+            return f"several nodes publish {topic} ({', '.join(names)}): two swims on this ROS domain?"
     return None
+
+
+class TrustedInputs:
+    """A node's inputs whose first publisher is locked in (:mod:`snake_sim.publisher_lock`): messages that
+    arrive while a topic has more than one publisher are refused, and :meth:`problems` says why the
+    node's results are not to be trusted."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self.locks: dict[str, PublisherLock] = {}
+        self.reported: set[str] = set()
+
+    def subscribe(self, msg_type, topic: str, callback: Callable, qos, raw: bool = False, each_message: bool = True):
+        """``node.create_subscription`` with the lock. ``each_message``: count the publishers at every
+        message (a few microseconds; for the pose-rate topics), else only in :meth:`problems`."""
+        lock = self.locks[topic] = PublisherLock(topic)
+        count = self.node.count_publishers
+
+        def guarded(msg) -> None:
+            if lock.admit(count(topic)):
+                callback(msg)
+            else:
+                self._look(lock)
+
+        return self.node.create_subscription(msg_type, topic, guarded if each_message else callback, qos, raw=raw)
+
+    def _look(self, lock: PublisherLock) -> None:
+        lock.on_graph((bytes(i.endpoint_gid), i.node_name) for i in self.node.get_publishers_info_by_topic(lock.topic))
+        problem = lock.problem
+        if problem is not None and lock.topic not in self.reported:
+            self.reported.add(lock.topic)
+            self.node.get_logger().error(problem)
+
+    def problems(self) -> list[str]:
+        """Look at the graph now (call it once a second); one line per topic that had an intruder."""
+        for lock in self.locks.values():
+            self._look(lock)
+        return [lock.problem for lock in self.locks.values() if lock.problem is not None]
 
 
 def ensure_localhost_discovery() -> None:

@@ -55,6 +55,8 @@ SIMULATOR_RESET = "/simulator/reset"  # std_srvs/Trigger
 SIMULATOR_STATE = (JOINT_STATES, CLOCK, ODOM, APPLIED_WORK, POSE, LINKS, MARKERS, TF)
 # The topics whose publishers close the loop: a second publisher of one of them means two swims mix.
 LOOP_INPUTS = (JOINT_STATES, JOINT_COMMAND, JOINT_OFFSET, JOINT_OFFSET_STAMPED)
+# Topics that one node of a swim publishes and a result depends on: a second publisher is an ERROR.
+SINGLE_PUBLISHER = (*LOOP_INPUTS, APPLIED_WORK, ODOM, GUIDANCE)
 
 # Names of the nodes' diagnostic statuses on /diagnostics.
 SIMULATOR_STATUS = "underwater_snake/simulator"

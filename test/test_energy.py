@@ -216,3 +216,17 @@ def test_a_malformed_guidance_field_is_read_as_nothing_not_a_crash():
     track.add(0.0, {"cross_track_error": "0.1", "waypoints_reached": "1.5", "path_length": "2.0"})
     track.add(0.1, {"cross_track_error": "not a number", "waypoints_reached": "x"})
     assert track.summary()["waypoints_reached"] == 0
+
+
+def test_a_sample_stamped_far_beyond_the_other_stream_is_refused_and_the_run_goes_on():
+    from snake_energy.monitor import MAX_STAMP_LEAD, EnergyBook
+
+    book = EnergyBook(10.0, 1.0, energy_source="applied_work")
+    for k in range(3):
+        assert book.add_pose_sample(0.02 * k, 0.01 * k, 0.0, 0.5)
+        assert book.add_applied_work(0.02 * k, 0.1 * k, 5.0)
+    assert not book.add_applied_work(1e5, -1000.0, 0.0)  # one stray message from another clock
+    assert not book.add_pose_sample(0.04 + 2 * MAX_STAMP_LEAD, 9.0, 9.0, 0.5)
+    assert book.stamps_ahead == 2
+    assert book.add_applied_work(0.06, 0.3, 5.0) and book.add_pose_sample(0.06, 0.03, 0.0, 0.5)
+    assert book.energy == pytest.approx(0.3) and book.distance == pytest.approx(0.03)

@@ -17,7 +17,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 
 from snake_sim import topics
 from snake_sim.ros_interface import QOS_LATCHED, joint_names, to_stamp
@@ -182,7 +182,35 @@ def test_two_simulators_on_one_domain_both_report_an_error():
                         if st.name == topics.SIMULATOR_STATUS and st.level == DiagnosticStatus.ERROR]
 
             assert spin_until(ex, lambda: len(errors()) >= 2, timeout=60)
-    assert "a second simulator on this ROS domain" in errors()[0]
+    assert f"several nodes publish {topics.JOINT_STATES} (simulator, simulator)" in errors()[0]
+
+
+def test_a_stray_publisher_of_applied_work_is_refused_and_reported_by_the_monitor_and_the_simulator():
+    """The issue's case: one /snake/applied_work from another node, stamped t = 1e5 s, mid-swim."""
+    domain = fresh_domain()
+    diags: list = []
+    energies: list[float] = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
+        node.create_subscription(Float64, topics.energy("energy"), lambda m: energies.append(m.data), DEEP)
+        with nodes(domain, {"simulator": [], "controller": [], "energy_monitor": []}):
+            assert spin_until(ex, lambda: len(energies) > 20, timeout=60)
+            stray = node.create_publisher(JointState, topics.APPLIED_WORK, DEEP)
+            assert spin_until(ex, lambda: stray.get_subscription_count() > 0, timeout=30)
+            msg = JointState(name=[topics.APPLIED_WORK_NAME], position=[-1000.0], velocity=[0.0])
+            msg.header.stamp = to_stamp(100_000 * 10**9)
+            stray.publish(msg)
+
+            def errors(name: str) -> list[str]:
+                return [st.message for m in diags for st in m.status
+                        if st.name == name and st.level == DiagnosticStatus.ERROR]
+
+            assert spin_until(ex, lambda: errors(topics.MONITOR_STATUS) and errors(topics.SIMULATOR_STATUS), 30)
+            spin_until(ex, lambda: False, timeout=0.5)
+    intruder = f"a second publisher of {topics.APPLIED_WORK} (node 'test_listener', besides 'simulator')"
+    assert intruder in errors(topics.MONITOR_STATUS)[0]
+    assert f"several nodes publish {topics.APPLIED_WORK}" in errors(topics.SIMULATOR_STATUS)[0]
+    assert min(energies) >= 0.0 and energies == sorted(energies)  # the stray work never reached the sums
 
 
 def test_a_monitor_that_joins_a_running_swim_says_so():

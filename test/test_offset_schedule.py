@@ -40,3 +40,10 @@ def test_a_rejected_answer_still_answers_its_odometry_and_giving_up_applies_what
 def test_impossible_settings_are_refused(sync, rate):
     with pytest.raises(ValueError):
         OffsetSchedule(sync, rate)
+
+
+def test_an_answer_stamped_beyond_the_newest_state_is_implausible():
+    schedule = OffsetSchedule(sync_period=0.02)
+    assert schedule.plausible(0.0, 0.0) and schedule.plausible(1.02, 1.0)
+    assert not schedule.plausible(1e5, 1.0) and not schedule.plausible(float("nan"), 1.0)
+    assert OffsetSchedule().plausible(1e5, 1.0)  # unsynchronised: stamps carry no schedule
