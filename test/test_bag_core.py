@@ -260,3 +260,26 @@ def test_the_writer_keeps_nothing_per_message(tmp_path):
     chunks = messages * (300 + 31) / writer.chunk_size
     assert growth / chunks < 1500 and growth / messages < 16, (growth / chunks, growth / messages)
     writer.close()
+
+
+@pytest.mark.slow  # mounts a read-only view (needs root, as CI has)
+def test_recover_on_a_read_only_bag_is_one_line_and_touches_nothing(two_topic_bag, tmp_path, capsys):
+    import subprocess
+
+    from snake_sim.bag.recover import main
+
+    view = tmp_path / "read_only"
+    view.mkdir()
+    mounted = subprocess.run(["mount", "--bind", str(two_topic_bag), str(view)], capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot bind-mount here: {mounted.stderr.strip()}")
+    try:
+        subprocess.run(["mount", "-o", "remount,ro,bind", str(view)], check=True)
+        before = sorted((p.name, p.read_bytes()) for p in two_topic_bag.iterdir())
+        assert main([str(view), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Read-only file system" in err and "originals" not in err
+        assert "the original files are untouched" in err
+        assert sorted((p.name, p.read_bytes()) for p in two_topic_bag.iterdir()) == before
+    finally:
+        subprocess.run(["umount", "-l", str(view)], check=False)

@@ -95,6 +95,9 @@ def test_bad_files_are_one_line_errors(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(LaunchError, match="is a file, not a directory"):
         plan_for("--bag", str(tmp_path / "file" / "bag"))
+    for log_dir in (tmp_path / "file", tmp_path / "file" / "logs"):
+        with pytest.raises(LaunchError, match="cannot write logs to .* is a file, not a directory"):
+            plan_for("--no-bag", "--log-dir", str(log_dir))
     (tmp_path / "exists").mkdir()
     with pytest.raises(LaunchError, match="bag directory exists"):
         plan_for("--bag", str(tmp_path / "exists"))

@@ -300,14 +300,25 @@ def checked_bag(bag: Path) -> Path:
     bag = bag.resolve()
     if bag.exists():
         raise LaunchError(f"bag directory exists: {bag}")
-    blocking = next((p for p in bag.parents if p.exists()), None)
-    if blocking is not None and not blocking.is_dir():
-        raise LaunchError(f"cannot record to {bag}: {blocking} is a file, not a directory")
+    return checked_directory(bag, "record to")
+
+
+def checked_directory(directory: Path, use: str) -> Path:
+    """``directory`` (resolved) if it is a directory or can be made one: not under a file, writable."""
     import os
 
+    directory = directory.resolve()
+    if directory.exists():
+        if not directory.is_dir():
+            raise LaunchError(f"cannot {use} {directory}: it is a file, not a directory")
+        blocking = directory
+    else:
+        blocking = next((p for p in directory.parents if p.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            raise LaunchError(f"cannot {use} {directory}: {blocking} is a file, not a directory")
     if blocking is not None and not os.access(blocking, os.W_OK):
-        raise LaunchError(f"cannot record to {bag}: {blocking} is not writable")
-    return bag
+        raise LaunchError(f"cannot {use} {directory}: {blocking} is not writable")
+    return directory
 
 
 def load_path(path_file: Path):
@@ -369,11 +380,13 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
         nodes += [NodeSpec(n, tuple(node_command(n, params_file, overrides[n]))) for n in CLOSED_LOOP]
     if path is not None:
         nodes.append(NodeSpec("guidance", tuple(node_command("guidance", params_file, overrides["guidance"]))))
+    log_dir = None if args.log_dir is None else checked_directory(args.log_dir, "write logs to")
     return SwimPlan(params_file=params_file, mode=mode, distance=args.distance, duration=args.duration,
                     time_limit=time_limit(args.time_limit, mode, args.duration), composed=args.composed,
                     energy_source=energy_source,
                     gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
-                    path=path, json=args.json, log_dir=args.log_dir, domain_id=args.domain_id, warnings=warnings)
+                    path=path, json=args.json, log_dir=log_dir,
+                    domain_id=args.domain_id, warnings=warnings)
 
 
 def time_limit(given: float | None, mode: str, duration: float | None) -> float:

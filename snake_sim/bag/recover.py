@@ -281,6 +281,11 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as exc:
         print(f"recover: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a read-only bag: files are only ever written beside the originals first
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"recover: cannot write in {args.bag}: {exc.strerror or exc}{where}; the original files are untouched",
+              file=sys.stderr)
+        return 2
     if report.complete:
         state = "every file was complete; metadata.yaml rebuilt from them"
     else:
