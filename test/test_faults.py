@@ -130,6 +130,28 @@ def test_killing_the_launcher_takes_its_nodes_with_it_and_leaves_a_finished_bag(
     assert (bag / "metadata.yaml").is_file()  # the recorder finished the bag on its SIGTERM
 
 
+def test_a_second_ctrl_c_while_the_swim_stops_says_so_and_the_bag_is_finished(tmp_path):
+    domain = fresh_domain()
+    bag = tmp_path / "twice"
+    launcher = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--distance", "50", "--bag", str(bag),
+                                 "--domain-id", str(domain)], env=env_for(domain), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and sum((f.stat().st_size for f in bag.glob("*.mcap")), 0) < 200_000:
+            time.sleep(0.2)  # swimming and recording
+        launcher.send_signal(signal.SIGINT)
+        time.sleep(0.3)  # the recorder takes longer than this to finish
+        launcher.send_signal(signal.SIGINT)
+        _, err = launcher.communicate(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+    assert launcher.returncode == 130 and "Traceback" not in err, err
+    assert "swim: already stopping the nodes" in err
+    assert (bag / "metadata.yaml").is_file()
+
+
 @pytest.mark.parametrize("domain_id", ["-5", "300"])
 def test_a_domain_id_out_of_range_is_refused_in_one_line(domain_id):
     r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-bag", "--domain-id", domain_id,

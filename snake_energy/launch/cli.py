@@ -6,11 +6,12 @@ Exit codes: 0 the swim reached its end (distance, path or duration), 1 it did no
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import yaml
@@ -67,11 +68,13 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
         summary = watch(plan, children, observers)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
-        children.stop()  # interrupted: no waiting for the recorder's backlog
+        with signals_deferred():
+            children.stop()  # interrupted: no waiting for the recorder's backlog
         remove_custom_data_file(plan)
         return 130
     except LaunchError as exc:
-        children.stop()
+        with signals_deferred():
+            children.stop()
         remove_custom_data_file(plan)
         print(f"swim: {exc}", file=sys.stderr)
         recorder = children.procs.get("recorder")
@@ -80,14 +83,20 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
             if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
                 print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
         return 1
-    children.stop(plan.bag)
+    with signals_deferred():
+        children.stop(plan.bag)
     remove_custom_data_file(plan)
     summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,
                    gait_period=plan.gait_period)
     disagreement = None
     if plan.bag is not None:
         summary["bag"] = str(plan.bag)
-        summary["analysis"] = analyze_bag(plan.bag)
+        try:
+            summary["analysis"] = analyze_bag(plan.bag)
+        except KeyboardInterrupt:
+            print(f"swim: interrupted during the bag's analysis; the bag is complete: snake-bag analyze {plan.bag}",
+                  file=sys.stderr)
+            return 130
         disagreement = disagreements(summary, summary["analysis"])
     print_summary(plan, summary)
     if disagreement:
@@ -96,6 +105,21 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
         return 1
     ran_its_time = plan.duration is not None and summary["sim_time"] >= plan.duration - 0.05
     return 0 if summary["reached"] or ran_its_time else 1
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """While the nodes stop (bounded: SIGKILL follows SIGTERM), another Ctrl-C, SIGTERM or SIGHUP says
+    so instead of leaving a traceback and a half-stopped swim."""
+    def on_signal(_signum, _frame) -> None:
+        print("swim: already stopping the nodes; the recorder is finishing the bag", file=sys.stderr, flush=True)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 AGREEMENT = 1e-6  # relative: the monitor and the analysis do the same sums on the same messages (test_bags: 1e-9)
