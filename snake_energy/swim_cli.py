@@ -188,6 +188,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--n must be 2..{defaults.MAX_LINKS}, got {n}")
         peak = math.degrees(Gait.from_degrees(n, args.alpha, args.omega, args.delta, args.gamma,
                                               shape=args.gait).peak_joint_angle)
+        if peak >= defaults.MAX_JOINT_ANGLE_DEG:
+            parser.error(f"the gait reaches joint angles of {peak:.4g} deg: no joint turns "
+                         f"{defaults.MAX_JOINT_ANGLE_DEG:g} deg or more, even with --allow-beyond-joint-limit")
         if peak > args.joint_limit and not args.allow_beyond_joint_limit:
             parser.error(f"the gait reaches joint angles of {peak:.4g} deg, beyond the joint limit of "
                          f"{args.joint_limit:g} deg (--joint-limit); --allow-beyond-joint-limit swims it anyway")

@@ -30,6 +30,9 @@ KD = 5.0  # N m s / rad
 FEEDFORWARD = "acceleration"  # the authors' intended law (docs/model.md)
 
 JOINT_LIMIT_DEG = 90.0  # |phi_i| a joint can reach: beyond it neighbouring links fold onto each other
+# |phi_i| no gait may ask for, even past the joint limit: beyond it a link turns through its neighbour and
+# the PD torque grows without bound, so the integrator's energy is no longer the robot's.
+MAX_JOINT_ANGLE_DEG = 180.0
 MAX_LINKS = 100  # the closed loop's cost grows as n^3 per step; the study grids stop here too
 
 CONTROL_PERIOD = 0.001  # s

@@ -38,7 +38,8 @@ def test_snake_swim_human_summary():
 @pytest.mark.parametrize("args,message", [
     (["--n", "1"], "--n must be 2..100"),
     (["--n", "1000"], "--n must be 2..100"),
-    (["--alpha", "1e9"], "beyond the joint limit of 90 deg"),
+    (["--alpha", "100"], "beyond the joint limit of 90 deg"),
+    (["--alpha", "1e9", "--allow-beyond-joint-limit"], "no joint turns 180 deg or more"),
     (["--alpha", "80", "--gamma", "15"], "joint angles of 95 deg"),
     (["--omega", "0"], "--omega must be > 0"),
     (["--alpha", "nan"], "alpha must be a finite number"),
