@@ -73,9 +73,42 @@ def link_radius(params: RobotParams) -> float:
     return math.sqrt(params.m / (WATER_DENSITY * math.pi * 2.0 * params.l))
 
 
-def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG, name: str = "underwater_snake") -> str:
+class TopicBasedHardware(NamedTuple):
+    """The ``<ros2_control>`` block's settings: topic_based_ros2_control's topics and the command
+    interface every joint declares (each joint also states position, velocity and effort)."""
+
+    joint_commands_topic: str = "/robot_joint_commands"
+    joint_states_topic: str = "/robot_joint_states"
+    command_interface: str = "position"
+
+
+def ros2_control_block(n: int, hardware: TopicBasedHardware, name: str = "underwater_snake") -> list[str]:
+    """URDF lines for ros2_control's controller manager on this simulator (or on a real robot that speaks
+    the same topics). trigger_joint_command_threshold -1: the plugin then sends a command every cycle,
+    which a lockstep simulator needs to advance (by default it skips commands within 1e-5 rad of the
+    state)."""
+    lines = [f'  <ros2_control name="{name}" type="system">',
+             '    <hardware>',
+             '      <plugin>topic_based_ros2_control/TopicBasedSystem</plugin>',
+             f'      <param name="joint_commands_topic">{hardware.joint_commands_topic}</param>',
+             f'      <param name="joint_states_topic">{hardware.joint_states_topic}</param>',
+             '      <param name="trigger_joint_command_threshold">-1</param>',
+             '    </hardware>']
+    for joint in joint_names(n):
+        lines += [f'    <joint name="{joint}">',
+                  f'      <command_interface name="{hardware.command_interface}"/>',
+                  '      <state_interface name="position"><param name="initial_value">0.0</param></state_interface>',
+                  '      <state_interface name="velocity"/>',
+                  '      <state_interface name="effort"/>',
+                  '    </joint>']
+    return [*lines, '  </ros2_control>']
+
+
+def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG, name: str = "underwater_snake",
+         hardware: TopicBasedHardware | None = TopicBasedHardware()) -> str:
     """A URDF of the robot: n cylinder links (length 2l, mass m, the model's J about z) in a chain of
-    n - 1 revolute joints about -z named as in /joint_states, with the joint limit as position limit."""
+    n - 1 revolute joints about -z named as in /joint_states, with the joint limit as position limit,
+    and (unless ``hardware`` is None) the ``<ros2_control>`` block for the topic-based interface."""
     n, l, m = params.n, params.l, params.m  # noqa: E741 - the paper's symbol
     r = link_radius(params)
     ixx = 0.5 * m * r * r
@@ -100,4 +133,6 @@ def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG,
                   f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{JOINT_EFFORT_LIMIT!r}" '
                   f'velocity="{JOINT_VELOCITY_LIMIT!r}"/>',
                   '  </joint>']
+    if hardware is not None:
+        lines += ros2_control_block(n, hardware, name)
     return "\n".join([*lines, "</robot>", ""])

@@ -53,3 +53,29 @@ def impedance_torque(effort: Array, position: Array, velocity: Array, kp: Array,
     """u(tau) of the impedance servo (module docstring); written in plain array arithmetic so that
     numba compiles this very function for the fast path."""
     return effort + kp * ((position + velocity * tau - phi) - (position - phi_k)) - kd * (phid - phid_k)
+
+
+@dataclass(frozen=True)
+class ServoSetpoint:
+    """A ros2_control-style joint target, held until the next one: per joint a position (through the
+    joint module's PD servo kp, kd), else a velocity (through its velocity loop kv), else a torque;
+    NaN marks a target the joint does not have. ``effort`` is added as feedforward to the first two."""
+
+    position: Array  # rad, NaN: none
+    velocity: Array  # rad/s, NaN: none
+    effort: Array  # N m (0: none)
+    kp: Array
+    kd: Array
+    kv: Array
+
+    def at(self, phi_k: Array, phid_k: Array) -> JointCommand:
+        """The period's command from the state (phi_k, phid_k): the impedance law (module docstring) then
+        gives u = effort + kp (phi* + phid* tau - phi) + kd (phid* - phid) for a position joint,
+        effort + kv (phid* - phid) for a velocity joint and effort for a torque joint."""
+        has_position, has_velocity = np.isfinite(self.position), np.isfinite(self.velocity)
+        position = np.where(has_position, self.position, 0.0)
+        velocity = np.where(has_velocity, self.velocity, 0.0)
+        kp = np.where(has_position, self.kp, 0.0)
+        kd = np.where(has_position, self.kd, np.where(has_velocity, self.kv, 0.0))
+        effort = self.effort + kp * (position - phi_k) + kd * (velocity - phid_k)
+        return JointCommand(effort=effort, position=position, velocity=velocity, kp=kp, kd=kd)

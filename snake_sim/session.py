@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from .fixed_step import FixedStepIntegrator, SimulationDiverged, StepResult
 from .lateness import LatenessWindow
 from .model import SnakeModel
-from .servo import CommandAnchor, JointCommand
+from .servo import CommandAnchor, JointCommand, ServoSetpoint
 from .stamps import stamp_seconds
 
 Array = NDArray[np.float64]
@@ -131,7 +131,8 @@ class SimulationSession:
         self.last_step: StepResult | None = None
         self.failed: str | None = None
         self.reached = False
-        self.held: JointCommand | None = None  # lockstep: answers the current stamp; real time: in force
+        # lockstep: answers the current stamp; real time: in force
+        self.held: JointCommand | ServoSetpoint | None = None
         self.held_answers: int | None = None  # real time: the stamp of the state ``held`` answers
         self.history: OrderedDict[int, tuple[Array, Array]] = OrderedDict()
         self._remember()
@@ -215,6 +216,11 @@ class SimulationSession:
             self.step(command)
         return True
 
+    def hold_setpoint(self, setpoint: ServoSetpoint) -> None:
+        """Real time: joint targets (ros2_control's position, velocity or effort interfaces) in force
+        until the next; each period's command is computed from the state at its start."""
+        self.held, self.held_answers = setpoint, None
+
     def hold_torque(self, effort: Array) -> None:
         """A pure torque command (ros2_control's effort interface), in force until the next command."""
         self.held, self.held_answers = JointCommand.pure_torque(effort), None
@@ -246,7 +252,8 @@ class SimulationSession:
         for _ in range(min(behind, MAX_CATCH_UP)):
             if self.held_answers is not None and self.held_answers not in self.history:
                 break  # a reset dropped the state it answers
-            if self.step(command, self.held_answers) is Event.FAILED:
+            period = command.at(*self.joints()) if isinstance(command, ServoSetpoint) else command
+            if self.step(period, self.held_answers) is Event.FAILED:
                 return advanced
             advanced += 1
         return advanced

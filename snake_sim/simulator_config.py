@@ -21,6 +21,9 @@ from .model import SnakeModel
 from .node_params import check_ranges, param, runtime_names
 from .params import ParameterError, float_list, load_preset
 from .session import MODES, Event, SimulationSession
+from .topic_commands import COMMAND_INTERFACES
+
+HARDWARE_INTERFACES = ("native", "topic_based")
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,17 @@ class SimulatorConfig:
                               low=0, low_open=True)
     stop_distance: float = param(0.0, "stop (pause) when the CM is this far from its start; 0: never", "m", low=0,
                                  runtime=True)
+    hardware_interface: str = param("native", "native: /joint_command from the controller node; topic_based: "
+                                    "ros2_control's topic-based hardware interface (docs/hil.md)",
+                                    choices=HARDWARE_INTERFACES)
+    joint_commands_topic: str = param("/robot_joint_commands", "topic_based: JointState commands by joint name "
+                                      "(position, velocity or effort)")
+    joint_states_topic: str = param("/robot_joint_states", "topic_based: JointState states (position, velocity, "
+                                    "effort) every period")
+    joint_command_interface: str = param("position", "topic_based: the command interface the URDF's ros2_control "
+                                         "block declares for every joint", choices=COMMAND_INTERFACES)
+    velocity_gain: float = param(defaults.KD, "topic_based: the joint module's velocity loop gain kv for velocity "
+                                 "commands", "N m s/rad", low=0, low_open=True)
     start_paused: bool = param(False, "hold t = 0 until ~/pause false")
     allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
                               "from one run", runtime=True)
@@ -109,6 +123,15 @@ class SimulatorConfig:
                 raise ValueError(f"{name} must be {joints} finite values, got {arr.tolist()}")
         if not (self.default_kp > 0 and self.default_kd > 0):
             raise ValueError("default_kp and default_kd must be > 0")
+        if self.hardware_interface == "topic_based" and self.command_mode != "impedance":
+            raise ValueError("hardware_interface topic_based needs command_mode impedance: position and velocity "
+                             "commands run through the joint servo inside each period")
+        for name in ("joint_commands_topic", "joint_states_topic"):
+            topic = getattr(self, name)
+            if not topic.startswith("/") or topic.rstrip("/") != topic or " " in topic:
+                raise ValueError(f"{name} must be an absolute topic name such as /robot_joint_states, got {topic!r}")
+        if self.joint_commands_topic == self.joint_states_topic:
+            raise ValueError("joint_commands_topic and joint_states_topic must differ")
         model = SnakeModel(robot)
         integrator = FixedStepIntegrator(model, integrator=self.integrator, mode=self.command_mode,
                                          substeps="auto" if self.substeps == 0 else int(self.substeps))

@@ -27,10 +27,11 @@ from visualization_msgs.msg import MarkerArray
 from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
-from .robot_description import urdf
+from .robot_description import TopicBasedHardware, urdf
 from .servo import JointCommand
 from .session import Event
 from .simulator_config import SimulatorConfig
+from .topic_commands import CommandRefused, TopicCommands
 
 DIAGNOSTIC_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
@@ -70,16 +71,30 @@ class SimulatorNode(Node):
         self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
         # The URDF, latched as robot_state_publisher offers it: RViz's RobotModel and Foxglove read it.
         self.pub_description = self.create_publisher(String, topics.ROBOT_DESCRIPTION, ros.QOS_LATCHED)
-        self.pub_description.publish(String(data=urdf(self.model.params)))
+        c = self.config
+        hardware = TopicBasedHardware(c.joint_commands_topic, c.joint_states_topic, c.joint_command_interface)
+        self.pub_description.publish(String(data=urdf(self.model.params, hardware=hardware)))
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.state_publishers = (self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work,
                                  self.pub_links, self.pub_markers, self.pub_tf)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
+        self.topic_commands: TopicCommands | None = None
+        if self.config.hardware_interface == "topic_based":
+            # The robot's hardware for ros2_control: commands by joint name in, states out, and no
+            # /joint_command (two command sources would each step a lockstep simulator).
+            self.topic_commands = TopicCommands(self.names)
+            self.velocity_gain = np.full(joints, self.config.velocity_gain)
+            self.pub_robot_states = pub(JointState, self.config.joint_states_topic, ros.QOS_STREAM)
+            self.state_publishers += (self.pub_robot_states,)
+            self.create_subscription(JointState, self.config.joint_commands_topic, self.on_robot_command,
+                                     ros.QOS_ROBOT_COMMANDS, raw=True)
+        else:
+            self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
         self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
-        if self.session.mode == "realtime":
+        if self.session.mode == "realtime" and self.topic_commands is None:
             self.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS, self.on_effort_array, 10)
+        if self.session.mode == "realtime":
             self.tick_timer = self.create_timer(self.session.dt, self.session.tick)
         else:
             self.tick_timer = None
@@ -126,6 +141,24 @@ class SimulatorNode(Node):
                                velocity=zeros if velocity is None else velocity,
                                kp=self.session.kp, kd=self.session.kd)
         self.session.offer(command, msg.stamp_ns)
+
+    def on_robot_command(self, data: bytes) -> None:
+        """A command from ros2_control's topic-based hardware interface (sensor_msgs/JointState bytes)."""
+        try:
+            msg = self.command_decoder(data)
+            unknown = self.topic_commands.update(msg.name, msg.position, msg.velocity, msg.effort)
+        except (cdr.CdrError, CommandRefused) as exc:
+            self._reject("robot joint command", str(exc))
+            return
+        if unknown:
+            self.get_logger().warn(f"ignoring command names that are not this robot's joints: {', '.join(unknown)} "
+                                   f"(its joints: {self.names[0]} ... {self.names[-1]}; said once per name)")
+        s = self.session
+        setpoint = self.topic_commands.setpoint(s.kp, s.kd, self.velocity_gain)
+        if s.mode == "realtime":
+            s.hold_setpoint(setpoint)
+        else:  # lockstep: every command answers the state just published
+            s.offer(setpoint.at(*s.joints()), s.stamp_ns)
 
     def on_gains(self, msg: Float64MultiArray) -> None:
         joints = self.model.n - 1
@@ -202,7 +235,10 @@ class SimulatorNode(Node):
     def publish_state(self, resend: bool = False) -> None:
         s = self.session
         phi, phid = s.joints()
-        self.pub_joints.publish(self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort))
+        joint_states = self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort)
+        self.pub_joints.publish(joint_states)
+        if self.topic_commands is not None:
+            self.pub_robot_states.publish(joint_states)
         if resend or s.k % self.config.clock_decimation == 0:
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         # The decimated topics in two halves, half a decimation apart: each one is a burst of messages

@@ -46,8 +46,9 @@ def test_the_urdf_has_n_links_and_n_minus_1_limited_revolute_joints_about_minus_
     params = load_preset("paper", n=10)
     root = ET.fromstring(urdf(params))
     links = [e.get("name") for e in root.iter("link")]
-    joints = list(root.iter("joint"))
+    joints = root.findall("joint")  # the robot's own; the <ros2_control> block names them again
     assert links == link_names(10) and [j.get("name") for j in joints] == joint_names(10)
+    assert [j.get("name") for j in root.find("ros2_control").findall("joint")] == joint_names(10)
     for i, j in enumerate(joints):
         assert j.get("type") == "revolute" and j.find("axis").get("xyz") == "0 0 -1"
         assert (j.find("parent").get("link"), j.find("child").get("link")) == (f"link_{i + 1}", f"link_{i + 2}")

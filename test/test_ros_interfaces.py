@@ -215,3 +215,62 @@ def test_the_controller_rejects_bytes_that_are_no_joint_state_and_answers_the_ne
         assert spin_until(ex, lambda: bool(echo), timeout=10)
         assert echo[0] == raw_answers[0]
         assert decode_joint_state(raw_answers[0]).name == tuple(names)
+
+
+def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_joint_name():
+    """The simulator as a ros2_control robot (hardware_interface topic_based, lockstep), driven by the
+    stand-in for the controller manager with TopicBasedSystem and a forward position controller."""
+    from std_msgs.msg import String
+
+    from snake_control.topic_based_stand_in import COMMANDS_QOS, TopicBasedStandIn
+    from snake_sim.ros_interface import QOS_LATCHED
+
+    gait = Gait.from_degrees(N, 20.0, 70.0, 20.0, 0.0)
+    domain = fresh_domain()
+    states: list = []
+    description: list[str] = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(String, topics.ROBOT_DESCRIPTION, lambda m: description.append(m.data), QOS_LATCHED)
+        node.create_subscription(JointState, "/robot_joint_states", states.append, DEEP)
+        stray = node.create_publisher(JointState, "/robot_joint_commands", COMMANDS_QOS)
+        with nodes(domain, {"simulator": ["hardware_interface:=topic_based"]}) as (sim,):
+            assert spin_until(ex, lambda: bool(states) and stray.get_subscription_count() > 0, timeout=60)
+            assert node.count_subscribers(topics.JOINT_COMMAND) == 0  # one command source only
+            # Unknown names are ignored (and said once); a subset leaves the other joints' targets alone.
+            for _ in range(2):
+                stray.publish(JointState(name=["joint_2", "tail_fin"], position=[0.0, 1.0]))
+                assert spin_until(ex, lambda n=len(states): len(states) > n, timeout=10)
+            stand_in = TopicBasedStandIn(node, gait)
+            stand_in.on_state(states[-1])  # the controller manager's first cycle reads the latest state
+            assert spin_until(ex, lambda: len(states) > 3000, timeout=120)
+        err = sim.stderr.read()
+    assert err.count("tail_fin") == 1, err
+    stamps = [stamp_ns(m.header.stamp) for m in states]
+    assert stamps == list(range(0, 1_000_000 * len(states), 1_000_000))  # one period per command
+    assert all(list(m.name) == joint_names(N) and len(m.effort) == N - 1 for m in states)
+    late = states[1000:]  # past the first second: the position servo tracks phi*(t)
+    error = [np.abs(np.array(m.position) - gait.reference(stamp_ns(m.header.stamp) * 1e-9)[0]).max() for m in late]
+    assert max(error) < math.radians(3.0)
+    # The same commands on the ROS-free session give the same states: the node only converts messages.
+    import yaml
+    from ros_helpers import PARAMS
+
+    from snake_energy.launch.plan import derived_overrides
+    from snake_sim.simulator_config import SimulatorConfig
+    from snake_sim.topic_commands import TopicCommands
+
+    values = yaml.safe_load(PARAMS.read_text())["simulator"]["ros__parameters"]
+    overrides = (o.split(":=") for o in derived_overrides(PARAMS, 0.0)["simulator"])
+    values.update({k: yaml.safe_load(v) for k, v in overrides})
+    session = SimulatorConfig(**values, hardware_interface="topic_based").session()
+    commands = TopicCommands(joint_names(N))
+    for k, msg in enumerate(states[:-1]):
+        if k < 2:
+            commands.update(["joint_2", "tail_fin"], [0.0, 1.0], [], [])
+        else:
+            commands.update(joint_names(N), gait.reference(stamp_ns(msg.header.stamp) * 1e-9)[0], [], [])
+        setpoint = commands.setpoint(session.kp, session.kd, np.full(N - 1, session.kd[0]))
+        session.offer(setpoint.at(*session.joints()), session.stamp_ns)
+        assert np.array(states[k + 1].position) == pytest.approx(session.joints()[0], abs=1e-12), k
+    assert "<plugin>topic_based_ros2_control/TopicBasedSystem</plugin>" in description[-1]
+    assert '<param name="joint_commands_topic">/robot_joint_commands</param>' in description[-1]

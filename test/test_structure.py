@@ -71,7 +71,7 @@ def run_isolated(code: str) -> str:
 
 # The ROS glue and the nodes (docs/architecture.md); every other module is a ROS-free core.
 ROS_MODULES = {"snake_sim.ros_interface", "snake_sim.body_messages", "snake_sim.bag.ros_qos",
-               "snake_energy.composed", "snake_energy.launch.watcher"}
+               "snake_energy.composed", "snake_energy.launch.watcher", "snake_control.topic_based_stand_in"}
 
 
 def project_modules() -> list[str]:
