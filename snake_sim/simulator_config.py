@@ -136,6 +136,11 @@ class SimulatorConfig:
         integrator = FixedStepIntegrator(model, integrator=self.integrator, mode=self.command_mode,
                                          substeps="auto" if self.substeps == 0 else int(self.substeps))
         x0 = model.state_from_joints(phi0, phid0, heading=pose[2], p=(pose[0], pose[1]))
+        if self.hardware_interface == "topic_based":  # the velocity loop's gain sets a period's cost as kd does
+            try:
+                integrator.substep_count(x0, self.control_period, np.full(joints, float(self.velocity_gain)))
+            except ValueError as exc:
+                raise ValueError(f"velocity_gain {self.velocity_gain:g}: {exc}") from None
         integrator.warm_up(x0, self.control_period)
         return SimulationSession(
             model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,

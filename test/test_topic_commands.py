@@ -64,3 +64,29 @@ def test_the_urdf_declares_the_topic_based_hardware_with_its_topics_and_interfac
     assert text.count('<command_interface name="velocity"/>') == 3
     assert text.count('<state_interface name="effort"/>') == 3
     assert "ros2_control" not in urdf(load_preset("paper", n=4), hardware=None)
+
+
+def test_a_velocity_gain_the_integrator_cannot_follow_is_refused_at_start():
+    from snake_sim.simulator_config import SimulatorConfig
+
+    with pytest.raises(ValueError, match="velocity_gain 1e[+]09: rosenbrock would need"):
+        SimulatorConfig(hardware_interface="topic_based", velocity_gain=1e9).session()
+    with pytest.raises(ValueError, match="needs command_mode impedance"):
+        SimulatorConfig(hardware_interface="topic_based", command_mode="effort").session()
+    with pytest.raises(ValueError, match="joint_states_topic must be an absolute topic name"):
+        SimulatorConfig(hardware_interface="topic_based", joint_states_topic="robot states").session()
+
+
+def test_realtime_holds_the_targets_and_computes_each_period_from_its_own_state():
+    from snake_sim.simulator_config import SimulatorConfig
+
+    clock = [0.0]
+    session = SimulatorConfig(hardware_interface="topic_based", mode="realtime").session(clock=lambda: clock[0])
+    commands = TopicCommands([f"joint_{i + 1}" for i in range(session.model.n - 1)])
+    commands.update(commands.joint_names, [0.2] * len(commands.joint_names), [], [])
+    session.hold_setpoint(commands.setpoint(session.kp, session.kd, session.kd))
+    for k in range(1000):  # one second of periods under one held target
+        clock[0] = (k + 1.5) * 1e-3
+        session.tick()
+    assert session.k == 1000 and session.counters.dropped_periods == 0
+    assert session.joints()[0] == pytest.approx(np.full(session.model.n - 1, 0.2), abs=0.02)  # settled on it
