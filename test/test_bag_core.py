@@ -283,3 +283,44 @@ def test_recover_on_a_read_only_bag_is_one_line_and_touches_nothing(two_topic_ba
         assert sorted((p.name, p.read_bytes()) for p in two_topic_bag.iterdir()) == before
     finally:
         subprocess.run(["umount", "-l", str(view)], check=False)
+
+
+def _summary_records(data: bytes) -> list[tuple[int, int]]:
+    """(offset, opcode) of each record of an MCAP file's summary section."""
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    out, at = [], summary_start
+    while data[at] != 0x02:  # up to the footer
+        out.append((at, data[at]))
+        at += 9 + struct.unpack_from("<Q", data, at + 1)[0]
+    return out
+
+
+def test_a_damaged_summary_section_is_refused_and_recover_restores_every_message(two_topic_bag):
+    from snake_sim.bag.recover import recover
+
+    (mcap,) = two_topic_bag.glob("*.mcap")
+    with BagReader(two_topic_bag) as bag:
+        everything = [(m.topic, m.log_time, m.data) for m in bag.messages()]
+    data = bytearray(mcap.read_bytes())
+    chunk_index = next(at for at, opcode in _summary_records(bytes(data)) if opcode == 0x08)
+    data[chunk_index] = 0x7F  # an unknown opcode: the mcap reader skips the record, and a chunk with it
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(CorruptBagError, match="the summary section is damaged [(]CRC mismatch[)]; `recover`"):
+        with BagReader(two_topic_bag) as bag:
+            list(bag.messages())
+    recover(two_topic_bag)
+    with BagReader(two_topic_bag) as bag:
+        assert [(m.topic, m.log_time, m.data) for m in bag.messages()] == everything
+
+
+def test_a_chunk_index_that_points_nowhere_is_refused_even_without_a_summary_crc(two_topic_bag):
+    (mcap,) = two_topic_bag.glob("*.mcap")
+    data = bytearray(mcap.read_bytes())
+    struct.pack_into("<I", data, len(data) - 8 - 4, 0)  # a writer that sets no summary CRC
+    chunk_index = next(at for at, opcode in _summary_records(bytes(data)) if opcode == 0x08)
+    offset = struct.unpack_from("<Q", data, chunk_index + 9 + 16)[0]  # after message start/end times
+    struct.pack_into("<Q", data, chunk_index + 9 + 16, offset + 1)
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(CorruptBagError, match="no chunk starts"):
+        with BagReader(two_topic_bag) as bag:
+            list(bag.messages())

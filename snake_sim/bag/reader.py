@@ -17,6 +17,7 @@ import heapq
 import io
 import re
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -178,6 +179,8 @@ class BagReader:
                     raise NotABagError(f"{f} is not an MCAP file")
                 stream.seek(0)
                 summary = make_reader(stream).get_summary()
+                if summary is not None:
+                    check_summary(f, stream, summary)
         except (McapError, ValueError, EOFError, OSError, KeyError, struct.error) as exc:
             raise CorruptBagError(f"{f} cannot be read ({exc}); if the recorder was killed, run `recover`") from None
         if summary is None:
@@ -270,6 +273,37 @@ class BagReader:
         found.sort(key=lambda item: item[:2])
         for _t, _p, message in found:
             yield message
+
+
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, summary_crc
+_FOOTER_OPCODE, _CHUNK_OPCODE = 0x02, 0x06
+
+
+def check_summary(f: Path, stream, summary) -> None:
+    """CorruptBagError unless the summary section is what the file holds: its CRC (the footer's
+    summary_crc, when the writer set one) and every chunk index pointing at a chunk record, as many as
+    the statistics count. The mcap reader skips a record it cannot parse there, so one damaged byte
+    would silently drop a chunk's messages from every reader that trusts the index."""
+    size = stream.seek(0, io.SEEK_END)
+    stream.seek(size - len(MCAP_MAGIC) - _FOOTER.size)
+    opcode, length, summary_start, _offsets, crc = _FOOTER.unpack(stream.read(_FOOTER.size))
+    damaged = f"{f}: the summary section is damaged ({{}}); `recover` rebuilds the file from its chunks"
+    if opcode != _FOOTER_OPCODE or length != _FOOTER.size - 9:
+        raise CorruptBagError(damaged.format("no footer record"))
+    if crc and summary_start:
+        stream.seek(summary_start)
+        covered = stream.read(size - len(MCAP_MAGIC) - 4 - summary_start)  # up to the CRC field itself
+        if zlib.crc32(covered) != crc:
+            raise CorruptBagError(damaged.format("CRC mismatch"))
+    stats = summary.statistics
+    if stats is not None and stats.chunk_count != len(summary.chunk_indexes):
+        raise CorruptBagError(damaged.format(f"{len(summary.chunk_indexes)} chunk indexes for {stats.chunk_count} "
+                                             "chunks"))
+    for index in summary.chunk_indexes:
+        stream.seek(index.chunk_start_offset)
+        if stream.read(1) != bytes([_CHUNK_OPCODE]):
+            raise CorruptBagError(damaged.format(f"a chunk index points at offset {index.chunk_start_offset}, "
+                                                 "where no chunk starts"))
 
 
 def natural_key(path: Path) -> list:
