@@ -237,8 +237,8 @@ def test_the_one_piece_message_record_writes_the_librarys_bytes(tmp_path, monkey
 
 
 def test_the_writer_keeps_nothing_per_message(tmp_path):
-    """Memory grows only by the chunk index MCAP's summary needs (about 0.7 kB per chunk with two
-    channels), never by something per message: an hour at 1 kHz must not grow without bound."""
+    """Memory stays flat: nothing kept per message, and the chunk indexes MCAP's summary needs wait in
+    a file beside the bag (SpilledChunkIndexes), so a day at 1 kHz costs what a minute does."""
     import tracemalloc
 
     writer = BagWriter(tmp_path / "mem")
@@ -250,7 +250,7 @@ def test_the_writer_keeps_nothing_per_message(tmp_path):
     tracemalloc.start()
     try:
         before = tracemalloc.take_snapshot()
-        messages = 60_000
+        messages = 120_000
         for k in range(messages):
             writer.write("/a" if k % 2 else "/b", 10_000 + k, payload)
         after = tracemalloc.take_snapshot()
@@ -258,8 +258,12 @@ def test_the_writer_keeps_nothing_per_message(tmp_path):
         tracemalloc.stop()
     growth = sum(s.size_diff for s in after.compare_to(before, "filename"))
     chunks = messages * (300 + 31) / writer.chunk_size
-    assert growth / chunks < 1500 and growth / messages < 16, (growth / chunks, growth / messages)
+    # The chunk being filled and a few caches; the 600 chunk indexes kept as objects were 0.4 MB.
+    assert chunks > 600 and growth < writer.chunk_size + 32 * 1024, (chunks, growth)
     writer.close()
+    with BagReader(tmp_path / "mem") as bag:  # the summary read back from the file is whole
+        assert sum(1 for _ in bag.messages()) == 5000 + messages
+    assert not list((tmp_path / "mem").glob(".chunk-index-*"))
 
 
 @pytest.mark.slow  # mounts a read-only view (needs root, as CI has)

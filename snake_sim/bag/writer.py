@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import os
 import struct
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType
@@ -108,6 +110,55 @@ class _UnbufferedFile:
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
 
 
+class _RawRecord:
+    """A record already serialised: the library's summary writer calls ``write(builder)`` on it."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, builder: RecordBuilder) -> None:
+        builder.write(self.data)
+
+
+class SpilledChunkIndexes(list):
+    """The library writer's list of chunk indexes, kept in an unlinked file beside the bag instead of
+    in memory: each index is serialised when its chunk closes and read back once, when the summary is
+    written. As objects they cost about 2.5 kB a chunk with a swim's two dozen channels, a recorder's
+    only memory that grew with the run (gigabytes a day at 1 kHz); so the recorder's memory stays flat."""
+
+    def __init__(self, directory: Path) -> None:
+        super().__init__()
+        self._file = tempfile.TemporaryFile(dir=directory, prefix=".chunk-index-")
+        self._count = 0
+
+    def append(self, index) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        self._file.write(builder.end())
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __bool__(self) -> bool:
+        return self._count > 0
+
+    def __iter__(self):
+        self._file.flush()
+        self._file.seek(0)
+        try:
+            for _ in range(self._count):
+                head = self._file.read(9)
+                yield _RawRecord(head + self._file.read(struct.unpack_from("<Q", head, 1)[0]))
+        finally:
+            self._file.seek(0, os.SEEK_END)
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class McapWriter(_LibraryWriter):
     """The ``mcap`` library's writer with the message record written in one piece into its chunk.
 
@@ -118,14 +169,24 @@ class McapWriter(_LibraryWriter):
     library's private state; where that is not what it expects (another version), or chunking is
     off, it uses the library's method."""
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args, spill_dir: Path | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        self._spilled: SpilledChunkIndexes | None = None
+        if spill_dir is not None and getattr(self, "_Writer__chunk_indices", None) == []:
+            self._spilled = self._Writer__chunk_indices = SpilledChunkIndexes(spill_dir)
         chunk = getattr(self, "_Writer__chunk_builder", None)
         self._fast = (chunk is not None and hasattr(self, "_Writer__statistics")
                       and hasattr(self, "_Writer__maybe_finalize_chunk")
                       and all(hasattr(chunk, a) for a in ("num_messages", "message_start_time", "message_end_time",
                                                            "message_indices", "record_writer"))
                       and hasattr(chunk.record_writer, "_buffer"))
+
+    def finish(self) -> None:
+        try:
+            super().finish()
+        finally:
+            if self._spilled is not None:
+                self._spilled.close()
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
         if not self._fast:
@@ -189,7 +250,8 @@ class BagWriter:
     def _open_file(self) -> None:
         name = f"{self.dir.name}_{len(self.info.files)}.mcap"
         self._stream = _UnbufferedFile(self.dir / name)
-        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD,
+                                spill_dir=self.dir)
         self._mcap.start(profile="ros2", library="underwater_snake rosbag2-compatible writer")
         self.info.files.append(FileInfo(path=name))
         self._schemas.clear()
