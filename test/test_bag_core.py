@@ -328,3 +328,24 @@ def test_a_chunk_index_that_points_nowhere_is_refused_even_without_a_summary_crc
     with pytest.raises(CorruptBagError, match="no chunk starts"):
         with BagReader(two_topic_bag) as bag:
             list(bag.messages())
+
+
+@pytest.mark.parametrize("preset,compression,chunk_factor", [
+    ("none", "zstd", 1), ("zstd_fast", "zstd", 1), ("zstd_small", "zstd", 16), ("fastwrite", "", 1)])
+def test_storage_presets_choose_the_chunk_compression_and_size(tmp_path, preset, compression, chunk_factor):
+    from mcap.reader import make_reader
+
+    from snake_sim.bag.recorder_node import open_writer, parse_args
+    from snake_sim.bag.writer import DEFAULT_CHUNK_SIZE
+
+    writer = open_writer(parse_args(["-o", str(tmp_path / "bag"), "/a", "--storage-preset-profile", preset]))
+    assert writer.chunk_size == DEFAULT_CHUNK_SIZE * chunk_factor
+    writer.add_topic("/a", FLOAT64, [RELIABLE])
+    for i in range(5000):
+        writer.write("/a", 1000 + i, cdr_float64(i))
+    writer.close()
+    (mcap,) = (tmp_path / "bag").glob("*.mcap")
+    with mcap.open("rb") as f:
+        assert {index.compression for index in make_reader(f).get_summary().chunk_indexes} == {compression}
+    with BagReader(tmp_path / "bag") as bag:
+        assert [cdr_float64(i) for i in range(5000)] == [m.data for m in bag.messages()]

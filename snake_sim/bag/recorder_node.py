@@ -34,7 +34,7 @@ from snake_sim.cli_format import DefaultsHelpFormatter
 from . import msgdefs
 from .errors import BagError
 from .ros_qos import qos_to_profile
-from .writer import DEFAULT_CHUNK_SIZE, BagWriter
+from .writer import DEFAULT_CHUNK_SIZE, STORAGE_PRESETS, BagWriter
 
 POLL_INTERVAL = 0.020  # s between looks at the subscriptions when nothing was waiting (50 Hz)
 DRAIN_LIMIT = 30.0  # s: publishers still alive after the signal (a resending simulator) must not hold it forever
@@ -165,7 +165,11 @@ def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
     parser.add_argument("-x", "--exclude-regex", "--exclude", dest="exclude", default=None,
                         help="regular expression of topics not to record")
     parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC", help="topics not to record")
-    parser.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk")
+    parser.add_argument("--chunk-size", type=int, default=None,
+                        help=f"bytes per MCAP chunk (default {DEFAULT_CHUNK_SIZE}, x16 with zstd_small)")
+    parser.add_argument("--storage-preset-profile", choices=tuple(STORAGE_PRESETS), default="none",
+                        help="rosbag2's MCAP presets: none and zstd_fast write zstd chunks, zstd_small larger ones, "
+                        "fastwrite uncompressed ones (docs/bags.md)")
     parser.add_argument("-b", "--max-bag-size", type=int, default=0, help="split after this many bytes (0: never)")
     parser.add_argument("-d", "--max-bag-duration", type=float, default=0.0,
                         help="split after this many s (0: never)")
@@ -209,9 +213,11 @@ class RecorderStartError(Exception):
 
 def open_writer(args: argparse.Namespace) -> BagWriter:
     try:
-        return BagWriter(args.output, chunk_size=args.chunk_size, max_file_size=args.max_bag_size,
+        compression, chunks = STORAGE_PRESETS[args.storage_preset_profile]
+        chunk_size = args.chunk_size if args.chunk_size is not None else DEFAULT_CHUNK_SIZE * chunks
+        return BagWriter(args.output, chunk_size=chunk_size, max_file_size=args.max_bag_size,
                          max_file_duration_ns=int(args.max_bag_duration * 1e9),
-                         custom_data=args.custom)
+                         custom_data=args.custom, compression=compression)
     except BagError as exc:
         raise RecorderStartError(f"recorder: {exc}", 2) from None
     except OSError as exc:  # a full disk or a read-only place before the first message

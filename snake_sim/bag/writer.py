@@ -29,6 +29,12 @@ from .metadata import BagMetadata, FileInformation, TopicInformation, TopicMetad
 from .qos import QosProfile, dump_qos_list
 
 DEFAULT_CHUNK_SIZE = 64 * 1024
+# rosbag2's MCAP storage presets (--storage-preset-profile), as far as the mcap Python writer goes: it
+# has one zstd level and always writes chunks (the reader, recover and play need them), so "none" and
+# "zstd_fast" are rosbag2's default zstd chunks, "zstd_small" the same in larger chunks (better ratio,
+# more lost when a recorder is killed), "fastwrite" uncompressed chunks.
+STORAGE_PRESETS = {"none": ("zstd", 1), "zstd_fast": ("zstd", 1), "zstd_small": ("zstd", 16), "fastwrite": ("none", 1)}
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 
 
 @dataclass
@@ -219,12 +225,16 @@ class BagWriter:
     """A rosbag2 MCAP bag being written. ``close()`` (or the context manager) finalises it."""
 
     def __init__(self, bag_dir: Path | str, chunk_size: int = DEFAULT_CHUNK_SIZE, max_file_size: int = 0,
-                 max_file_duration_ns: int = 0, custom_data: dict[str, str] | None = None) -> None:
+                 max_file_duration_ns: int = 0, custom_data: dict[str, str] | None = None,
+                 compression: str = "zstd") -> None:
         self.dir = Path(bag_dir)
         if self.dir.exists() and any(self.dir.iterdir()):
             raise BagError(f"{self.dir} already exists and is not empty")
         if chunk_size < 1024:
             raise BagError(f"chunk size must be at least 1 KiB, got {chunk_size}")
+        if compression not in _COMPRESSION:
+            raise BagError(f"chunk compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
+        self.compression = _COMPRESSION[compression]
         created = not self.dir.exists()
         self.dir.mkdir(parents=True, exist_ok=True)
         self.chunk_size = chunk_size
@@ -250,7 +260,7 @@ class BagWriter:
     def _open_file(self) -> None:
         name = f"{self.dir.name}_{len(self.info.files)}.mcap"
         self._stream = _UnbufferedFile(self.dir / name)
-        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD,
+        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=self.compression,
                                 spill_dir=self.dir)
         self._mcap.start(profile="ros2", library="underwater_snake rosbag2-compatible writer")
         self.info.files.append(FileInfo(path=name))
