@@ -326,6 +326,21 @@ def refine(space: SearchSpace, robot: Robot, objective: str, target_speed: float
     return min(candidates, key=cost)
 
 
+def choose_best(front: list[Evaluation], refined: Evaluation | None, target_speed: float | None,
+                min_speed: float) -> tuple[Evaluation | None, str]:
+    """The gait for best.yaml and why: the refined gait for ``--target-speed``; else the least-power gait
+    on the front that swims at least ``min_speed`` (so a swim with it reaches its distance in a sensible
+    time; the cheapest gait per metre is often one that barely moves); else the fastest on the front."""
+    if refined is not None:
+        return refined, f"the cheapest gait with v_bar >= {target_speed:g} m/s (--target-speed)"
+    fast_enough = [e for e in front if e.v_bar >= min_speed]
+    if fast_enough:
+        return min(fast_enough, key=lambda e: e.p_avg), f"the least-power gait with v_bar >= {min_speed:.4g} m/s"
+    if not front:
+        return None, "no feasible gait"
+    return max(front, key=lambda e: e.v_bar), f"the fastest gait: none on the front reaches {min_speed:.4g} m/s"
+
+
 def best_for_speeds(front: list[Evaluation], objective: str, speeds: Sequence[float]) -> list[tuple[float, Evaluation]]:
     """For each target speed, the front gait with v_bar >= it and the lowest second objective."""
     out = []

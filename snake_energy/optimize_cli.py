@@ -7,8 +7,10 @@
 
 Writes to ``--out`` (default out/optimize_<gait>_n<N>): front.csv (the non-dominated feasible gaits),
 all.csv (every evaluation), front.png, report.md, and best.yaml: a ROS params file for
-``swim --params-file`` and the controller node, with the cheapest gait per metre on the front (COT), or
-with ``--target-speed`` the cheapest gait that swims at least that fast.
+``swim --params-file`` and the controller node, with the least-power gait on the front that swims
+at least ``--min-speed`` (default: ``--distance`` in a minute, so that a swim with it reaches its
+distance), or with ``--target-speed`` the cheapest gait that swims at least that fast; it says which
+it chose.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from .optimize import (
     Robot,
     SearchSpace,
     best_for_speeds,
+    choose_best,
     evaluation_from_row,
     hypervolume,
     non_dominated,
@@ -77,6 +80,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--scheduler", default=None, help="evaluate on a Dask cluster, e.g. tcp://host:8786")
     p.add_argument("--target-speed", type=float, default=None, metavar="V",
                    help="m/s: refine the cheapest gait with v_bar >= V (up to 40 more swims)")
+    p.add_argument("--min-speed", type=float, default=None, metavar="V",
+                   help="m/s: without --target-speed, best.yaml is the least-power gait at least this fast "
+                   f"(default: --distance in {defaults.SENSIBLE_SWIM_TIME:g} s)")
     p.add_argument("--compare", type=Path, default=None, metavar="STUDY.csv",
                    help="a snake-study CSV: its grid points for this robot and gait, drawn and compared")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: out/optimize_<gait>_n<N>)")
@@ -95,6 +101,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error("--target-speed must be > 0")
     if not args.distance > 0:
         p.error("--distance must be > 0")
+    if args.min_speed is None:
+        args.min_speed = args.distance / defaults.SENSIBLE_SWIM_TIME
+    if not (math.isfinite(args.min_speed) and args.min_speed > 0):
+        p.error("--min-speed must be > 0")
     if args.compare is not None and not args.compare.is_file():
         p.error(f"--compare: no such file {args.compare}")
     return args
@@ -164,7 +174,7 @@ def plot(result: OptimizationResult, grid: list[Evaluation], path: Path, thumb: 
 
 
 def report(result: OptimizationResult, grid: list[Evaluation], args, path: Path, best: Evaluation | None,
-           thumb: tuple | None = None) -> dict:
+           thumb: tuple | None = None, why: str = "") -> dict:
     key, label = SECOND[result.objective]
     lines = [f"# snake-optimize: {args.gait}, preset {args.preset}, n = {args.n or 'preset'}", "",
              f"Multi-objective TPE (optuna), {len(result.evaluations)} swims, seed {args.seed}, "
@@ -220,8 +230,8 @@ def report(result: OptimizationResult, grid: list[Evaluation], args, path: Path,
                   f"{e.params['alpha']:.4g} deg, omega {e.params['omega']:.4g} deg/s, delta {e.params['delta']:.4g} "
                   f"deg: v_bar {e.v_bar:.4g} m/s, P_avg {e.p_avg:.4g} W, COT {e.cot:.4g}."]
     if best is not None:
-        lines += ["", f"best.yaml: alpha {best.params['alpha']:.4g} deg, omega {best.params['omega']:.4g} deg/s, "
-                  f"delta {best.params['delta']:.4g} deg (v_bar {best.v_bar:.4g} m/s, P_avg {best.p_avg:.4g} W, "
+        lines += ["", f"best.yaml ({why}): alpha {best.params['alpha']:.4g} deg, omega {best.params['omega']:.4g} "
+                  f"deg/s, delta {best.params['delta']:.4g} deg (v_bar {best.v_bar:.4g} m/s, P_avg {best.p_avg:.4g} W, "
                   f"COT {best.cot:.4g})."]
     lines += ["", "![front](front.png)", ""]
     path.write_text("\n".join(lines))
@@ -265,19 +275,19 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     grid = grid_points(args.compare, space, robot, n) if args.compare else []
     thumb = rule_of_thumb(grid, args.gait, n)
-    cheapest = min((e for e in result.front if math.isfinite(e.cot)), key=lambda e: e.cot, default=None)
-    best = result.refined or cheapest
+    best, why = choose_best(result.front, result.refined, args.target_speed, args.min_speed)
     write_csv([e.row() for e in result.front], out / "front.csv")
     write_csv([e.row() for e in result.evaluations], out / "all.csv")
     plot(result, grid, out / "front.png", thumb)
-    comparison = report(result, grid, args, out / "report.md", best, thumb)
+    comparison = report(result, grid, args, out / "report.md", best, thumb, why)
     if best is not None:
         from snake_sim.params import config_dir
 
         base = config_dir() / "swim.yaml"  # the swim's own file, so the rest of the setup stays as it is
         text = base.read_text() if base.is_file() else ""
         (out / "best.yaml").write_text(params_file_text(best, args.gait, robot, text))
-    summary = {**summary_dict(result), **comparison, "out": str(out)}
+    summary = {**summary_dict(result), **comparison, "out": str(out),
+               "best": None if best is None else {**best.row(), "chosen_as": why}}
     if args.json:
         print(json.dumps(json_safe(summary)))
     else:
@@ -286,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
               f"gaits on the front (v_bar {result.front[0].v_bar:.4g}..{result.front[-1].v_bar:.4g} m/s), "
               f"hypervolume {result.hypervolume:.6g}" + (f" (grid {comparison['hypervolume_grid']:.6g})" if comparison
                                                         else "") + f"; {out}")
+        if best is not None:
+            print(f"best.yaml: {why}: v_bar {best.v_bar:.4g} m/s, P_avg {best.p_avg:.4g} W, COT {best.cot:.4g}")
     return 0
 
 

@@ -47,3 +47,4 @@ CLOCK_DECIMATION = 10
 # message, and at the pose rate it made late ticks in real time (docs/ros.md).
 MARKER_DECIMATION = 5
 DISTANCE = 4.0  # m: the study's swims and the main command swim this far
+SENSIBLE_SWIM_TIME = 60.0  # s of simulated time a gait the optimizer recommends may take for DISTANCE

@@ -115,8 +115,8 @@ def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
 
     out = tmp_path / "opt"
     r = subprocess.run([sys.executable, "-m", "snake_energy.optimize_cli", "--n", "5", "--gait", "envelope",
-                        "--evaluations", "40", "--seed", "2", "--out", str(out), "--json", "--no-progress"],
-                       capture_output=True, text=True, timeout=300)
+                        "--evaluations", "40", "--seed", "2", "--out", str(out), "--json", "--no-progress",
+                        "--min-speed", "0.15"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.splitlines()[-1])
     assert summary["evaluations"] == 40 and summary["hypervolume"] > 0 and summary["front"]
@@ -124,13 +124,17 @@ def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
     for name in ("front.csv", "all.csv", "front.png", "report.md", "best.yaml"):
         assert (out / name).stat().st_size > 100, name
     best = yaml.safe_load((out / "best.yaml").read_text())["controller"]["ros__parameters"]
-    domain = fresh_domain()
+    chosen = summary["best"]
+    assert chosen["chosen_as"] == "the least-power gait with v_bar >= 0.15 m/s" and chosen["v_bar"] >= 0.15
+    assert chosen["p_avg"] == min(f["p_avg"] for f in summary["front"] if f["v_bar"] >= 0.15)
+    domain = fresh_domain()  # the swim's own distance (4 m), through the nodes, as a user runs it
     swim = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--params-file", str(out / "best.yaml"),
-                           "--distance", "0.05", "--no-bag", "--json", "--domain-id", str(domain)],
+                           "--composed", "--no-bag", "--json", "--domain-id", str(domain)],
                           capture_output=True, text=True, timeout=300, env=env_for(domain))
     assert swim.returncode == 0, swim.stderr
     result = json.loads(swim.stdout.splitlines()[-1])
-    assert result["distance"] >= 0.05 and best["gait"] == "envelope"
+    assert result["reached"] and result["distance"] >= 4.0 and best["gait"] == "envelope"
+    assert result["sim_time"] < 4.0 / 0.15 + 2 * result["gait_period"]  # at the speed the optimizer found
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -146,3 +150,18 @@ def test_impossible_search_settings_are_one_line_errors(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_best_yaml_is_the_least_power_gait_fast_enough_else_the_fastest():
+    from snake_energy.optimize import Evaluation, choose_best
+
+    def gait(v: float, p: float) -> Evaluation:
+        return Evaluation(params={"alpha": 20.0, "omega": 70.0, "delta": 20.0}, v_bar=v, p_avg=p, cot=p / v)
+
+    slow_and_cheap, fast, faster = gait(0.004, 0.001), gait(0.1, 0.05), gait(0.2, 0.04)
+    front = [slow_and_cheap, fast, faster]
+    assert choose_best(front, None, None, 0.05) == (faster, "the least-power gait with v_bar >= 0.05 m/s")
+    assert choose_best(front, None, None, 0.5)[0] is faster
+    assert "none on the front reaches 0.5 m/s" in choose_best(front, None, None, 0.5)[1]
+    assert choose_best(front, fast, 0.1, 0.05) == (fast, "the cheapest gait with v_bar >= 0.1 m/s (--target-speed)")
+    assert choose_best([], None, None, 0.05) == (None, "no feasible gait")
