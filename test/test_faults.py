@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from snake_sim import topics
+from snake_sim.bag.recorder_node import DRAIN_LIMIT
 from snake_sim.ros_interface import QOS_LATCHED, joint_names, to_stamp
 
 pytestmark = pytest.mark.slow  # every test here starts processes
@@ -143,7 +144,8 @@ def test_a_second_ctrl_c_while_the_swim_stops_says_so_and_the_bag_is_finished(tm
         launcher.send_signal(signal.SIGINT)
         time.sleep(0.3)  # the recorder takes longer than this to finish
         launcher.send_signal(signal.SIGINT)
-        _, err = launcher.communicate(timeout=60)
+        # The loop stops first: the recorder does not chase a simulator that goes on until its drain limit.
+        _, err = launcher.communicate(timeout=DRAIN_LIMIT / 2)
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)

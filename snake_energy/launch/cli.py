@@ -69,12 +69,12 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
         with signals_deferred():
-            children.stop()  # interrupted: no waiting for the recorder's backlog
+            children.stop(interrupted=True)  # no waiting for the recorder's backlog
         remove_custom_data_file(plan)
         return 130
     except LaunchError as exc:
         with signals_deferred():
-            children.stop()
+            children.stop(interrupted=True)
         remove_custom_data_file(plan)
         print(f"swim: {exc}", file=sys.stderr)
         recorder = children.procs.get("recorder")

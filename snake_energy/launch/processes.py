@@ -136,10 +136,14 @@ class Children:
             lines = []
         return lines[-1] if lines else f"(the {name} said nothing)"
 
-    def stop(self, bag: Path | None = None) -> None:
+    def stop(self, bag: Path | None = None, interrupted: bool = False) -> None:
         """The recorder first, while the (idle) nodes are still alive: their reliable writers keep what
         the recorder has not received yet and deliver it while it drains; a node stopped first takes
-        those samples with it. With ``bag``, the recorder is first given time to write its backlog."""
+        those samples with it. With ``bag``, the recorder is first given time to write its backlog.
+        ``interrupted``: the swim did not end, so the loop still runs and the recorder would chase it
+        until its drain limit; the other nodes stop first and the bag ends where they did."""
+        if interrupted:
+            stop_processes({k: p for k, p in self.procs.items() if k != "recorder"})
         recorder = self.procs.get("recorder")
         if recorder is not None:
             if bag is not None and recorder.poll() is None:
