@@ -17,6 +17,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>rosbag2_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -27,7 +28,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <!-- From pip (no rosdep keys): mcap, mcap-ros2-support, rosbags, distributed, urdf-parser-py; versions in
-       requirements.lock. tf2_msgs comes from the ROS install; outside one the bootstrap generates it
+       requirements.lock. tf2_msgs and rosbag2_interfaces come from the ROS install; outside one the bootstrap generates them
        (interfaces/, which colcon ignores). -->
 
   <test_depend>python3-pytest</test_depend>

@@ -4,6 +4,7 @@ import json
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -393,6 +394,52 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
     assert len(got) == expected and f"published {expected} messages" in errors
     # One clock, from the log times (wall time: about 1.8e18 ns), never the recorded sim time beside it.
     assert clocks and clocks == sorted(clocks) and min(clocks) >= lo
+
+
+@pytest.mark.slow
+def test_play_start_paused_answers_rosbag2s_control_services(tmp_path):
+    from rosbag2_interfaces.srv import IsPaused, PlayNext, Resume, SetRate
+    from std_msgs.msg import Float64
+
+    from snake_sim.bag.qos import QosProfile
+    from snake_sim.bag.writer import BagWriter
+
+    bag = tmp_path / "ten"
+    with BagWriter(bag) as writer:
+        writer.add_topic("/counter", "std_msgs/msg/Float64", [QosProfile()])
+        for k in range(10):  # one message every 0.2 s of bag time
+            writer.write("/counter", 10**9 + k * 200_000_000, b"\x00\x01\x00\x00" + struct.pack("<d", k))
+    domain = fresh_domain()
+    got: list[float] = []
+    with listener(domain) as (node, ex):
+        node.create_subscription(Float64, "/counter", lambda m: got.append(m.data), 100)
+        player = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "play", str(bag), "--start-paused",
+                                   "--wait-for-subscriber", "/counter"],
+                                  env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+        def call(srv_type, name, request):
+            client = node.create_client(srv_type, f"/rosbag2_player/{name}")
+            assert client.wait_for_service(timeout_sec=30)
+            future = client.call_async(request)
+            assert spin_until(ex, future.done, timeout=10)
+            return future.result()
+
+        try:
+            assert call(IsPaused, "is_paused", IsPaused.Request()).paused
+            spin_until(ex, lambda: False, timeout=1.0)
+            assert got == []  # paused: nothing plays
+            assert call(PlayNext, "play_next", PlayNext.Request()).success
+            assert spin_until(ex, lambda: got == [0.0], timeout=10)
+            assert call(SetRate, "set_rate", SetRate.Request(rate=4.0)).success
+            assert not call(SetRate, "set_rate", SetRate.Request(rate=-1.0)).success
+            call(Resume, "resume", Resume.Request())
+            assert not call(PlayNext, "play_next", PlayNext.Request()).success  # only while paused
+            assert spin_until(ex, lambda: player.poll() is not None, timeout=60)
+            spin_until(ex, lambda: False, timeout=0.3)
+        finally:
+            if player.poll() is None:
+                player.kill()
+    assert player.returncode == 0 and got == [float(k) for k in range(10)], (got, player.stderr.read())
 
 
 def test_the_bag_verbs_take_ros2_bags_flags():

@@ -1,8 +1,8 @@
 """``player``: republish a bag's messages with their recorded types and QoS, paced by log time.
 
     player BAG [--rate R] [--loop] [--topics T ...] [--start-offset S] [--playback-duration S]
-               [--clock [HZ]] [--remap FROM:=TO ...] [--wait-for-subscriber TOPIC ...] [--skip-damaged]
-               [--ros-args ...]
+               [--clock [HZ]] [--remap FROM:=TO ...] [--wait-for-subscriber TOPIC ...] [--start-paused]
+               [--skip-damaged] [--ros-args ...]
 
 As ``ros2 bag play``: --start-offset and --playback-duration count in bag time from the bag's first
 message (any topic); --clock publishes /clock from the log times, so that nodes with use_sim_time run
@@ -10,6 +10,8 @@ on bag time, and leaves the recorded /clock out (two clocks would jump back and 
 The recorded CDR bytes are published unchanged. Topics whose type is not installed here are skipped
 with one warning each; the rest play. Every chunk's CRC is checked: a damaged chunk stops
 the player with one line naming it (exit 2), or with --skip-damaged is logged and skipped.
+rosbag2's control services are served under its node name: /rosbag2_player/pause, resume,
+toggle_paused, is_paused, get_rate, set_rate, play_next (rosbag2_interfaces).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from snake_sim.topics import CLOCK
 
 from . import msgdefs
 from .errors import BagError
+from .playback import PlaybackClock
 from .qos import QosProfile
 from .reader import BagReader, DamagedChunk
 from .ros_qos import profile_to_qos
@@ -55,6 +58,8 @@ def parse_args(argv: list[str], prog: str = "player") -> argparse.Namespace:
                         help="publish /clock from the log times (default 100 Hz)")
     parser.add_argument("--wait-for-subscriber", nargs="+", default=[], metavar="TOPIC",
                         help="before playing, wait until these topics have a subscriber")
+    parser.add_argument("--start-paused", action="store_true",
+                        help="start paused: /rosbag2_player/resume (or toggle_paused, play_next) plays")
     parser.add_argument("--skip-damaged", action="store_true",
                         help="log and skip chunks that fail their CRC instead of stopping")
     args = parser.parse_args(argv)
@@ -82,8 +87,15 @@ def parse_args(argv: list[str], prog: str = "player") -> argparse.Namespace:
 
 
 class PlayerNode(Node):
-    def __init__(self, topics, remap: dict[str, str] | None = None) -> None:
-        super().__init__("player")
+    """The publishers and rosbag2's player control services (``/rosbag2_player/pause``, ``resume``,
+    ``toggle_paused``, ``is_paused``, ``get_rate``, ``set_rate``, ``play_next``), on a
+    :class:`~snake_sim.bag.playback.PlaybackClock`."""
+
+    def __init__(self, topics, remap: dict[str, str] | None = None, clock: PlaybackClock | None = None) -> None:
+        super().__init__("rosbag2_player")  # rosbag2's name, so its service names are the same
+        self.clock = clock if clock is not None else PlaybackClock()
+        self.play_next_requested = False
+        self._serve_controls()
         self.publishers_by_topic = {}
         for topic in topics.values():
             qos = profile_to_qos(topic.offered_qos_profiles[0] if topic.offered_qos_profiles else QosProfile())
@@ -95,25 +107,86 @@ class PlayerNode(Node):
         self.pub_clock = self.create_publisher(Clock, CLOCK, ros.QOS_CLOCK)
 
 
+    def _serve_controls(self) -> None:
+        from rosbag2_interfaces.srv import GetRate, IsPaused, Pause, PlayNext, Resume, SetRate, TogglePaused
+
+        def answer(action: Callable[[], None]):
+            def callback(_request, response):
+                action()
+                return response
+            return callback
+
+        clock = self.clock
+        self.create_service(Pause, "~/pause", answer(clock.pause))
+        self.create_service(Resume, "~/resume", answer(clock.resume))
+        self.create_service(TogglePaused, "~/toggle_paused", answer(clock.toggle))
+
+        def is_paused(_request, response):
+            response.paused = clock.paused
+            return response
+
+        def get_rate(_request, response):
+            response.rate = clock.rate
+            return response
+
+        def set_rate(request, response):
+            response.success = clock.set_rate(request.rate)
+            return response
+
+        def play_next(_request, response):
+            response.success = clock.paused  # rosbag2: only while paused
+            self.play_next_requested = response.success
+            return response
+
+        self.create_service(IsPaused, "~/is_paused", is_paused)
+        self.create_service(GetRate, "~/get_rate", get_rate)
+        self.create_service(SetRate, "~/set_rate", set_rate)
+        self.create_service(PlayNext, "~/play_next", play_next)
+
+
+SERVE_EVERY = 0.05  # s: the control services are answered at least this often, even in a burst
+
+
 def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict,
-         on_damaged: Callable[[DamagedChunk], None] | None = None) -> int:
+         on_damaged: Callable[[DamagedChunk], None] | None = None, executor=None) -> int:
+    """Publish the selected messages paced by the node's PlaybackClock; how many. ``executor`` serves
+    the control services while waiting (None: no services, plain sleeps)."""
     played = 0
     first = bag.start_time
     if first is None:  # files without statistics: the first message of any topic
         first = next((m.log_time for m in bag.messages(on_damaged=on_damaged)), 0)
     t0_log = first + round(args.start * 1e9)
     end = None if args.playback_duration is None else t0_log + round(args.playback_duration * 1e9)
+    clock = node.clock
+    served = time.monotonic()
+
+    def wait(seconds: float) -> None:
+        nonlocal served
+        if executor is None:
+            time.sleep(min(seconds, SERVE_EVERY))
+        else:
+            executor.spin_once(timeout_sec=min(seconds, SERVE_EVERY))
+        served = time.monotonic()
+
     while True:
         messages = bag.messages(topics=node.publishers_by_topic, start=t0_log, stop=end, on_damaged=on_damaged)
-        wall0 = time.monotonic()
         last_clock = None
         clock_step = None if args.clock is None else int(1e9 / args.clock)
         for m in messages:
-            if stop["signal"] is not None:
-                return played
-            delay = wall0 + (m.log_time - t0_log) * 1e-9 / args.rate - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            offset = m.log_time - t0_log
+            while True:
+                if stop["signal"] is not None:
+                    return played
+                if node.play_next_requested:
+                    node.play_next_requested = False
+                    clock.step_to(offset)
+                    break
+                left = clock.seconds_until(offset)
+                if left <= 0:
+                    break
+                wait(left)
+            if executor is not None and time.monotonic() - served > SERVE_EVERY:
+                wait(0.0)
             if clock_step is not None and (last_clock is None or m.log_time - last_clock >= clock_step):
                 node.pub_clock.publish(Clock(clock=ros.to_stamp(m.log_time)))
                 last_clock = m.log_time
@@ -122,6 +195,7 @@ def play(node: PlayerNode, bag: BagReader, args: argparse.Namespace, stop: dict,
         time.sleep(DRAIN_SECONDS)
         if not args.loop:
             return played
+        node.clock = clock = PlaybackClock(clock.rate, clock.paused)  # the next loop starts at bag time 0
 
 
 def playable_topics(bag: BagReader, wanted: list[str] | None) -> dict:
@@ -161,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stop = ros.stop_on_signals()
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    node = PlayerNode(topics, args.remap)
+    node = PlayerNode(topics, args.remap, PlaybackClock(args.rate, paused=args.start_paused))
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
     try:
         deadline = time.monotonic() + 30.0
         for topic in args.wait_for_subscriber:
@@ -179,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             skipped.append(damage)
             print(f"player: skipped {damage.describe()}", file=sys.stderr)
 
-        played = play(node, bag, args, stop, skip if args.skip_damaged else None)
+        played = play(node, bag, args, stop, skip if args.skip_damaged else None, executor)
         gaps = f", skipped {len(skipped)} damaged chunk(s)" if skipped else ""
         print(f"player: published {played} messages from {args.bag}{gaps}", file=sys.stderr)
     except BagError as exc:
@@ -187,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         bag.close()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
