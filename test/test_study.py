@@ -1,6 +1,7 @@
 """The study: fast path vs reference, grid definitions, property checks on synthetic data, Dask."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -248,3 +249,34 @@ def test_radau_constants_diagonalise_the_radau_iia_matrix():
     block = fs.RADAU_TI @ np.linalg.inv(A) @ fs.RADAU_T  # real eigenvalue, then the complex pair as a 2 x 2 block
     mu = fs.RADAU_MU_COMPLEX
     assert np.allclose(block, [[fs.RADAU_MU_REAL, 0, 0], [0, mu.real, -mu.imag], [0, mu.imag, mu.real]], atol=1e-12)
+
+
+@pytest.mark.slow  # worker processes
+def test_a_custom_study_takes_a_robot_file_anywhere(tmp_path, capsys):
+    import csv
+
+    import yaml
+
+    from snake_energy.study.cli import main
+    from snake_sim.params import config_dir
+
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("n: [5]\ndelta: [20]\nomega: [90]\n")
+    robot = yaml.safe_load((config_dir() / "robots" / "paper.yaml").read_text())
+    (tmp_path / "same.yaml").write_text(yaml.safe_dump(robot))
+    robot["coefficients"]["c_n"] *= 2  # twice the normal drag: another robot
+    (tmp_path / "draggy.yaml").write_text(yaml.safe_dump(robot))
+
+    def study(preset: str) -> dict:
+        out = tmp_path / f"out_{Path(preset).stem}"
+        assert main(["custom", "--grid", str(grid), "--preset", preset, "--out", str(out), "--jobs", "1",
+                     "--no-progress"]) == 0
+        (row,) = csv.DictReader((out / "custom.csv").open())
+        return row
+
+    paper, same, draggy = study("paper"), study(str(tmp_path / "same.yaml")), study(str(tmp_path / "draggy.yaml"))
+    assert same["v_bar"] == paper["v_bar"] and same["p_avg"] == paper["p_avg"]
+    assert float(draggy["v_bar"]) != pytest.approx(float(paper["v_bar"]), rel=1e-3)
+    with pytest.raises(SystemExit):
+        main(["custom", "--grid", str(grid), "--preset", str(tmp_path / "none.yaml")])
+    assert "robot file not found" in capsys.readouterr().err

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from snake_sim import defaults
 from snake_sim.cli_format import DefaultsHelpFormatter
+from snake_sim.params import ParameterError, load_preset
 
 from .grid import FIGURES, GridError, study_cases, variant_cases
 from .report import figure, write_csv, write_report
@@ -44,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output directory (default out/study_NAME)")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--scheduler", default=None, help="run on a Dask cluster, e.g. tcp://host:8786")
-    parser.add_argument("--preset", default=defaults.PRESET, help="robot preset (default %(default)s)")
+    parser.add_argument("--preset", default=defaults.PRESET,
+                        help="robot preset: a name in config/robots or a path to a robot YAML file")
     parser.add_argument("--grid", type=Path, default=None, help="YAML grid for the custom study")
     parser.add_argument("--variants", dest="variants", action="store_true", default=None,
                         help="also rerun the delta sweeps under each reading of the paper (default for all)")
@@ -72,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     except GridError as exc:
         parser.error(str(exc))
     if args.preset != defaults.PRESET:
+        try:
+            load_preset(args.preset)  # a bad name or file is one line here, not a traceback from a worker
+        except ParameterError as exc:
+            parser.error(str(exc))
         cases = [replace(c, preset=args.preset) for c in cases]
     with_variants = args.name == "all" if args.variants is None else args.variants
     if with_variants:
