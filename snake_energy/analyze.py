@@ -506,8 +506,8 @@ def animate(data: dict, path: Path, fps: int = ANIMATION_FPS) -> Path:
 
         matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
         writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
-    path.parent.mkdir(parents=True, exist_ok=True)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         movie.save(str(path), writer=writer, dpi=90)
     except (OSError, RuntimeError, ValueError) as exc:
         raise AnalysisError(f"cannot write {path}: {exc}") from None
@@ -573,7 +573,10 @@ def main(argv: list[str] | None = None) -> int:
             raise AnalysisError(f"--animate {args.animate}: give a .gif or .mp4 file")
         open_bag(bag).close()  # no output directory for something that is not a bag
         if args.csv or not args.no_plots:
-            out.mkdir(parents=True, exist_ok=True)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise AnalysisError(f"cannot write to {out}: {exc.strerror or exc}") from None
         summary, data = analyze(bag, args.gait_period, args.preset, args.n, out if args.csv else None,
                                 frames=ANIMATION_FRAMES if args.animate else 0, show_progress=not args.no_progress)
         plots = [] if args.no_plots else plot(data, out)

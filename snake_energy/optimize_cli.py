@@ -255,7 +255,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"snake-optimize: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("out") / f"optimize_{args.gait}_n{n}"
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # under a file, or not writable: before any swim runs
+        print(f"snake-optimize: cannot write to {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     client = executor = None
     try:
         if args.scheduler:

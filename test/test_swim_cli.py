@@ -51,3 +51,22 @@ def test_bad_arguments_exit_2_with_a_message(args, message):
     r = _run(*args)
     assert r.returncode == 2
     assert message in r.stderr and "Traceback" not in r.stderr
+
+
+def test_outputs_under_a_file_and_binary_inputs_are_one_line_errors(tmp_path, capsys):
+    from snake_energy.optimize_cli import main as optimize
+    from snake_energy.study.cli import main as study
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    assert optimize(["--n", "5", "--evaluations", "10", "--out", str(blocker / "opt"), "--no-progress"]) == 2
+    for argv in (["custom", "--grid", str(binary)], ["fig2", "--out", str(blocker / "study")]):
+        with pytest.raises(SystemExit) as exit_:
+            study(argv)
+        assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert "cannot write to" in lines[0] and "Not a directory" in lines[0]
+    assert any("cannot read" in line and "binary.yaml" in line for line in lines)
+    assert sum("cannot write to" in line for line in lines) == 2 and "Traceback" not in "\n".join(lines)

@@ -83,7 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     if with_variants:
         cases += variant_cases(cases)
     out = args.out or Path("out") / f"study_{args.name}"
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # under a file, or not writable: before any swim runs
+        parser.error(f"cannot write to {out}: {exc.strerror or exc}")
     task = _Task(args.engine, args.rtol, args.t_max, args.extrapolate and args.engine == "fast", args.method)
     start = time.monotonic()
     client = None

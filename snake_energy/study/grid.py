@@ -86,7 +86,7 @@ def custom_cases(path: Path) -> list[Case]:
     ...: the cartesian product of every key."""
     try:
         spec = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, yaml.YAMLError, UnicodeDecodeError) as exc:  # a binary file is no grid either
         raise GridError(f"cannot read {path}: {exc}") from None
     if not isinstance(spec, dict):
         raise GridError(f"{path}: expected a mapping of parameter names to values")
