@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what the graph reports before discovery has named the node
+
 
 class PublisherLock:
     def __init__(self, topic: str) -> None:
@@ -28,11 +30,13 @@ class PublisherLock:
 
     def on_graph(self, publishers: Iterable[tuple[bytes, str]]) -> None:
         """The topic's publishers now, as (GID, node name)."""
-        present = dict(publishers)
+        present = {gid: ("" if name == UNKNOWN_NODE else name) for gid, name in publishers}
         if (self.gid is None or self.gid not in present) and len(present) == 1:
             ((self.gid, self.node_name),) = present.items()
-        others = sorted(name or "(unnamed)" for gid, name in present.items() if gid != self.gid)
-        if others and self.intruder is None:
+        elif present.get(self.gid):  # discovery may name a node only after its endpoints
+            self.node_name = present[self.gid]
+        others = sorted(name or "(not yet named)" for gid, name in present.items() if gid != self.gid)
+        if others and (self.intruder is None or self.intruder == "(not yet named)"):
             self.intruder = others[0]
 
     def admit(self, publisher_count: int) -> bool:

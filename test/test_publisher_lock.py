@@ -32,3 +32,12 @@ def test_a_message_seen_with_several_publishers_is_refused_even_if_the_graph_mis
     assert not lock.admit(2)
     assert lock.problem.startswith("refused messages on /snake/guidance")
     assert PublisherLock("/x").admit(0)  # a publisher gone while its message was queued
+
+
+def test_names_that_discovery_gives_late_replace_the_placeholder():
+    lock = PublisherLock("/snake/odom")
+    lock.on_graph([(SIM, "_NODE_NAME_UNKNOWN_")])
+    lock.on_graph([(SIM, "_NODE_NAME_UNKNOWN_"), (STRAY, "_NODE_NAME_UNKNOWN_")])
+    assert "(node '(not yet named)')" in lock.problem
+    lock.on_graph([(SIM, "simulator"), (STRAY, "player")])
+    assert "(node 'player', besides 'simulator')" in lock.problem
