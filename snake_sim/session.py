@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .fixed_step import FixedStepIntegrator, SimulationDiverged, StepResult
+from .imperfections import DelayLine, StateChannel
 from .lateness import LatenessWindow
 from .model import SnakeModel
 from .servo import CommandAnchor, JointCommand, ServoSetpoint
@@ -42,6 +43,7 @@ from .stamps import stamp_seconds
 Array = NDArray[np.float64]
 MODES = ("lockstep", "realtime")
 HISTORY_PERIODS = 2000  # states kept to anchor late real-time commands (2 s at 1 ms)
+TIMEOUT_ACTIONS = ("hold", "hold_position", "zero_torque")  # real time, after command_timeout without a command
 MAX_CATCH_UP = 10  # periods one real-time tick may advance (the next tick, due at once, goes on)
 # s a real-time run may fall behind its schedule and still catch up every period: this VM stalls whole
 # for 20-80 ms a few times a minute, and 10 periods (the earlier bound) dropped the rest of each.
@@ -89,6 +91,7 @@ class SimulationSession:
         command_timeout: float = 1.0, stall_error_after: float = 10.0,
         listener: Callable[[Event], None] | None = None,
         clock: Callable[[], float] = time.monotonic, history_periods: int = HISTORY_PERIODS,
+        command_delay: DelayLine | None = None, timeout_action: str = "hold",
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -107,6 +110,14 @@ class SimulationSession:
                              f"{stall_error_after}")
         self.command_timeout = float(command_timeout)
         self.stall_error_after = float(stall_error_after)
+        if timeout_action not in TIMEOUT_ACTIONS:
+            raise ValueError(f"timeout_action must be one of {TIMEOUT_ACTIONS}, got {timeout_action!r}")
+        if mode == "lockstep" and command_delay is not None:
+            raise ValueError("command latency, jitter and loss need realtime mode: in lockstep the simulator "
+                             "waits for the answer to its current state")
+        self.command_delay = command_delay  # real time: the bus between the controller and the joints
+        self.timeout_action = timeout_action  # real time: what the joints do when commands stop
+        self.timed_out = False
         self.listener = listener or (lambda _event: None)
         self.clock = clock
         self.history_periods = history_periods
@@ -122,6 +133,7 @@ class SimulationSession:
         self.paused = bool(start_paused)  # so that late subscribers (recorders, tests) see t = 0
         # waiting_since: when the session last advanced (or was released or reset); resends do not move it.
         self.wall_start = self.waiting_since = self._last_resend = self._last_diagnosis = clock()
+        self.last_command_wall = self.wall_start
         self._diagnosed_steps = self._diagnosed_dropped = 0
         self._restart()
 
@@ -135,6 +147,8 @@ class SimulationSession:
         self.held: JointCommand | ServoSetpoint | None = None
         self.held_answers: int | None = None  # real time: the stamp of the state ``held`` answers
         self.history: OrderedDict[int, tuple[Array, Array]] = OrderedDict()
+        if self.command_delay is not None:
+            self.command_delay.clear()  # commands on the bus answer states that no longer exist
         self._remember()
 
     # --- where the session is ---------------------------------------------------------------------
@@ -201,12 +215,11 @@ class SimulationSession:
         Lockstep: the answer to the current state advances the session (or waits while paused).
         Real time: the newest answer to a remembered state is held until a newer one arrives."""
         if self.mode == "realtime":
-            if stamp_ns not in self.history:
-                self.counters.stale += 1  # answers no state we remember: cannot anchor it
-                return False
-            if self.held_answers is None or stamp_ns > self.held_answers:
-                self.held, self.held_answers = command, stamp_ns
-            return True
+            self.last_command_wall, self.timed_out = self.clock(), False
+            if self.command_delay is not None:
+                self.command_delay.push(self.k, (command, stamp_ns))
+                return True
+            return self._hold(command, stamp_ns)
         if stamp_ns != self.stamp_ns:
             self.counters.stale += 1  # an answer to a state already advanced past (e.g. a resend)
             return False
@@ -216,14 +229,53 @@ class SimulationSession:
             self.step(command)
         return True
 
+    def _hold(self, command: JointCommand | ServoSetpoint, stamp_ns: int | None) -> bool:
+        """Real time: keep ``command`` in force if it is the newest answer (``stamp_ns`` None: a target
+        that answers no particular state)."""
+        if stamp_ns is None:
+            self.held, self.held_answers = command, None
+            return True
+        if stamp_ns not in self.history:
+            self.counters.stale += 1  # answers no state we remember: cannot anchor it
+            return False
+        if self.held_answers is None or stamp_ns > self.held_answers:
+            self.held, self.held_answers = command, stamp_ns
+        return True
+
     def hold_setpoint(self, setpoint: ServoSetpoint) -> None:
         """Real time: joint targets (ros2_control's position, velocity or effort interfaces) in force
         until the next; each period's command is computed from the state at its start."""
-        self.held, self.held_answers = setpoint, None
+        self.last_command_wall, self.timed_out = self.clock(), False
+        if self.command_delay is not None:
+            self.command_delay.push(self.k, (setpoint, None))
+        else:
+            self._hold(setpoint, None)
 
     def hold_torque(self, effort: Array) -> None:
         """A pure torque command (ros2_control's effort interface), in force until the next command."""
-        self.held, self.held_answers = JointCommand.pure_torque(effort), None
+        self.last_command_wall, self.timed_out = self.clock(), False
+        if self.command_delay is not None:
+            self.command_delay.push(self.k, (JointCommand.pure_torque(effort), None))
+        else:
+            self._hold(JointCommand.pure_torque(effort), None)
+
+    def _before_period(self) -> None:
+        """Real time, before each period: the commands the bus delivers now, then the timeout action."""
+        if self.command_delay is not None:
+            for command, stamp_ns in self.command_delay.due(self.k):
+                self._hold(command, stamp_ns)
+        if (self.timeout_action != "hold" and not self.timed_out
+                and self.clock() - self.last_command_wall > self.command_timeout):
+            self.timed_out = True
+            self.counters.timeouts += 1
+            joints = self.model.n - 1
+            if self.timeout_action == "zero_torque":
+                self.held = self.zero_command
+            else:  # hold_position: the joint servos keep the angles the commands left
+                phi, _ = self.joints()
+                self.held = ServoSetpoint(position=phi.copy(), velocity=np.zeros(joints), effort=np.zeros(joints),
+                                          kp=self.kp, kd=self.kd, kv=self.kd)
+            self.held_answers = None
 
     def tick(self) -> int:
         """Real time: advance the periods now due (at most MAX_CATCH_UP; more than MAX_BEHIND behind, the
@@ -247,9 +299,10 @@ class SimulationSession:
             c.dropped_periods += behind - owed
             self.wall_start += (behind - owed) * self.dt  # simulated time slips
             behind = owed
-        command = self.held or self.zero_command
         advanced = 0
         for _ in range(min(behind, MAX_CATCH_UP)):
+            self._before_period()
+            command = self.held or self.zero_command
             if self.held_answers is not None and self.held_answers not in self.history:
                 break  # a reset dropped the state it answers
             period = command.at(*self.joints()) if isinstance(command, ServoSetpoint) else command
@@ -335,6 +388,9 @@ class SimulationSession:
                                        "(is the controller running?)")
         elif self.mode == "lockstep" and not self.paused and now - self.waiting_since > self.command_timeout:
             level, message = "warn", f"waiting for a joint command for {now - self.waiting_since:.1f} s"
+        elif self.mode == "realtime" and self.timed_out:
+            level, message = "warn", (f"no joint command for {now - self.last_command_wall:.1f} s: "
+                                      f"{self.timeout_action.replace('_', ' ')} (command_timeout_action)")
         elif self.mode == "realtime" and not self.paused and (dropped_now or rate * self.dt < 0.9):
             level, message = "warn", "falling behind real time"
         else:
@@ -374,14 +430,17 @@ class SampledRun:
     effort: Array  # torque in force at t_k (left limit; zero at t_0)
     command_effort: Array  # (K, n-1) u_k sent for each period
     work: Array  # (K,) exact joint work per period
+    measured_phi: Array | None = None  # (K+1, n-1) with sensors: what the controller was sent
+    measured_phid: Array | None = None
 
 
 def run_sampled(
     model: SnakeModel, controller: CommandSource, x0: Array, dt: float, duration: float,
-    integrator: FixedStepIntegrator,
+    integrator: FixedStepIntegrator, sensors: StateChannel | None = None,
 ) -> SampledRun:
     """Lockstep without ROS: the controller answers each state t_k, the session advances on that answer;
-    raises SimulationDiverged."""
+    with ``sensors`` it answers the measured state, as the simulator node publishes it (the same draws
+    in the same order from the same seed); raises SimulationDiverged."""
     dt_ns = int(round(dt * 1e9))
     if dt_ns <= 0:
         raise ValueError(f"control period must be >= 1 ns, got {dt}")
@@ -394,12 +453,20 @@ def run_sampled(
     work = np.empty(steps)
     ts = np.array([stamp_seconds(k * dt_ns) for k in range(steps + 1)])
     xs[0] = session.x
+    measured = np.empty((2, steps + 1, joints)) if sensors is not None else None
     for k in range(steps):
-        command = controller.command(session.t, *session.joints())
+        phi, phid = session.joints()
+        if sensors is not None:
+            phi, phid = measured[0, k], measured[1, k] = sensors.measure(phi, phid)
+        command = controller.command(session.t, phi, phid)
         if session.step(command) is Event.FAILED:
             raise SimulationDiverged(session.failed)
         xs[k + 1], efforts[k + 1] = session.x, session.effort
         command_effort[k], work[k] = command.effort, session.last_step.work
+    if sensors is not None:
+        measured[0, steps], measured[1, steps] = sensors.measure(*session.joints())
     D = model.mats.D
     return SampledRun(t=ts, x=xs, phi=xs[:, model.layout.theta] @ D.T, phid=xs[:, model.layout.theta_dot] @ D.T,
-                      effort=efforts, command_effort=command_effort, work=work)
+                      effort=efforts, command_effort=command_effort, work=work,
+                      measured_phi=None if measured is None else measured[0],
+                      measured_phid=None if measured is None else measured[1])

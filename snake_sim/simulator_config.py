@@ -16,11 +16,12 @@ import numpy as np
 
 from . import defaults
 from .fixed_step import FixedStepIntegrator
+from .imperfections import MAX_DELAY_PERIODS, DelayLine, Imperfections
 from .methods import COMMAND_MODES, INTEGRATORS, MAX_SUBSTEPS
 from .model import SnakeModel
 from .node_params import check_ranges, param, runtime_names
 from .params import ParameterError, float_list, load_preset
-from .session import MODES, Event, SimulationSession
+from .session import MODES, TIMEOUT_ACTIONS, Event, SimulationSession
 from .topic_commands import COMMAND_INTERFACES
 
 HARDWARE_INTERFACES = ("native", "topic_based")
@@ -49,8 +50,11 @@ class SimulatorConfig:
                                   low=1, runtime=True)
     marker_decimation: int = param(defaults.MARKER_DECIMATION, "/snake/markers: with every k-th pose", low=1,
                                    runtime=True)
-    command_timeout: float = param(1.0, "lockstep: wall time without a command before a warning", "s", low=0,
-                                   low_open=True, runtime=True)
+    command_timeout: float = param(1.0, "wall time without a command before a warning (lockstep) or "
+                                   "command_timeout_action (realtime)", "s", low=0, low_open=True, runtime=True)
+    command_timeout_action: str = param("hold", "realtime, after command_timeout without a command: hold (the last "
+                                        "command stays), hold_position (the servos keep the angles), zero_torque",
+                                        choices=TIMEOUT_ACTIONS)
     stall_error_after: float = param(10.0, "lockstep: wall time without a command before an ERROR (stalled)", "s",
                                      low=0, low_open=True, runtime=True)
     default_kp: float = param(defaults.KP, "servo stiffness until /joint_command/gains says otherwise", "N m/rad",
@@ -70,9 +74,34 @@ class SimulatorConfig:
                                          "block declares for every joint", choices=COMMAND_INTERFACES)
     velocity_gain: float = param(defaults.KD, "topic_based: the joint module's velocity loop gain kv for velocity "
                                  "commands", "N m s/rad", low=0, low_open=True)
+    encoder_resolution: float = param(0.0, "imperfection: joint angle per encoder count; 0: exact", "rad", low=0)
+    angle_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint angles (std)", "rad", low=0)
+    rate_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint rates (std)", "rad/s",
+                              low=0)
+    state_latency: int = param(0, "imperfection, realtime: periods between a state and its publication", "periods",
+                               low=0, high=MAX_DELAY_PERIODS)
+    state_jitter: int = param(0, "imperfection, realtime: up to this many periods more, uniformly", "periods",
+                              low=0, high=MAX_DELAY_PERIODS)
+    state_loss: float = param(0.0, "imperfection, realtime: probability that a state is never published", low=0,
+                              high=0.99)
+    command_latency: int = param(0, "imperfection, realtime: periods between a command's arrival and its effect",
+                                 "periods", low=0, high=MAX_DELAY_PERIODS)
+    command_jitter: int = param(0, "imperfection, realtime: up to this many periods more, uniformly", "periods",
+                                low=0, high=MAX_DELAY_PERIODS)
+    command_loss: float = param(0.0, "imperfection, realtime: probability that a command is dropped", low=0,
+                                high=0.99)
+    imperfection_seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
     start_paused: bool = param(False, "hold t = 0 until ~/pause false")
     allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
                               "from one run", runtime=True)
+
+    def imperfections(self) -> Imperfections:
+        """The real-world imperfections these parameters turn on (ValueError for an impossible one)."""
+        return Imperfections(
+            encoder_resolution=float(self.encoder_resolution), angle_noise=float(self.angle_noise),
+            rate_noise=float(self.rate_noise), state_latency=self.state_latency, state_jitter=self.state_jitter,
+            state_loss=float(self.state_loss), command_latency=self.command_latency,
+            command_jitter=self.command_jitter, command_loss=float(self.command_loss), seed=self.imperfection_seed)
 
     def changed(self, changes: dict) -> SimulatorConfig:
         """This configuration with runtime ``changes`` applied; ValueError naming the first one refused."""
@@ -142,8 +171,17 @@ class SimulatorConfig:
             except ValueError as exc:
                 raise ValueError(f"velocity_gain {self.velocity_gain:g}: {exc}") from None
         integrator.warm_up(x0, self.control_period)
+        imperfections = self.imperfections()
+        if imperfections.delaying and self.mode != "realtime":
+            raise ValueError("state or command latency, jitter and loss need mode realtime: in lockstep the simulator "
+                             "waits for the answer to the state it has just sent")
+        command_delay = None
+        if imperfections.command_latency or imperfections.command_jitter or imperfections.command_loss:
+            command_delay = DelayLine(imperfections.command_latency, imperfections.command_jitter,
+                                      imperfections.command_loss, imperfections.generators()[1])
         return SimulationSession(
             model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,
+            command_delay=command_delay, timeout_action=self.command_timeout_action,
             kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)),
             stop_distance=float(self.stop_distance), start_paused=bool(self.start_paused),
             command_timeout=float(self.command_timeout), stall_error_after=float(self.stall_error_after),

@@ -27,6 +27,7 @@ from visualization_msgs.msg import MarkerArray
 from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
+from .imperfections import StateChannel
 from .robot_description import TopicBasedHardware, urdf
 from .servo import JointCommand
 from .session import Event
@@ -66,6 +67,12 @@ class SimulatorNode(Node):
         self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.command_decoder = cdr.JointStateDecoder(self.names)
         self.body = BodyMessages(self.model)
+        # What the sensors and the bus do to the published states (off by default): the truth stays in
+        # /snake/applied_work and /snake/odom.
+        imperfections = self.config.imperfections()
+        self.state_channel = (StateChannel(imperfections, imperfections.generators()[0])
+                              if imperfections.measuring or imperfections.delaying else None)
+        self.last_measured: tuple[int, bytes] | None = None  # (stamp, bytes): a resend repeats the measurement
         self.pub_links = pub(PoseArray, topics.LINKS, 10)
         self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
         self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
@@ -234,11 +241,10 @@ class SimulatorNode(Node):
 
     def publish_state(self, resend: bool = False) -> None:
         s = self.session
-        phi, phid = s.joints()
-        joint_states = self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort)
-        self.pub_joints.publish(joint_states)
-        if self.topic_commands is not None:
-            self.pub_robot_states.publish(joint_states)
+        for joint_states in self.joint_state_messages(resend):
+            self.pub_joints.publish(joint_states)
+            if self.topic_commands is not None:
+                self.pub_robot_states.publish(joint_states)
         if resend or s.k % self.config.clock_decimation == 0:
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         # The decimated topics in two halves, half a decimation apart: each one is a burst of messages
@@ -249,6 +255,20 @@ class SimulatorNode(Node):
             self.publish_motion()
         if resend or s.k % d == d // 2:
             self.publish_view(markers=resend or (s.k // d) % self.config.marker_decimation == 0)
+
+    def joint_state_messages(self, resend: bool) -> list[bytes]:
+        """The /joint_states to publish now: the true state, or what the sensors and the bus deliver."""
+        s = self.session
+        phi, phid = s.joints()
+        if self.state_channel is None:
+            return [self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort)]
+        if resend and self.last_measured is not None and self.last_measured[0] == s.stamp_ns:
+            return [self.last_measured[1]]  # the same reading again: a resend draws no new noise
+        out = []
+        for stamp_ns, phi_m, phid_m, effort in self.state_channel.send(s.k, s.stamp_ns, phi, phid, s.effort):
+            out.append(bytes(self.joints_encoder.encode(stamp_ns, phi_m, phid_m, effort)))
+            self.last_measured = (stamp_ns, out[-1])
+        return out
 
     def publish_motion(self) -> None:
         """/snake/applied_work and /snake/odom, at the same stamp: what the monitor and the guidance take."""
@@ -270,6 +290,10 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
+        if self.state_channel is not None:
+            values["states_lost"] = str(self.state_channel.line.lost)
+        if self.session.command_delay is not None:
+            values["commands_lost"] = str(self.session.command_delay.lost)
         values.update({topics.subscribers_key(p.topic_name): str(p.get_subscription_count())
                        for p in self.state_publishers})
         level, message = DIAGNOSTIC_LEVELS[d.level], d.message

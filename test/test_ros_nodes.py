@@ -16,6 +16,7 @@ from snake_energy.swim import SwimOptions, initial_state, swim
 from snake_sim import topics
 from snake_sim.cdr import JointStateEncoder
 from snake_sim.fixed_step import FixedStepIntegrator
+from snake_sim.imperfections import StateChannel
 from snake_sim.model import SnakeModel
 from snake_sim.params import load_preset
 from snake_sim.ros_interface import joint_names, to_stamp
@@ -55,6 +56,36 @@ def test_lockstep_three_processes_equal_the_ros_free_engine():
     assert np.max(np.abs(got_phid - run.phid)) < 1e-9
     assert np.max(np.abs(got_u - run.effort[1:])) < 1e-9
     assert list(states[0].name) == joint_names(N)
+
+
+def test_lockstep_with_noisy_quantized_encoders_equals_the_ros_free_engine_from_the_same_seed():
+    """The imperfections are seeded draws in a fixed order: the nodes' run is the ROS-free run with the
+    same sensors, to rounding, so a rehearsal repeats exactly."""
+    from snake_sim.simulator_config import SimulatorConfig
+
+    imperfect = {"encoder_resolution": 5e-4, "angle_noise": 2e-4, "rate_noise": 2e-3, "imperfection_seed": 7}
+    duration = 2.0
+    domain = fresh_domain()
+    states: dict[int, JointState] = {}
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, topics.JOINT_STATES,
+                                 lambda m: states.setdefault(stamp_ns(m.header.stamp), m), DEEP)
+        overrides = ["start_paused:=true", *(f"{k}:={v!r}" for k, v in imperfect.items())]
+        with nodes(domain, {"simulator": overrides, "controller": []}):
+            unpause(node, ex)
+            ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
+    assert ok
+    model, ctrl = paper_case()
+    imperfections = SimulatorConfig(**imperfect).imperfections()
+    sensors = StateChannel(imperfections, imperfections.generators()[0])
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model), sensors)
+    steps = int(round(duration * 1e3))
+    got_phi = np.array([states[k * 1_000_000].position for k in range(steps + 1)])
+    got_phid = np.array([states[k * 1_000_000].velocity for k in range(steps + 1)])
+    assert np.max(np.abs(got_phi - run.measured_phi)) < 1e-12 and np.max(np.abs(got_phid - run.measured_phid)) < 1e-12
+    counts = got_phi / 5e-4
+    assert np.max(np.abs(counts - np.round(counts))) < 1e-6  # whole encoder counts
+    assert 1e-4 < np.std(got_phid - run.phid) < 4e-3  # the rate noise, on the true rates of this run
 
 
 def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
