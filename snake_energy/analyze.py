@@ -358,6 +358,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                "gait_period": period, "cycles": len(book.energy_integral.completed),
                "first_stamp": book.first_stamp, **scan.result()}
     summary.update({f"monitor_{k}": monitor.get(k, math.nan) for k in ENERGY_TOPICS})
+    summary["tracking_rms_deg"] = tracking_rms_deg(series["phi"].series, series["phi_ref"].series, period)
     waypoints = None
     if guidance.samples:
         try:
@@ -369,6 +370,19 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         summary.update(guidance.summary(), path_length=length, energy_per_meter=book.energy / length)
     return summary, {"series": {k: v.series for k, v in series.items()}, "links": links, "robot": robot,
                      "guidance": cross_track.series, "waypoints": waypoints}
+
+
+def tracking_rms_deg(phi, phi_ref, period: float) -> float:
+    """RMS over joints and time of phi - phi* (deg) after the first gait cycle: the published joint
+    angles (what the sensors report) against the controller's references, at the references' stamps."""
+    t, angles = phi.arrays()
+    tr, ref = phi_ref.arrays()
+    keep = tr >= tr[0] + period if len(tr) else tr
+    if len(t) < 2 or not np.any(keep) or angles.shape[1] != ref.shape[1]:
+        return math.nan
+    tr, ref = tr[keep], ref[keep]
+    at = np.column_stack([np.interp(tr, t, angles[:, j]) for j in range(angles.shape[1])])
+    return math.degrees(float(np.sqrt(np.mean((at - ref) ** 2))))
 
 
 def validity(robot, t: np.ndarray, phi: np.ndarray) -> dict:
@@ -546,6 +560,8 @@ def format_summary(s: dict) -> str:
                          "after settling, "
                          f"{s['energy_per_meter']:.4g} J per metre of path"]
                         if "cross_track_final" in s else []),
+                      *([f"  joint tracking error     {s['tracking_rms_deg']:12.6g} deg   (RMS of phi - phi* after the "
+                         "first gait cycle)"] if math.isfinite(s.get("tracking_rms_deg", math.nan)) else []),
                       f"  largest joint angle      {s['max_joint_angle_deg']:12.6g} deg"
                       + ("" if s.get("links_cross_at") is None else
                          f"  (WARNING: links cross from t = {s['links_cross_at']:.3f} s; the model has no contact)")])

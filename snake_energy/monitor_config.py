@@ -27,3 +27,6 @@ class MonitorConfig:
     energy_source: str = param("joint_states", "joint_states: eq. (22) from /joint_states and /joint_command "
                                "(any robot); applied_work: the simulator's exact /snake/applied_work",
                                choices=ENERGY_SOURCES)
+    measured_energy: bool = param(False, "with energy_source applied_work: also integrate eq. (22) from the "
+                                  "published /joint_states and /joint_command onto /snake/energy/energy_measured, "
+                                  "what the robot's own (noisy, quantized) sensors would report")

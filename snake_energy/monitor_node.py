@@ -51,6 +51,7 @@ class EnergyMonitorNode(Node):
         self.n = robot.n
         self.names = ros.joint_names(self.n)
         self.samples = 0
+        self.measured_samples = 0
         self.rejected = 0
         self.cycles_published = 0
         self.cot_published = None
@@ -64,6 +65,16 @@ class EnergyMonitorNode(Node):
         # Every input's first publisher is locked in: a stray one is refused and turns the status to ERROR.
         self.inputs = ros.TrustedInputs(self)
         subscribe = self.inputs.subscribe
+        self.measured: EnergyBook | None = None  # eq. (22) from the published states beside the applied work
+        if source == "applied_work" and config.measured_energy:
+            self.measured = EnergyBook(robot.total_mass, period, energy_source="joint_states",
+                                       command_wait=None if command_wait == -1 else command_wait)
+            self.pub_measured = pub(topics.ENERGY_MEASURED)
+            self.decoder = cdr.JointStateDecoder(self.names)
+            subscribe(JointState, topics.JOINT_STATES, self.on_measured_joints, ros.QOS_DEEP, raw=True,
+                      each_message=False)
+            subscribe(JointState, topics.JOINT_COMMAND, self.on_measured_command, ros.QOS_DEEP, raw=True,
+                      each_message=False)
         if source == "applied_work":
             self.work_decoder = cdr.JointStateDecoder([topics.APPLIED_WORK_NAME])
             subscribe(JointState, topics.APPLIED_WORK, self.on_applied_work, ros.QOS_DEEP, raw=True)
@@ -106,6 +117,28 @@ class EnergyMonitorNode(Node):
             self.pub_power.publish(cdr.encode_float64(self.book.power))
             self._publish_energy(self.book.energy)
         self._publish_new_results()
+
+    def on_measured_joints(self, data: bytes) -> None:
+        """A /joint_states for the measured energy (applied_work with measured_energy)."""
+        try:
+            msg = self.decoder(data)
+            phid, u = ros.joint_arrays(msg, self.names, ("velocity", "effort"))
+        except (cdr.CdrError, ros.MessageRejected) as exc:
+            self._reject("joint state", exc)
+            return
+        if self.measured.add_joint_sample(stamps.stamp_seconds(msg.stamp_ns), u, phid):
+            self.measured_samples += 1
+            if self.measured_samples % self.decimation == 0:
+                self.pub_measured.publish(cdr.encode_float64(self.measured.energy))
+
+    def on_measured_command(self, data: bytes) -> None:
+        try:
+            msg = self.decoder(data)
+            (u,) = ros.joint_arrays(msg, self.names, ("effort",))
+        except (cdr.CdrError, ros.MessageRejected) as exc:
+            self._reject("joint command", exc)
+            return
+        self.measured.add_command(stamps.stamp_seconds(msg.stamp_ns), u)
 
     def on_applied_work(self, data: bytes) -> None:
         """A /snake/applied_work (CDR bytes)."""
@@ -196,6 +229,8 @@ class EnergyMonitorNode(Node):
             ("refused_foreign", sum(lock.refused for lock in self.inputs.locks.values())),
             ("first_stamp_s", math.nan if b.first_stamp is None else b.first_stamp))]
         st.values.append(KeyValue(key="energy_source", value=b.energy_source))
+        if self.measured is not None:
+            st.values.append(KeyValue(key="energy_measured_J", value=f"{self.measured.energy:.6g}"))
         if self.guidance.samples:
             g = self.guidance.summary()
             st.values += [KeyValue(key="energy_per_meter_J_m", value=f"{self.guidance.energy_per_meter(b.energy):.6g}"),

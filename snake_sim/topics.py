@@ -40,6 +40,7 @@ GUIDANCE = "/snake/guidance"  # diagnostic_msgs/DiagnosticArray: cross-track err
 ENERGY_PREFIX = "/snake/energy"
 ENERGY_NAMES = ("power", "energy", "p_avg", "v_bar", "cot", "distance")
 PATH_ENERGY_NAMES = ("energy_per_meter", "cot_path", "cross_track_rms")
+ENERGY_MEASURED = "energy_measured"  # with measured_energy: eq. (22) from the published joint states
 
 
 def energy(name: str) -> str:

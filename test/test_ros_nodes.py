@@ -67,14 +67,21 @@ def test_lockstep_with_noisy_quantized_encoders_equals_the_ros_free_engine_from_
     duration = 2.0
     domain = fresh_domain()
     states: dict[int, JointState] = {}
+    energy: dict[str, list[float]] = {"energy": [], topics.ENERGY_MEASURED: []}
     with listener(domain) as (node, ex):
         node.create_subscription(JointState, topics.JOINT_STATES,
                                  lambda m: states.setdefault(stamp_ns(m.header.stamp), m), DEEP)
+        for name, values in energy.items():
+            node.create_subscription(Float64, topics.energy(name), lambda m, v=values: v.append(m.data), DEEP)
         overrides = ["start_paused:=true", *(f"{k}:={v!r}" for k, v in imperfect.items())]
-        with nodes(domain, {"simulator": overrides, "controller": []}):
+        with nodes(domain, {"simulator": overrides, "controller": [], "energy_monitor": ["measured_energy:=true"]}):
             unpause(node, ex)
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
+            spin_until(ex, lambda: False, timeout=0.5)
     assert ok
+    # The monitor reports the work applied and, beside it, what the noisy sensors make of it.
+    applied, measured = energy["energy"][-1], energy[topics.ENERGY_MEASURED][-1]
+    assert applied > 0.5 and measured != applied and measured == pytest.approx(applied, rel=0.2)
     model, ctrl = paper_case()
     imperfections = SimulatorConfig(**imperfect).imperfections()
     sensors = StateChannel(imperfections, imperfections.generators()[0])

@@ -62,7 +62,10 @@ def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
     return {"late_ticks": number("late_ticks", int), "dropped_periods": number("dropped_periods", int),
             "lateness_p50_s": number("lateness_p50_s"), "lateness_p99_s": number("lateness_p99_s"),
             "max_lateness_s": number("max_lateness_s"),
-            "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None}
+            "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None,
+            # the imperfections and the timeout action, when on (docs/hil.md)
+            **{key: number(key, int) for key in ("states_lost", "commands_lost") if key in status},
+            **({"command_timeouts": number("command_timeouts", int)} if status.get("mode") == "realtime" else {})}
 
 
 class Next(enum.Enum):
@@ -150,6 +153,8 @@ class SwimProgress:
             "real_time_factor": self.sim_time / wall if wall > 0 else math.nan,
             "reached": self.reached(), "timing": timing(self.simulator_status),
         }
+        if topics.ENERGY_MEASURED in self.latest:  # the monitor's measured_energy: what the sensors report
+            out["energy_measured"] = self.latest[topics.ENERGY_MEASURED]
         if path is not None:
             g = self.guidance
             out.update(reached=self.path_complete, ended="path complete" if self.path_complete else "time limit",
@@ -178,6 +183,8 @@ def format_summary(s: Mapping, distance: float) -> str:
         f"  forward velocity v_bar: {per_cycle(s['v_bar'], '.4f', 'm/s', period)}  (last complete gait cycle)",
         f"  average power P_avg:    {per_cycle(s['p_avg'], '.4f', 'W', period)}    (last complete gait cycle)",
         f"  energy:                 {s['energy']:.4f} J    (from t = 0, start-up included)",
+        *([f"  energy measured:        {s['energy_measured']:.4f} J    (eq. 22 from the published joint states: "
+           "what the robot's sensors report)"] if "energy_measured" in s else []),
         f"  cost of transportation: {s['cot']:.5f}",
         f"  distance:               {s['distance']:.4f} m",
         f"  simulated time:         {s['sim_time']:.3f} s",

@@ -42,7 +42,7 @@ class Watcher:
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("swim_launcher", context=self.context)
         raw = functools.partial(self.on_raw, cdr.CdrError)
-        for name in SUMMARY_ENERGY:
+        for name in (*SUMMARY_ENERGY, topics.ENERGY_MEASURED):
             topic = topics.energy(name)
             self.node.create_subscription(Float64, topic, functools.partial(
                 raw, topic, cdr.decode_float64, functools.partial(self.on_energy, name)), ros.QOS_STREAM, raw=True)
