@@ -110,6 +110,12 @@ class StateChannel:
         self.rng = rng
         self.line = DelayLine(imperfections.state_latency, imperfections.state_jitter, imperfections.state_loss, rng)
 
+    @property
+    def delaying(self) -> bool:
+        """Whether states can arrive late or not at all."""
+        imp = self.imp
+        return bool(imp.state_latency or imp.state_jitter or imp.state_loss)
+
     def measure(self, phi: Array, phid: Array) -> tuple[Array, Array]:
         """Noise on angle and rate, then the encoder's counts."""
         imp = self.imp

@@ -92,6 +92,7 @@ class SimulationSession:
         listener: Callable[[Event], None] | None = None,
         clock: Callable[[], float] = time.monotonic, history_periods: int = HISTORY_PERIODS,
         command_delay: DelayLine | None = None, timeout_action: str = "hold",
+        sensors: StateChannel | None = None,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -112,10 +113,16 @@ class SimulationSession:
         self.stall_error_after = float(stall_error_after)
         if timeout_action not in TIMEOUT_ACTIONS:
             raise ValueError(f"timeout_action must be one of {TIMEOUT_ACTIONS}, got {timeout_action!r}")
-        if mode == "lockstep" and command_delay is not None:
-            raise ValueError("command latency, jitter and loss need realtime mode: in lockstep the simulator "
-                             "waits for the answer to its current state")
-        self.command_delay = command_delay  # real time: the bus between the controller and the joints
+        self.command_delay = command_delay  # the bus between the controller and the joints
+        # What the sensors and the bus deliver of each state (None: the true state, at once). In lockstep
+        # with a bus the session waits for the answer to the newest state delivered, and a period in
+        # which none is delivered (latency, loss) runs on the command in force: the same seed, the same run.
+        self.sensors = sensors
+        self.bus = mode == "lockstep" and (command_delay is not None or (sensors is not None and sensors.delaying))
+        self.outbox: list[tuple] = []  # measured states to publish: (stamp ns, phi, phid, effort)
+        self.awaiting = 0  # lockstep with a bus: the stamp of the newest state delivered
+        self.unanswered = False  # lockstep with a bus: whether that state still waits for its answer
+        self.pending: tuple | None = None  # lockstep with a bus: an answer that came while paused
         self.timeout_action = timeout_action  # real time: what the joints do when commands stop
         self.timed_out = False
         self.listener = listener or (lambda _event: None)
@@ -150,6 +157,11 @@ class SimulationSession:
         if self.command_delay is not None:
             self.command_delay.clear()  # commands on the bus answer states that no longer exist
         self._remember()
+        if self.sensors is not None:
+            self.sensors.line.clear()
+            self.outbox = []
+            self.pending = None
+            self._measure()
 
     # --- where the session is ---------------------------------------------------------------------
     @property
@@ -173,8 +185,22 @@ class SimulationSession:
         pos = self.model.layout.position
         return math.hypot(*(self.x[pos] - self.x0[pos]))
 
+    def _measure(self) -> None:
+        """The current state through the sensors and the bus, into the outbox."""
+        if self.sensors is None:
+            return
+        delivered = self.sensors.send(self.k, self.stamp_ns, *self.joints(), self.effort)
+        self.outbox.extend(delivered)
+        if delivered:
+            self.awaiting, self.unanswered = delivered[-1][0], True
+
+    def take_outbox(self) -> list[tuple]:
+        """The measured states delivered since the last call (for the node to publish), oldest first."""
+        out, self.outbox = self.outbox, []
+        return out
+
     def _remember(self) -> None:
-        if self.mode == "realtime":
+        if self.mode == "realtime" or self.bus:
             self.history[self.stamp_ns] = self.joints()
             while len(self.history) > self.history_periods:
                 self.history.popitem(last=False)
@@ -200,6 +226,7 @@ class SimulationSession:
         self.counters.steps += 1
         self.waiting_since = self.clock()
         self._remember()
+        self._measure()
         if self.stop_distance > 0 and self.distance() >= self.stop_distance:
             self.reached = self.paused = True
             return self._report(Event.REACHED)
@@ -220,6 +247,16 @@ class SimulationSession:
                 self.command_delay.push(self.k, (command, stamp_ns))
                 return True
             return self._hold(command, stamp_ns)
+        if self.bus:
+            if stamp_ns != self.awaiting or not self.unanswered:
+                self.counters.stale += 1  # an answer to a state the bus has delivered a newer one since
+                return False
+            self.unanswered = False
+            if self.paused or self.failed:
+                self.pending = (command, stamp_ns)
+            else:
+                self._bus_step(command, stamp_ns)
+            return True
         if stamp_ns != self.stamp_ns:
             self.counters.stale += 1  # an answer to a state already advanced past (e.g. a resend)
             return False
@@ -228,6 +265,28 @@ class SimulationSession:
         else:
             self.step(command)
         return True
+
+    def _bus_step(self, command: JointCommand, stamp_ns: int) -> None:
+        """Lockstep with a bus: the answer to the newest delivered state goes onto the command bus; the
+        periods run on the command in force until the bus delivers another state to answer."""
+        self.last_command_wall = self.clock()
+        if self.command_delay is not None:
+            self.command_delay.push(self.k, (command, stamp_ns))
+        else:
+            self.held, self.held_answers = command, stamp_ns
+        self._bus_run()
+
+    def _bus_run(self) -> None:
+        """Lockstep with a bus: step on the command in force until a state is delivered to answer."""
+        while not (self.paused or self.failed):
+            if self.command_delay is not None:
+                for due, answers in self.command_delay.due(self.k):
+                    self.held, self.held_answers = due, answers
+            answers = self.held_answers if self.held_answers in self.history else None
+            if self.step(self.held or self.zero_command, answers) is not Event.STEPPED:
+                return
+            if self.unanswered:
+                return  # a state is out: wait for its answer
 
     def _hold(self, command: JointCommand | ServoSetpoint, stamp_ns: int | None) -> bool:
         """Real time: keep ``command`` in force if it is the newest answer (``stamp_ns`` None: a target
@@ -320,8 +379,12 @@ class SimulationSession:
 
     def watchdog(self) -> float | None:
         """Lockstep: seconds waited for a command when over the timeout (counted), else None; resends
-        the state a command has not answered every RESEND_AFTER (a controller that started late)."""
+        the state a command has not answered every RESEND_AFTER (a controller that started late). With
+        a bus and no state delivered to answer (latency at the start, a lost state), it runs on."""
         if self.paused or self.failed:
+            return None
+        if self.bus and not self.unanswered:
+            self._bus_run()
             return None
         now = self.clock()
         waited = now - self.waiting_since
@@ -365,6 +428,13 @@ class SimulationSession:
             return True
         self.waiting_since = self.clock()
         self._report(Event.RESEND)  # whoever joined during the pause sees the current state
+        if self.bus:
+            if self.pending is not None and not self.failed:
+                (command, stamp_ns), self.pending = self.pending, None
+                self._bus_step(command, stamp_ns)
+            elif not self.unanswered:
+                self._bus_run()
+            return True
         if self.held is not None and not self.failed:
             command, self.held = self.held, None
             self.step(command)
@@ -436,35 +506,60 @@ class SampledRun:
 
 def run_sampled(
     model: SnakeModel, controller: CommandSource, x0: Array, dt: float, duration: float,
-    integrator: FixedStepIntegrator, sensors: StateChannel | None = None,
+    integrator: FixedStepIntegrator, sensors: StateChannel | None = None, command_delay: DelayLine | None = None,
 ) -> SampledRun:
     """Lockstep without ROS: the controller answers each state t_k, the session advances on that answer;
-    with ``sensors`` it answers the measured state, as the simulator node publishes it (the same draws
-    in the same order from the same seed); raises SimulationDiverged."""
+    with ``sensors`` (and ``command_delay``) the controller answers each state the sensors and the bus
+    deliver, in order, as it answers the simulator node's /joint_states (the same draws in the same order
+    from the same seed); raises SimulationDiverged."""
     dt_ns = int(round(dt * 1e9))
     if dt_ns <= 0:
         raise ValueError(f"control period must be >= 1 ns, got {dt}")
     steps = int(round(duration / dt))
-    session = SimulationSession(model, integrator, x0, dt_ns)
     joints = model.n - 1
     xs = np.empty((steps + 1, model.layout.size))
     efforts = np.zeros((steps + 1, joints))
     command_effort = np.empty((steps, joints))
     work = np.empty(steps)
     ts = np.array([stamp_seconds(k * dt_ns) for k in range(steps + 1)])
-    xs[0] = session.x
-    measured = np.empty((2, steps + 1, joints)) if sensors is not None else None
-    for k in range(steps):
-        phi, phid = session.joints()
-        if sensors is not None:
-            phi, phid = measured[0, k], measured[1, k] = sensors.measure(phi, phid)
-        command = controller.command(session.t, phi, phid)
-        if session.step(command) is Event.FAILED:
-            raise SimulationDiverged(session.failed)
-        xs[k + 1], efforts[k + 1] = session.x, session.effort
-        command_effort[k], work[k] = command.effort, session.last_step.work
-    if sensors is not None:
-        measured[0, steps], measured[1, steps] = sensors.measure(*session.joints())
+    measured = np.full((2, steps + 1, joints), np.nan) if sensors is not None else None
+    if sensors is None and command_delay is None:
+        session = SimulationSession(model, integrator, x0, dt_ns)
+        xs[0] = session.x
+        for k in range(steps):
+            command = controller.command(session.t, *session.joints())
+            if session.step(command) is Event.FAILED:
+                raise SimulationDiverged(session.failed)
+            xs[k + 1], efforts[k + 1] = session.x, session.effort
+            command_effort[k], work[k] = command.effort, session.last_step.work
+    else:
+        def record(event: Event) -> None:
+            k = session.k
+            if event in (Event.STEPPED, Event.REACHED) and 0 < k <= steps:
+                xs[k], efforts[k] = session.x, session.effort
+                command_effort[k - 1] = (session.held or session.zero_command).effort
+                work[k - 1] = session.last_step.work
+
+        session = SimulationSession(model, integrator, x0, dt_ns, sensors=sensors, command_delay=command_delay,
+                                    listener=record)
+        xs[0] = session.x
+        while session.k < steps:
+            delivered = session.take_outbox()
+            for stamp_ns, phi, phid, _effort in delivered:
+                k = stamp_ns // dt_ns
+                if measured is not None and k <= steps:
+                    measured[0, k], measured[1, k] = phi, phid
+                session.offer(controller.command(stamp_seconds(stamp_ns), phi, phid), stamp_ns)
+                if session.k >= steps:
+                    break
+            if not delivered:
+                session.watchdog()  # nothing to answer: the session runs on
+            if session.failed:
+                raise SimulationDiverged(session.failed)
+        for stamp_ns, phi, phid, _effort in session.take_outbox():  # delivered with the last period
+            k = stamp_ns // dt_ns
+            if measured is not None and k <= steps:
+                measured[0, k], measured[1, k] = phi, phid
     D = model.mats.D
     return SampledRun(t=ts, x=xs, phi=xs[:, model.layout.theta] @ D.T, phid=xs[:, model.layout.theta_dot] @ D.T,
                       effort=efforts, command_effort=command_effort, work=work,

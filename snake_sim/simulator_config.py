@@ -16,7 +16,7 @@ import numpy as np
 
 from . import defaults
 from .fixed_step import FixedStepIntegrator
-from .imperfections import MAX_DELAY_PERIODS, DelayLine, Imperfections
+from .imperfections import MAX_DELAY_PERIODS, DelayLine, Imperfections, StateChannel
 from .methods import COMMAND_MODES, INTEGRATORS, MAX_SUBSTEPS
 from .model import SnakeModel
 from .node_params import check_ranges, param, runtime_names
@@ -172,16 +172,15 @@ class SimulatorConfig:
                 raise ValueError(f"velocity_gain {self.velocity_gain:g}: {exc}") from None
         integrator.warm_up(x0, self.control_period)
         imperfections = self.imperfections()
-        if imperfections.delaying and self.mode != "realtime":
-            raise ValueError("state or command latency, jitter and loss need mode realtime: in lockstep the simulator "
-                             "waits for the answer to the state it has just sent")
+        state_rng, command_rng = imperfections.generators()
+        sensors = StateChannel(imperfections, state_rng) if imperfections.active else None
         command_delay = None
         if imperfections.command_latency or imperfections.command_jitter or imperfections.command_loss:
             command_delay = DelayLine(imperfections.command_latency, imperfections.command_jitter,
-                                      imperfections.command_loss, imperfections.generators()[1])
+                                      imperfections.command_loss, command_rng)
         return SimulationSession(
             model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,
-            command_delay=command_delay, timeout_action=self.command_timeout_action,
+            command_delay=command_delay, timeout_action=self.command_timeout_action, sensors=sensors,
             kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)),
             stop_distance=float(self.stop_distance), start_paused=bool(self.start_paused),
             command_timeout=float(self.command_timeout), stall_error_after=float(self.stall_error_after),

@@ -27,7 +27,6 @@ from visualization_msgs.msg import MarkerArray
 from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
-from .imperfections import StateChannel
 from .robot_description import TopicBasedHardware, urdf
 from .servo import JointCommand
 from .session import Event
@@ -67,12 +66,9 @@ class SimulatorNode(Node):
         self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.command_decoder = cdr.JointStateDecoder(self.names)
         self.body = BodyMessages(self.model)
-        # What the sensors and the bus do to the published states (off by default): the truth stays in
-        # /snake/applied_work and /snake/odom.
-        imperfections = self.config.imperfections()
-        self.state_channel = (StateChannel(imperfections, imperfections.generators()[0])
-                              if imperfections.measuring or imperfections.delaying else None)
-        self.last_measured: tuple[int, bytes] | None = None  # (stamp, bytes): a resend repeats the measurement
+        # What the sensors and the bus deliver (the session's, off by default) is what /joint_states
+        # carries; the truth stays in /snake/applied_work and /snake/odom.
+        self.last_measured: bytes | None = None  # a resend repeats the last delivery: no new draws
         self.pub_links = pub(PoseArray, topics.LINKS, 10)
         self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
         self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
@@ -259,15 +255,14 @@ class SimulatorNode(Node):
     def joint_state_messages(self, resend: bool) -> list[bytes]:
         """The /joint_states to publish now: the true state, or what the sensors and the bus deliver."""
         s = self.session
-        phi, phid = s.joints()
-        if self.state_channel is None:
+        if s.sensors is None:
+            phi, phid = s.joints()
             return [self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort)]
-        if resend and self.last_measured is not None and self.last_measured[0] == s.stamp_ns:
-            return [self.last_measured[1]]  # the same reading again: a resend draws no new noise
-        out = []
-        for stamp_ns, phi_m, phid_m, effort in self.state_channel.send(s.k, s.stamp_ns, phi, phid, s.effort):
-            out.append(bytes(self.joints_encoder.encode(stamp_ns, phi_m, phid_m, effort)))
-            self.last_measured = (stamp_ns, out[-1])
+        out = [bytes(self.joints_encoder.encode(*delivered)) for delivered in s.take_outbox()]
+        if out:
+            self.last_measured = out[-1]
+        elif resend and self.last_measured is not None:
+            out = [self.last_measured]  # the same reading again: a resend draws no new noise
         return out
 
     def publish_motion(self) -> None:
@@ -290,8 +285,8 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
-        if self.state_channel is not None:
-            values["states_lost"] = str(self.state_channel.line.lost)
+        if self.session.sensors is not None:
+            values["states_lost"] = str(self.session.sensors.line.lost)
         if self.session.command_delay is not None:
             values["commands_lost"] = str(self.session.command_delay.lost)
         values.update({topics.subscribers_key(p.topic_name): str(p.get_subscription_count())

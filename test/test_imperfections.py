@@ -94,6 +94,28 @@ def test_when_commands_stop_the_joints_do_what_command_timeout_action_says(actio
     assert not session.timed_out and np.allclose(session.effort, 0.2)
 
 
-def test_latency_and_loss_need_realtime():
-    with pytest.raises(ValueError, match="need mode realtime"):
-        SimulatorConfig(state_loss=0.1).session()
+def rehearsal_run(seed: int, duration: float = 1.0):
+    from snake_control import Gait, GaitController, JointPD
+    from snake_energy.swim import initial_state
+    from snake_sim.session import run_sampled
+
+    config = SimulatorConfig(encoder_resolution=1e-3, angle_noise=2e-4, rate_noise=5e-3, state_latency=2,
+                             state_jitter=1, state_loss=0.02, command_latency=1, command_jitter=1,
+                             command_loss=0.02, imperfection_seed=seed)
+    session = config.session()
+    model = session.model
+    controller = GaitController(Gait.from_degrees(model.n, 20.0, 70.0, 20.0, 0.0), JointPD.create(model.n - 1))
+    imperfections = config.imperfections()
+    states, commands = imperfections.generators()
+    return run_sampled(model, controller, initial_state(model, controller), 1e-3, duration, session.integrator,
+                       StateChannel(imperfections, states),
+                       DelayLine(config.command_latency, config.command_jitter, config.command_loss, commands))
+
+
+def test_lockstep_with_a_late_lossy_bus_repeats_exactly_from_the_same_seed():
+    a, b, c = rehearsal_run(3), rehearsal_run(3), rehearsal_run(4)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.measured_phi, b.measured_phi, equal_nan=True)
+    assert not np.array_equal(a.x, c.x)
+    delivered = ~np.isnan(a.measured_phi[:, 0])
+    assert 0.9 < delivered.mean() < 1.0  # some states lost on the bus, none of the rest held back for ever
+    assert np.all(np.isfinite(a.x)) and np.max(np.abs(a.phi - a.measured_phi)[delivered]) < 0.01

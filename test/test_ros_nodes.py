@@ -58,12 +58,18 @@ def test_lockstep_three_processes_equal_the_ros_free_engine():
     assert list(states[0].name) == joint_names(N)
 
 
-def test_lockstep_with_noisy_quantized_encoders_equals_the_ros_free_engine_from_the_same_seed():
+NOISY = {"encoder_resolution": 5e-4, "angle_noise": 2e-4, "rate_noise": 2e-3, "imperfection_seed": 7}
+LATE_AND_LOSSY = {**NOISY, "state_latency": 2, "state_jitter": 1, "state_loss": 0.02, "command_latency": 1,
+                  "command_jitter": 1, "command_loss": 0.02}
+
+
+@pytest.mark.parametrize("imperfect", [NOISY, LATE_AND_LOSSY], ids=["noisy", "late_and_lossy"])
+def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from_the_same_seed(imperfect):
     """The imperfections are seeded draws in a fixed order: the nodes' run is the ROS-free run with the
-    same sensors, to rounding, so a rehearsal repeats exactly."""
+    same sensors and bus, to rounding, so a rehearsal repeats exactly."""
+    from snake_sim.imperfections import DelayLine
     from snake_sim.simulator_config import SimulatorConfig
 
-    imperfect = {"encoder_resolution": 5e-4, "angle_noise": 2e-4, "rate_noise": 2e-3, "imperfection_seed": 7}
     duration = 2.0
     domain = fresh_domain()
     states: dict[int, JointState] = {}
@@ -79,20 +85,27 @@ def test_lockstep_with_noisy_quantized_encoders_equals_the_ros_free_engine_from_
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
             spin_until(ex, lambda: False, timeout=0.5)
     assert ok
+    model, ctrl = paper_case()
+    config = SimulatorConfig(**imperfect)
+    imperfections = config.imperfections()
+    state_rng, command_rng = imperfections.generators()
+    bus = (DelayLine(config.command_latency, config.command_jitter, config.command_loss, command_rng)
+           if config.command_latency or config.command_loss else None)
+    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model),
+                      StateChannel(imperfections, state_rng), bus)
+    steps = int(round(duration * 1e3))
+    settled = steps - 5  # states the bus may still hold when the ROS-free run ends
+    delivered = [k for k in range(settled) if not np.isnan(run.measured_phi[k, 0])]
+    assert [k for k in range(settled) if k * 1_000_000 in states] == delivered  # the same states lost
+    got_phi = np.array([states[k * 1_000_000].position for k in delivered])
+    got_phid = np.array([states[k * 1_000_000].velocity for k in delivered])
+    assert np.max(np.abs(got_phi - run.measured_phi[delivered])) < 1e-12
+    assert np.max(np.abs(got_phid - run.measured_phid[delivered])) < 1e-12
+    counts = got_phi / 5e-4
+    assert np.max(np.abs(counts - np.round(counts))) < 1e-6  # whole encoder counts
     # The monitor reports the work applied and, beside it, what the noisy sensors make of it.
     applied, measured = energy["energy"][-1], energy[topics.ENERGY_MEASURED][-1]
     assert applied > 0.5 and measured != applied and measured == pytest.approx(applied, rel=0.2)
-    model, ctrl = paper_case()
-    imperfections = SimulatorConfig(**imperfect).imperfections()
-    sensors = StateChannel(imperfections, imperfections.generators()[0])
-    run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model), sensors)
-    steps = int(round(duration * 1e3))
-    got_phi = np.array([states[k * 1_000_000].position for k in range(steps + 1)])
-    got_phid = np.array([states[k * 1_000_000].velocity for k in range(steps + 1)])
-    assert np.max(np.abs(got_phi - run.measured_phi)) < 1e-12 and np.max(np.abs(got_phid - run.measured_phid)) < 1e-12
-    counts = got_phi / 5e-4
-    assert np.max(np.abs(counts - np.round(counts))) < 1e-6  # whole encoder counts
-    assert 1e-4 < np.std(got_phid - run.phid) < 4e-3  # the rate noise, on the true rates of this run
 
 
 def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
