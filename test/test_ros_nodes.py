@@ -268,3 +268,23 @@ def test_invalid_parameters_are_refused_with_a_reason():
                            env=env_for(domain), capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (param, r.stderr)
         assert needle in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_hil_rehearsal_repeats_from_its_seed_in_lockstep():
+    import json
+
+    from ros_helpers import ROOT
+
+    def rehearse() -> dict:
+        domain = fresh_domain()
+        r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--params-file",
+                            str(ROOT / "config" / "hil_rehearsal.yaml"), "--composed", "--distance", "0.5",
+                            "--no-bag", "--json", "--domain-id", str(domain)],
+                           env=env_for(domain), capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    first, second = rehearse(), rehearse()
+    for key in ("energy", "energy_measured", "distance", "sim_time", "cot"):
+        assert second[key] == pytest.approx(first[key], rel=1e-9, abs=1e-12), key
+    assert first["energy_measured"] != first["energy"] and first["timing"]["states_lost"] is not None

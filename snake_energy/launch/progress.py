@@ -189,4 +189,17 @@ def format_summary(s: Mapping, distance: float) -> str:
         f"  distance:               {s['distance']:.4f} m",
         f"  simulated time:         {s['sim_time']:.3f} s",
         f"  wall time:              {s['wall_time']:.2f} s  (real-time factor {s['real_time_factor']:.2f})",
+        *timing_lines(s.get("timing") or {}, s.get("mode")),
     ])
+
+
+def timing_lines(t: Mapping, mode: str | None) -> list[str]:
+    """The realtime loop's timing and the bus's losses, when there are any to report."""
+    lines = []
+    if mode == "realtime" and t.get("lateness_p99_s") is not None:
+        lines.append(f"  timing:                 lateness p50 {1e3 * t['lateness_p50_s']:.3f} ms, p99 "
+                     f"{1e3 * t['lateness_p99_s']:.3f} ms, {t.get('dropped_periods') or 0} periods dropped")
+    lost = {k: t[k] for k in ("states_lost", "commands_lost", "command_timeouts") if t.get(k)}
+    if lost:
+        lines.append("  bus:                    " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in lost.items()))
+    return lines
