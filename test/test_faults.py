@@ -295,7 +295,7 @@ def test_a_recorder_that_cannot_start_stops_the_swim_in_one_line_without_traceba
         with contextlib.suppress(OSError):
             f.write(b"\0" * 65536)
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "1", "--bag",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-plots", "--distance", "1", "--bag",
                         str(tiny_disk / "bag"), "--domain-id", str(domain)], env=env_for(domain),
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "swim: recorder: cannot write" in r.stderr and "0 bytes free" in r.stderr, r.stderr
@@ -305,7 +305,8 @@ def test_a_recorder_that_cannot_start_stops_the_swim_in_one_line_without_traceba
 
 def test_swim_runs_realtime_for_a_duration_and_reports_its_timing():
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "2",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                        "--mode", "realtime", "--duration", "2",
                         "--no-bag", "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -366,7 +367,8 @@ def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
     except LaunchError as exc:
         pytest.skip(str(exc))
     domain = fresh_domain()
-    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "4",
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                             "--mode", "realtime", "--duration", "4",
                              "--no-bag", "--realtime-priority", "10", "--cpus", "0", "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     policies = probe_children(swim, ("simulator_node", "controller_node", "monitor_node"),
@@ -386,7 +388,8 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     assert r.returncode == 2 and "leaves no CPU for the other nodes" in r.stderr, r.stderr
     domain = fresh_domain()
     bag = Path(tempfile.mkdtemp()) / "bag"
-    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "4",
+    swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                             "--mode", "realtime", "--duration", "4",
                              "--bag", str(bag), "--simulator-cpus", str(mine), "--domain-id", str(domain)],
                             env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     found = probe_children(swim, ("simulator_node", "controller_node", "monitor_node", "recorder_node"),
@@ -417,7 +420,8 @@ def test_the_recorder_and_the_monitor_yield_to_the_loop_and_background_nice_0_le
 
     for option, raised in (([], BACKGROUND_NICE), (["--background-nice", "0"], 0)):
         domain = fresh_domain()
-        swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration",
+        swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                                 "--mode", "realtime", "--duration",
                                  "3", "--bag", str(tmp_path / f"bag{raised}"), "--domain-id", str(domain), *option],
                                 env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         found = probe_children(swim, names, probe)

@@ -197,3 +197,7 @@ def test_a_params_file_is_read_as_rcl_reads_it(tmp_path):
                       "    gait: eel_like\n")
     got = node_parameters(params, "controller")
     assert got == {"kd": 1e9, "kp": 1e3, "alpha": 0.3, "gait": "eel_like"} and isinstance(got["kd"], float)
+
+
+def test_no_plots_analyses_the_bag_without_drawing():
+    assert plan_for("--no-plots").plots is False and plan_for().plots is True

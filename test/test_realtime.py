@@ -19,7 +19,8 @@ pytestmark = pytest.mark.slow
 def realtime_bag(tmp_path_factory):
     bag = tmp_path_factory.mktemp("realtime") / "bag"
     domain = fresh_domain()
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--mode", "realtime", "--duration", "20",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                        "--mode", "realtime", "--duration", "20",
                         "--distance", "1000", "--bag", str(bag), "--json", "--domain-id", str(domain)],
                        env=env_for(domain), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

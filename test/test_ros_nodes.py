@@ -115,7 +115,8 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
 
     domain = fresh_domain()
     bag = tmp_path / "bag"
-    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--composed", "--distance", "0.6", "--bag",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--no-plots",
+                        "--composed", "--distance", "0.6", "--bag",
                         str(bag), "--json", "--domain-id", str(domain)], env=env_for(domain), capture_output=True,
                        text=True, timeout=180)
     assert r.returncode == 0, r.stderr

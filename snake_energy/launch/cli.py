@@ -92,7 +92,7 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     if plan.bag is not None:
         summary["bag"] = str(plan.bag)
         try:
-            summary["analysis"] = analyze_bag(plan.bag)
+            summary["analysis"] = analyze_bag(plan.bag, plan.plots)
         except KeyboardInterrupt:
             print(f"swim: interrupted during the bag's analysis; the bag is complete: snake-bag analyze {plan.bag}",
                   file=sys.stderr)
@@ -163,14 +163,16 @@ def print_summary(plan: SwimPlan, summary: dict) -> None:
         print(f"  plots: {Path(analysis['plots'][0]).parent}")
 
 
-def analyze_bag(bag: Path) -> dict:
+def analyze_bag(bag: Path, plots: bool = True) -> dict:
     from snake_energy.analyze import AnalysisError, analyze, plot
 
     try:
         summary, data = analyze(bag, None, None, None)
-        out = bag / "analysis"
-        out.mkdir(exist_ok=True)
-        summary["plots"] = [str(p) for p in plot(data, out)]
+        summary["plots"] = []
+        if plots:
+            out = bag / "analysis"
+            out.mkdir(exist_ok=True)
+            summary["plots"] = [str(p) for p in plot(data, out)]
     except AnalysisError as exc:
         return {"error": str(exc)}
     return json_safe(summary)

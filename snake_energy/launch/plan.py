@@ -87,6 +87,7 @@ class SwimPlan:
     path: object | None = None  # snake_control.guidance.PathSpec
     json: bool = False
     log_dir: Path | None = None
+    plots: bool = True  # the bag analysis draws its plots
     domain_id: int | None = None  # as asked; None: $ROS_DOMAIN_ID or a free one
     warnings: tuple[str, ...] = ()  # one line each, printed before the swim starts
 
@@ -385,7 +386,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
                     time_limit=time_limit(args.time_limit, mode, args.duration), composed=args.composed,
                     energy_source=energy_source,
                     gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
-                    path=path, json=args.json, log_dir=log_dir,
+                    path=path, json=args.json, log_dir=log_dir, plots=not args.no_plots,
                     domain_id=args.domain_id, warnings=warnings)
 
 
@@ -443,6 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--bag", type=Path, default=None, help="record every topic to this bag directory "
         "(default: bags/swim_<date>_<time>)")
     add("--no-bag", action="store_true", help="do not record")
+    add("--no-plots", action="store_true", help="analyse the bag without drawing its plots (snake-bag analyze "
+        "draws them later)")
     add("--composed", action="store_true", help="run the three nodes in one process on one executor (the "
         "recorder beside it): fastest offline; the default is separate processes, as `ros2 run` starts them")
     add("--path", type=Path, default=None, metavar="FILE.yaml", help="follow this path with the guidance node "
