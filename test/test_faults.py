@@ -171,11 +171,11 @@ def test_a_bag_path_under_a_file_is_refused_in_one_line(tmp_path):
 
 def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(tmp_path):
     domain = fresh_domain()
-    # Long enough to be still swimming through the second swim's start and domain check (a 2 m swim
-    # ended during it once the suite ran at a real-time factor above 1).
-    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--distance", "4", "--no-bag",
-                              "--domain-id", str(domain), "--json"], env=env_for(domain), stdout=subprocess.PIPE,
-                             stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    # Far enough to be still swimming through the second swim's start and domain check however fast the
+    # machine runs (a 4 m swim ended during it once); stopped with Ctrl-C after.
+    first = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--distance", "50", "--no-bag",
+                              "--domain-id", str(domain)], env=env_for(domain), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         from snake_energy.launch.domain import foreign_nodes
 
@@ -188,11 +188,14 @@ def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(
                                 timeout=60)
         assert second.returncode == 2 and f"ROS domain {domain} already has a loop" in second.stderr
         assert "Traceback" not in second.stderr
-        out, _ = first.communicate(timeout=120)
+        assert first.poll() is None  # still swimming
+        first.send_signal(signal.SIGINT)
+        _, err = first.communicate(timeout=60)
     finally:
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)
-    assert first.returncode == 0 and '"reached": true' in out.splitlines()[-1]
+    # Undisturbed: it never saw the second swim's nodes (no ERROR), and stopped cleanly when told.
+    assert first.returncode == 130 and "[ERROR]" not in err and "two swims" not in err, err
 
 
 def test_two_simulators_on_one_domain_both_report_an_error():
