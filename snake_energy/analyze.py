@@ -539,6 +539,11 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def is_number(value) -> bool:
+    """A finite figure (a summary that went through JSON holds None for one it could not compute)."""
+    return value is not None and math.isfinite(value)
+
+
 def format_summary(s: dict) -> str:
     def row(label: str, key: str, unit: str) -> str:
         mine, theirs = (math.nan if s.get(k) is None else s[k] for k in (key, f"monitor_{key}"))
@@ -561,7 +566,7 @@ def format_summary(s: dict) -> str:
                          f"{s['energy_per_meter']:.4g} J per metre of path"]
                         if "cross_track_final" in s else []),
                       *([f"  joint tracking error     {s['tracking_rms_deg']:12.6g} deg   (RMS of phi - phi* after the "
-                         "first gait cycle)"] if math.isfinite(s.get("tracking_rms_deg", math.nan)) else []),
+                         "first gait cycle)"] if is_number(s.get("tracking_rms_deg")) else []),
                       f"  largest joint angle      {s['max_joint_angle_deg']:12.6g} deg"
                       + ("" if s.get("links_cross_at") is None else
                          f"  (WARNING: links cross from t = {s['links_cross_at']:.3f} s; the model has no contact)")])

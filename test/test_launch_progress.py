@@ -93,3 +93,17 @@ def test_the_swim_fails_when_its_summary_and_its_bag_disagree():
     assert disagreements(live, dict(live)) == ""
     assert disagreements(live, {**live, "energy": 5.471}) == "energy 4.598 against 5.471"
     assert disagreements(live, {"error": "not a bag"}) == ""  # reported as the analysis's failure
+
+
+def test_a_short_swims_analysis_prints_after_its_json_round_trip():
+    """A swim shorter than a gait cycle has no tracking error or P_avg: None after json_safe, never a crash."""
+    from snake_energy.analyze import format_summary
+    from snake_energy.json_output import json_safe
+
+    summary = json_safe({"cycles": 0, "gait_period": 5.14, "sim_time": 3.0, "first_stamp": None,
+                         "v_bar": math.nan, "p_avg": math.nan, "energy": 1.8, "cot": 0.05, "distance": 0.56,
+                         "monitor_v_bar": math.nan, "monitor_p_avg": math.nan, "monitor_energy": 1.8,
+                         "monitor_cot": 0.05, "monitor_distance": 0.56, "tracking_rms_deg": math.nan,
+                         "max_joint_angle_deg": 20.0, "links_cross_at": None})
+    text = format_summary(summary)
+    assert "tracking" not in text and "n/a" in text and "energy" in text

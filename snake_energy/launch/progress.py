@@ -65,7 +65,8 @@ def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
             "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None,
             # the imperfections and the timeout action, when on (docs/hil.md)
             **{key: number(key, int) for key in ("states_lost", "commands_lost") if key in status},
-            **({"command_timeouts": number("command_timeouts", int)} if status.get("mode") == "realtime" else {})}
+            **({"command_timeouts": number("command_timeouts", int)}
+               if status.get("mode") == "realtime" and number("command_timeouts", int) else {})}
 
 
 class Next(enum.Enum):
