@@ -38,7 +38,7 @@ from snake_sim.model import SnakeModel
 
 from .metrics import SwimMetrics, swim_metrics
 from .periodic import SteadyCycle
-from .swim import SwimError, SwimOptions, TrajectoryValidity, initial_state
+from .swim import SwimError, SwimOptions, TrajectoryValidity, initial_state, require_unlimited_joints
 
 FEEDFORWARD_CODES = {"acceleration": 0, "velocity": 1, "none": 2}
 GAMMA = 2.0 - math.sqrt(2.0)
@@ -526,6 +526,7 @@ def _cumulative(ts, values, slopes, t_end, y_end):
 def fast_swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None,
               max_steps: int = 5_000_000) -> FastSwimResult:
     """Same swim and metrics as :func:`snake_energy.swim.swim`, compiled."""
+    require_unlimited_joints(model)
     opt = options or SwimOptions()
     n = model.n
     if controller.gait.n != n:

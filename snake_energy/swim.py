@@ -127,6 +127,14 @@ class SwimResult(TrajectoryValidity):
         return self.y[self.model.layout.energy]
 
 
+def require_unlimited_joints(model: SnakeModel) -> None:
+    """The continuous engines (this one and snake_energy.fast_swim) have no torque saturation: a robot
+    with a joint effort limit runs in the fixed-step simulator, which applies it."""
+    if math.isfinite(model.params.effort_limit):
+        raise ValueError(f"this robot's joints saturate at {model.params.effort_limit:g} N m, which the continuous "
+                         "engines do not model: swim it with the simulator node (swim), or drop joint_limits")
+
+
 def closed_loop_rhs(model: SnakeModel, controller: GaitController, dynamics: Dynamics = "newton_euler"):
     """f(t, y) for y = [x (2n+4), E, s]: eq. (18) under eq. (20), dE/dt = u . phid (eq. 22), ds/dt = v_t (eq. 3)."""
     lay = model.layout
@@ -180,6 +188,7 @@ def initial_state(model: SnakeModel, controller: GaitController, rates: str = "g
 
 def swim(model: SnakeModel, controller: GaitController, options: SwimOptions | None = None) -> SwimResult:
     """Swim until |p - p(0)| = distance or t_max, and compute the metrics."""
+    require_unlimited_joints(model)
     opt = options or SwimOptions()
     n, lay = model.n, model.layout
     if controller.gait.n != n:

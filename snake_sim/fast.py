@@ -19,6 +19,7 @@ from .model import SnakeModel
 
 state_offsets = njit(cache=True)(state.offsets)
 impedance_torque = njit(cache=True)(servo.impedance_torque)
+saturate = njit(cache=True)(servo.saturate)
 
 
 def constants(model: SnakeModel) -> tuple:
@@ -182,7 +183,8 @@ def mass_matrix_and_forces(x, u, scal, K, Kt, V, D, M, h):  # pragma: no cover -
 
 
 @njit(cache=True)
-def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, out):
+def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, limit,
+                out):
     n = K.shape[0]
     _, rates, rates_end, _ = state_offsets(n)
     phid = D @ x[rates:rates_end]
@@ -190,6 +192,7 @@ def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, imped
         u = impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k)
     else:
         u = effort.copy()
+    u = saturate(u, limit)
     z = accelerations(x, u, scal, K, Kt, V, D)
     out[:rates] = x[rates:]
     out[rates:] = z
@@ -208,7 +211,7 @@ def fastest_joint_rate(x, D):  # pragma: no cover
 
 @njit(cache=True)
 def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
-               scal, K, Kt, V, D):  # pragma: no cover
+               scal, K, Kt, V, D, limit):  # pragma: no cover
     """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work,
     fastest joint rate at the end).
 
@@ -224,30 +227,33 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0
     work = 0.0
     for i in range(steps):
         tau = tau0 + i * h
-        w1, _ = _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, k1)
+        w1, _ = _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D,
+                            limit, k1)
         w2, _ = _derivative(x + 0.5 * h * k1, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, k2)
+                            impedance, scal, K, Kt, V, D, limit, k2)
         w3, _ = _derivative(x + 0.5 * h * k2, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, k3)
+                            impedance, scal, K, Kt, V, D, limit, k3)
         w4, _ = _derivative(x + h * k3, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, k4)
+                            impedance, scal, K, Kt, V, D, limit, k4)
         x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
         if not np.all(np.isfinite(x)):
             break
     _, u_end = _derivative(x, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
-                           scal, K, Kt, V, D, k1)
+                           scal, K, Kt, V, D, limit, k1)
     return x, u_end, work, fastest_joint_rate(x, D)
 
 
 @njit(cache=True)
-def _servo_torque(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D):  # pragma: no cover
+def _servo_torque(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit):  # pragma: no cover
     n = D.shape[1]
     _, rates, rates_end, _ = state_offsets(n)
     phid = D @ x[rates:rates_end]
     if impedance:
-        return impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k), phid
-    return effort.copy(), phid
+        u = impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k)
+    else:
+        u = effort.copy()
+    return saturate(u, limit), phid
 
 
 @njit(cache=True)
@@ -290,7 +296,7 @@ def lu_solve(a, piv, b):  # pragma: no cover - with lu_factor's a and piv
 
 @njit(cache=True)
 def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
-                      scal, K, Kt, V, D):  # pragma: no cover
+                      scal, K, Kt, V, D, limit):  # pragma: no cover
     """One control period of the ROS2 W-method with ``steps`` substeps; returns (x, u at the end, joint work,
     fastest joint rate at the end).
 
@@ -321,7 +327,7 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
     work = 0.0
     for i in range(steps):
         tau = tau0 + i * h
-        u0, phid0 = _servo_torque(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        u0, phid0 = _servo_torque(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit)
         mass_matrix_and_forces(y, u0, scal, K, Kt, V, D, M0, f0)
         for r in range(m):
             for c in range(m):
@@ -338,7 +344,7 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
         k1q = v0 + gh * k1v
         y1[:rates] = y[:rates] + h * k1q
         y1[rates:] = v0 + h * k1v
-        u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit)
         mass_matrix_and_forces(y1, u1, scal, K, Kt, V, D, M1, f1)
         if not cholesky_factor(M1):
             y[:] = np.nan
@@ -354,5 +360,6 @@ def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedanc
         work += 0.5 * h * (u0 @ phid0 + u1 @ phid1)
         if not np.all(np.isfinite(y)):
             break
-    u_end, _ = _servo_torque(y, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+    u_end, _ = _servo_torque(y, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D,
+                             limit)
     return y, u_end, work, fastest_joint_rate(y, D)

@@ -44,7 +44,7 @@ from .methods import (
     ROSENBROCK_STIFFNESS_LIMIT,
 )
 from .model import SnakeModel
-from .servo import CommandAnchor, JointCommand, impedance_torque
+from .servo import CommandAnchor, JointCommand, impedance_torque, saturate
 
 Array = NDArray[np.float64]
 CommandMode = Literal["impedance", "effort"]
@@ -113,13 +113,18 @@ class FixedStepIntegrator:
         self.max_joint_rate = max_joint_rate
         self._D = model.mats.D
         self._Dt = model.mats.D.T
+        # The joint modules' torque limit (the robot file's joint_limits; inf: none), on every torque.
+        self.effort_limit = np.full(model.n - 1, float(model.params.effort_limit))
+        if integrator == "stable_pd" and np.isfinite(model.params.effort_limit):
+            raise ValueError("stable_pd solves the servo law implicitly and cannot saturate it: use rosenbrock or "
+                             "rk4 with a joint effort limit")
         self.engine = engine
         self._compiled_period = None
         if engine == "compiled" and integrator in ("rk4", "rosenbrock"):
             from . import fast
 
             self._compiled_period = fast.rk4_period if integrator == "rk4" else fast.rosenbrock_period
-            self._fast_constants = fast.constants(model)
+            self._fast_constants = (*fast.constants(model), self.effort_limit)
         self._cached_kd: Array | None = None
         self._cached_rate: float = 0.0
         self._cached_source: object = None
@@ -226,9 +231,10 @@ class FixedStepIntegrator:
 
     def _torque(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> Array:
         if self.mode == "effort":
-            return cmd.effort
+            return saturate(cmd.effort, self.effort_limit)
         phi, phid = self.model.joints(x)
-        return impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau, phi, phid, phi_k, phid_k)
+        return saturate(impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau, phi, phid,
+                                         phi_k, phid_k), self.effort_limit)
 
     def _derivative(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> tuple[Array, float]:
         u = self._torque(tau, x, cmd, phi_k, phid_k)

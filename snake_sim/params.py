@@ -44,6 +44,7 @@ class RobotParams:
     J: float | None = None
     current: tuple[float, float] = (0.0, 0.0)
     name: str = "custom"
+    effort_limit: float = math.inf  # N m each joint module can give (the robot file's joint_limits: effort)
 
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int | float) or self.n != int(self.n):
@@ -70,6 +71,13 @@ class RobotParams:
         except (TypeError, ValueError):
             raise ParameterError(f"current must be a pair (V_x, V_y), got {self.current!r}") from None
         object.__setattr__(self, "current", (_finite_float("current V_x", vx), _finite_float("current V_y", vy)))
+        try:
+            limit = float(self.effort_limit)
+        except (TypeError, ValueError):
+            raise ParameterError(f"joint effort limit must be a number, got {self.effort_limit!r}") from None
+        if not limit > 0:  # inf is no limit
+            raise ParameterError(f"joint effort limit must be > 0 N m, got {self.effort_limit!r}")
+        object.__setattr__(self, "effort_limit", limit)
 
     @property
     def total_mass(self) -> float:
@@ -219,9 +227,18 @@ def params_from_mapping(
     """Robot from a mapping with either ``coefficients:`` or ``geometry:`` (plus n, current)."""
     if not isinstance(data, Mapping):
         raise ParameterError(f"robot description must be a mapping, got {type(data).__name__}")
-    unknown = set(data) - {"n", "current", "coefficients", "geometry", "description"}
+    unknown = set(data) - {"n", "current", "coefficients", "geometry", "description", "joint_limits"}
     if unknown:
         raise ParameterError(f"unknown robot keys: {sorted(unknown)}")
+    limits = data.get("joint_limits") or {}
+    if not isinstance(limits, Mapping) or set(limits) - {"effort"}:
+        raise ParameterError(f"joint_limits must be a mapping with effort (N m), got {limits!r}")
+    robot = _robot_from_sections(data, n, current, name)
+    return robot if "effort" not in limits else replace(robot, effort_limit=limits["effort"])
+
+
+def _robot_from_sections(data: Mapping[str, Any], n: int | None, current: tuple[float, float] | None,
+                         name: str) -> RobotParams:
     n_links = n if n is not None else data.get("n", 10)
     cur = current if current is not None else data.get("current", (0.0, 0.0))
     if not isinstance(cur, list | tuple):

@@ -22,7 +22,7 @@ ODOM_FRAME, BASE_FRAME = "odom", "base_link"
 WATER_DENSITY = 1000.0  # kg/m^3: the paper's robot is neutrally buoyant, which sets a link's radius
 # The model has no torque or speed limit; URDF requires one on a revolute joint, so the URDF states
 # bounds no swim of the paper reaches.
-JOINT_EFFORT_LIMIT = 100.0  # N m
+JOINT_EFFORT_LIMIT = 100.0  # N m: the URDF's effort limit when the robot file sets none
 JOINT_VELOCITY_LIMIT = 50.0  # rad/s
 
 
@@ -114,6 +114,7 @@ def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG,
     ixx = 0.5 * m * r * r
     iyy = m * (3.0 * r * r + (2.0 * l) ** 2) / 12.0
     limit = math.radians(joint_limit_deg)
+    effort = params.effort_limit if math.isfinite(params.effort_limit) else JOINT_EFFORT_LIMIT
     lines = ['<?xml version="1.0"?>', f'<robot name="{name}">',
              '  <material name="body"><color rgba="0.2 0.5 0.9 1"/></material>',
              '  <material name="head"><color rgba="0.9 0.5 0.1 1"/></material>']
@@ -130,7 +131,7 @@ def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG,
         lines += [f'  <joint name="{joint}" type="revolute">',
                   f'    <parent link="link_{i + 1}"/><child link="link_{i + 2}"/>',
                   f'    <origin xyz="{2 * l!r} 0 0" rpy="0 0 0"/><axis xyz="0 0 -1"/>',
-                  f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{JOINT_EFFORT_LIMIT!r}" '
+                  f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{effort!r}" '
                   f'velocity="{JOINT_VELOCITY_LIMIT!r}"/>',
                   '  </joint>']
     if hardware is not None:

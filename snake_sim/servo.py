@@ -55,6 +55,13 @@ def impedance_torque(effort: Array, position: Array, velocity: Array, kp: Array,
     return effort + kp * ((position + velocity * tau - phi) - (position - phi_k)) - kd * (phid - phid_k)
 
 
+def saturate(u: Array, limit: Array) -> Array:
+    """The torque a joint module can give: u clipped to +-limit (inf: no limit). Applied to every torque
+    the integrators evaluate, so the joint work counts what the motor delivered; the numpy steppers
+    call it and numba compiles it for the fast path."""
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
 @dataclass(frozen=True)
 class ServoSetpoint:
     """A ros2_control-style joint target, held until the next one: per joint a position (through the

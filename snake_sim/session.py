@@ -66,6 +66,7 @@ class Counters:
     timeouts: int = 0  # lockstep watchdog periods without a command
     late_ticks: int = 0  # real-time ticks that had to catch up more than one period
     dropped_periods: int = 0  # periods given up on because the simulator was too far behind
+    saturated: int = 0  # periods that ended with a joint at its effort limit
     max_lateness: float = 0.0
     lateness_sum: float = 0.0
     lateness_count: int = 0
@@ -102,6 +103,7 @@ class SimulationSession:
         if x0.shape != (model.layout.size,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial state must be {model.layout.size} finite values")
         self.model, self.integrator, self.mode = model, integrator, mode
+        self._limited = bool(np.any(np.isfinite(integrator.effort_limit)))
         self.dt_ns = dt_ns
         self.dt = dt_ns * 1e-9
         self.x0 = x0
@@ -222,6 +224,8 @@ class SimulationSession:
         self.physics_seconds += time.perf_counter() - start
         self.x, self.effort, self.last_step = result.x, result.effort, result
         self.applied_work += result.work
+        if self._limited and np.any(np.abs(result.effort) >= self.integrator.effort_limit):
+            self.counters.saturated += 1
         self.k += 1
         self.counters.steps += 1
         self.waiting_since = self.clock()
@@ -475,6 +479,9 @@ class SimulationSession:
             "wall_seconds": f"{now - self.wall_start:.3f}",
             "numerical_health": "diverged" if self.failed else "ok", "reached": str(self.reached).lower(),
         }
+        if self._limited:
+            values.update(effort_limit_Nm=f"{float(np.min(integrator.effort_limit)):g}",
+                          saturated_periods=str(c.saturated), saturation_time_s=f"{c.saturated * self.dt:.3f}")
         if self.mode == "realtime":
             p50, p99 = self.lateness.percentiles((50, 99))
             values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),

@@ -1,5 +1,9 @@
+
 """The compiled (numba) twins held directly to their numpy references: accelerations, servo law, a
 whole RK4 control period, the state layout."""
+
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -47,8 +51,10 @@ def test_compiled_servo_law_is_the_numpy_one():
 @pytest.mark.parametrize("integrator", ["rk4", "rosenbrock"])
 @pytest.mark.parametrize("mode", ["impedance", "effort"])
 @pytest.mark.parametrize("anchored", [False, True])
-def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored):
-    model = SnakeModel(load_preset("paper", n=6, current=(0.05, 0.02)))
+@pytest.mark.parametrize("effort_limit", [math.inf, 0.4], ids=["unlimited", "saturating"])
+def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, effort_limit):
+    robot = replace(load_preset("paper", n=6, current=(0.05, 0.02)), effort_limit=effort_limit)
+    model = SnakeModel(robot)
     rng = np.random.default_rng(11)
     x = random_state(model, rng)
     x[model.layout.theta_dot] *= 0.1
@@ -65,6 +71,10 @@ def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored):
     np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(compiled.effort, reference.effort, rtol=1e-12, atol=1e-11)
     assert compiled.work == pytest.approx(reference.work, rel=1e-11, abs=1e-15)
+    assert np.all(np.abs(compiled.effort) <= effort_limit)
+    if math.isfinite(effort_limit):  # the random command asks for more: the limit acts within the period
+        free = FixedStepIntegrator(SnakeModel(replace(robot, effort_limit=math.inf)), engine="compiled", **kwargs)
+        assert np.max(np.abs(free.step(x, dt, cmd, anchor).x - compiled.x)) > 1e-9
 
 
 def test_state_layout_slices_are_the_eq_18_blocks():

@@ -65,6 +65,7 @@ def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
             "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None,
             # the imperfections and the timeout action, when on (docs/hil.md)
             **{key: number(key, int) for key in ("states_lost", "commands_lost") if key in status},
+            **({"saturation_time_s": number("saturation_time_s")} if "saturation_time_s" in status else {}),
             **({"command_timeouts": number("command_timeouts", int)}
                if status.get("mode") == "realtime" and number("command_timeouts", int) else {})}
 
@@ -200,6 +201,8 @@ def timing_lines(t: Mapping, mode: str | None) -> list[str]:
     if mode == "realtime" and t.get("lateness_p99_s") is not None:
         lines.append(f"  timing:                 lateness p50 {1e3 * t['lateness_p50_s']:.3f} ms, p99 "
                      f"{1e3 * t['lateness_p99_s']:.3f} ms, {t.get('dropped_periods') or 0} periods dropped")
+    if t.get("saturation_time_s") is not None:
+        lines.append(f"  torque saturation:      {t['saturation_time_s']:.3f} s at the joints' effort limit")
     lost = {k: t[k] for k in ("states_lost", "commands_lost", "command_timeouts") if t.get(k)}
     if lost:
         lines.append("  bus:                    " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in lost.items()))
