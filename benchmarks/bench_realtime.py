@@ -7,6 +7,12 @@ run, is one of them) and what the bag lost: every /joint_states and /joint_comma
 the end must be there.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration 60] [--json] [swim options ...]
+    .venv/bin/python benchmarks/bench_realtime.py --topic-based [--duration 60]
+
+``--topic-based`` runs the simulator as ros2_control's hardware instead (hardware_interface topic_based,
+pinned alone on the last CPU), driven by the stand-in for the controller manager publishing position
+commands at 1 kHz (snake_control/topic_based_stand_in.py), and prints the same timing and what the
+recording of both robot topics lost.
 
 It also prints the share of each CPU the host stole from this VM over the same window (/proc/stat):
 a run with a few per cent stolen is a slow minute of the machine, not of the code.
@@ -80,11 +86,101 @@ def lost_stamps(bag: Path, topic: str, dt_ns: int) -> tuple[int, int]:
     return len(stamps), int(expected - len(stamps))
 
 
+def topic_based(duration: float, as_json: bool) -> None:
+    """The simulator as ros2_control's hardware (hardware_interface topic_based, realtime, pinned alone on
+    the last CPU as swim pins it), driven by the stand-in for the controller manager publishing position
+    commands at 1 kHz, with the recorder on both robot topics and /diagnostics."""
+    import os
+    import signal
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from std_srvs.srv import SetBool
+
+    from snake_sim import topics
+
+    domain = fresh_domain()
+    env = env_for(domain)
+    cpus = sorted(os.sched_getaffinity(0))
+    simulator_cpu, others = ({cpus[-1]}, set(cpus[:-1])) if len(cpus) >= 2 else (set(cpus), set(cpus))
+    params = str(ROOT / "config" / "swim.yaml")
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+
+        def start(cmd: list[str], where: set[int]) -> subprocess.Popen:
+            return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    preexec_fn=lambda: os.sched_setaffinity(0, where))
+
+        procs = [start([sys.executable, "-m", "snake_sim.simulator_node", "--ros-args", "--params-file", params,
+                        "-p", "simulator:hardware_interface:=topic_based", "-p", "simulator:mode:=realtime",
+                        "-p", "simulator:start_paused:=true"], simulator_cpu),
+                 start([sys.executable, "-m", "snake_control.topic_based_stand_in", "--rate", "1000"], others),
+                 start([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", str(bag), "/robot_joint_states",
+                        "/robot_joint_commands", topics.DIAGNOSTICS], others)]
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain)
+        node = rclpy.create_node("bench_topic_based", context=context)
+        try:
+            pause = node.create_client(SetBool, topics.SIMULATOR_PAUSE)
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not (
+                    pause.service_is_ready()
+                    and {"recorder", "topic_based_ros2_control_stand_in"} <= {
+                        i.node_name for i in node.get_subscriptions_info_by_topic("/robot_joint_states")}):
+                time.sleep(0.2)
+            time.sleep(2.0)  # the recorder's and the simulator's sides of discovery
+            steal0 = (time.monotonic(), steal_seconds())
+            released = time.time_ns()  # the recorder's log times are wall time
+            future = pause.call_async(SetBool.Request(data=False))
+            executor = rclpy.executors.SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            executor.spin_until_future_complete(future, timeout_sec=10)
+            time.sleep(duration)
+            steal1 = (time.monotonic(), steal_seconds())
+        finally:
+            for p in procs:
+                p.send_signal(signal.SIGINT)
+            for p in procs:
+                p.wait(timeout=60)
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+        states, states_missing = lost_stamps(bag, "/robot_joint_states", 1_000_000)
+        with BagReader(bag) as reader:
+            commands = sum(1 for _ in reader.messages(topics=["/robot_joint_commands"], start=released))
+            status = {}
+            for m in reader.messages(topics=[topics.DIAGNOSTICS]):
+                for st in deserialize_message(m.data, DiagnosticArray).status:
+                    if st.name == topics.SIMULATOR_STATUS:
+                        status = {kv.key: kv.value for kv in st.values}
+    steal = [(b - a) / (steal1[0] - steal0[0]) for a, b in zip(steal0[1], steal1[1], strict=True)]
+    steps = int(status.get("steps", 0))
+    result = {"periods": steps, "dropped_periods": int(status.get("dropped_periods", -1)),
+              "lateness_p50_s": float(status.get("lateness_p50_s", "nan")),
+              "lateness_p99_s": float(status.get("lateness_p99_s", "nan")),
+              "states_recorded": states, "states_missing": states_missing, "commands_recorded": commands,
+              "stale_commands": int(status.get("stale_commands", 0)), "steal_fraction": steal}
+    print(f"topic-based hardware interface, realtime 1 ms, stand-in at 1 kHz: {steps} periods in {duration:g} s")
+    print(f"  dropped periods {result['dropped_periods']}, lateness p50 {1e3 * result['lateness_p50_s']:.3f} ms, "
+          f"p99 {1e3 * result['lateness_p99_s']:.3f} ms (target <= 1 ms)")
+    print(f"  /robot_joint_states {states} recorded, {states_missing} missing; /robot_joint_commands {commands} "
+          f"recorded after the release ({commands / max(steps, 1):.3f} per period)")
+    print("  stolen by the host (steal time, per CPU): " + ", ".join(f"cpu{i} {100 * f:.1f} %"
+                                                                        for i, f in enumerate(steal)))
+    if as_json:
+        print(json.dumps(result))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds")
     parser.add_argument("--json", action="store_true", help="one JSON object on the last line")
+    parser.add_argument("--topic-based", action="store_true",
+                        help="the simulator as ros2_control hardware, driven by the stand-in at 1 kHz (docs/hil.md)")
     args, swim_args = parser.parse_known_args()
+    if args.topic_based:
+        topic_based(args.duration, args.json)
+        return
     domain = fresh_domain()
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"

@@ -59,3 +59,42 @@ class TopicBasedStandIn:
         command.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(command)
         self.commands += 1
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m snake_control.topic_based_stand_in [--rate HZ] [--n N] [--alpha --omega --delta DEG]``:
+    the stand-in as its own process (benchmarks/bench_realtime.py --topic-based)."""
+    import argparse
+    import sys
+
+    from rclpy.node import Node
+
+    from snake_sim import defaults
+    from snake_sim import ros_interface as ros
+    from snake_sim.cli_format import DefaultsHelpFormatter
+
+    own, ros_args = ros.split_ros_args(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="topic_based_stand_in", formatter_class=DefaultsHelpFormatter,
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--rate", type=float, default=1000.0, help="controller-manager cycles per second (Hz); "
+                        "0: one per state received")
+    parser.add_argument("--n", type=int, default=defaults.N_LINKS, help="number of links")
+    parser.add_argument("--alpha", type=float, default=defaults.ALPHA_DEG, help="gait amplitude (deg)")
+    parser.add_argument("--omega", type=float, default=defaults.OMEGA_DEG_S, help="gait frequency (deg/s)")
+    parser.add_argument("--delta", type=float, default=defaults.DELTA_DEG, help="phase offset (deg)")
+    args = parser.parse_args(own[1:])
+    if not (args.rate >= 0 and 2 <= args.n <= defaults.MAX_LINKS):
+        parser.error("--rate must be >= 0 Hz and --n 2..100")
+    gait = Gait.from_degrees(args.n, args.alpha, args.omega, args.delta, 0.0)
+
+    class StandInNode(Node):
+        def __init__(self) -> None:
+            super().__init__("topic_based_ros2_control_stand_in")
+            self.stand_in = TopicBasedStandIn(self, gait, rate=args.rate)
+
+    ros.ensure_localhost_discovery()
+    ros.run_node(StandInNode, ros_args)
+
+
+if __name__ == "__main__":
+    main()
