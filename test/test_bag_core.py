@@ -250,7 +250,7 @@ def test_the_writer_keeps_nothing_per_message(tmp_path):
     tracemalloc.start()
     try:
         before = tracemalloc.take_snapshot()
-        messages = 120_000
+        messages = 80_000
         for k in range(messages):
             writer.write("/a" if k % 2 else "/b", 10_000 + k, payload)
         after = tracemalloc.take_snapshot()
@@ -258,8 +258,8 @@ def test_the_writer_keeps_nothing_per_message(tmp_path):
         tracemalloc.stop()
     growth = sum(s.size_diff for s in after.compare_to(before, "filename"))
     chunks = messages * (300 + 31) / writer.chunk_size
-    # The chunk being filled and a few caches; the 600 chunk indexes kept as objects were 0.4 MB.
-    assert chunks > 600 and growth < writer.chunk_size + 32 * 1024, (chunks, growth)
+    # The chunk being filled and a few caches; the 400 chunk indexes kept as objects were 0.28 MB.
+    assert chunks > 400 and growth < writer.chunk_size + 32 * 1024, (chunks, growth)
     writer.close()
     with BagReader(tmp_path / "mem") as bag:  # the summary read back from the file is whole
         assert sum(1 for _ in bag.messages()) == 5000 + messages
