@@ -36,8 +36,9 @@ class PublisherLock:
         elif present.get(self.gid):  # discovery may name a node only after its endpoints
             self.node_name = present[self.gid]
         others = sorted(name or "(not yet named)" for gid, name in present.items() if gid != self.gid)
-        if others and (self.intruder is None or self.intruder == "(not yet named)"):
-            self.intruder = others[0]
+        if others and (self.intruder is None or "(not yet named)" in self.intruder):
+            # Locked: the others are intruders. Never locked (several from the first look): all of them.
+            self.intruder = others[0] if self.gid is not None else ", ".join(others)
 
     def admit(self, publisher_count: int) -> bool:
         """Whether a message that arrived while the topic had ``publisher_count`` publishers is used."""
@@ -50,6 +51,9 @@ class PublisherLock:
     def problem(self) -> str | None:
         """One line for the node's diagnostics, or None while only one publisher has spoken. It names no
         count, so a status repeated every second reads the same (and is reported once)."""
+        if self.intruder is not None and self.gid is None:
+            return (f"several publishers of {self.topic} from the start (nodes {self.intruder}): their messages "
+                    "are refused and this run's results are not trusted")
         if self.intruder is not None:
             besides = f", besides {self.node_name!r}" if self.node_name else ""
             return (f"a second publisher of {self.topic} (node {self.intruder!r}{besides}): its messages are "

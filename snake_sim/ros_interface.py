@@ -120,12 +120,20 @@ class TrustedInputs:
         count = self.node.count_publishers
 
         def guarded(msg) -> None:
-            if lock.admit(count(topic)):
+            publishers = count(topic)
+            if lock.gid is None and publishers == 1:
+                self._look(lock)  # the first message's sender is the one trusted
+            if lock.admit(publishers):
                 callback(msg)
             else:
                 self._look(lock)
 
-        return self.node.create_subscription(msg_type, topic, guarded if each_message else callback, qos, raw=raw)
+        def first_only(msg) -> None:
+            if lock.gid is None and count(topic) == 1:
+                self._look(lock)
+            callback(msg)
+
+        return self.node.create_subscription(msg_type, topic, guarded if each_message else first_only, qos, raw=raw)
 
     def _look(self, lock: PublisherLock) -> None:
         lock.on_graph((bytes(i.endpoint_gid), i.node_name) for i in self.node.get_publishers_info_by_topic(lock.topic))

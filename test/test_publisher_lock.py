@@ -24,7 +24,8 @@ def test_a_restarted_publisher_is_locked_in_and_two_at_the_start_are_an_intruder
     assert lock.gid == RESTARTED and lock.problem is None
     early = PublisherLock("/snake/odom")
     early.on_graph([(STRAY, "player"), (SIM, "simulator")])
-    assert early.gid is None and "node 'player'" in early.problem
+    assert early.gid is None and "several publishers of /snake/odom from the start (nodes player, simulator)" in (
+        early.problem)
 
 
 def test_a_message_seen_with_several_publishers_is_refused_even_if_the_graph_missed_them():
