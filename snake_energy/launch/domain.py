@@ -8,18 +8,20 @@ import random
 import time
 from collections.abc import Callable
 
+from snake_sim.publisher_lock import UNKNOWN_NODE
+
 from .plan import MAX_DOMAIN_ID, LaunchError
 
-# s of discovery before a domain counts as free: loopback discovery takes well under a second on a quiet
-# machine, but a running lockstep swim saturates both cores and its participants then answer a newcomer
-# late. A busy domain ends the listen early.
-DISCOVERY_LISTEN = 2.5
+# s of discovery before a domain counts as free: a newcomer often learns of the participants already
+# there at once, but some only at their next periodic announcement (Fast DDS: every 3 s; seen with a
+# running swim, whose nodes come into view one at a time). A loop publisher ends the listen early.
+DISCOVERY_LISTEN = 3.5
 DOMAIN_CHECK_NODE = "swim_domain_check"
 
 
 def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], list[str]]:
     """(every node on ``domain``, the nodes among them that publish a loop topic), after ``listen``
-    seconds of discovery on this machine (less when nodes show up early)."""
+    seconds of discovery on this machine (less when a loop publisher shows up early)."""
     import rclpy
 
     from snake_sim import topics
@@ -35,9 +37,12 @@ def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], 
             names |= {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
                       if name != DOMAIN_CHECK_NODE}
             for topic in topics.LOOP_INPUTS:
-                looping |= {f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                looping |= {"(a node discovery has not named yet)" if i.node_name == UNKNOWN_NODE else
+                            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                             for i in node.get_publishers_info_by_topic(topic)}
-            if looping or (names and time.monotonic() > start + 1.0):  # a moment more for their endpoints
+            # Nodes and their endpoints arrive one participant at a time, some only at the others' next
+            # periodic announcement (measured up to 3 s): only the whole listen can say that none loops.
+            if looping:
                 break
             time.sleep(0.1)
     finally:
