@@ -63,3 +63,21 @@ def unit_tests_start_no_process(request, monkeypatch):
     monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
     if "rclpy" in sys.modules:
         monkeypatch.setattr(sys.modules["rclpy"], "init", refuse)
+
+
+def uses_ros(item) -> bool:
+    """Whether a test starts ROS nodes or contexts: its module imports ros_helpers, or the test does."""
+    module = item.module
+    if any(getattr(module, name, None) is not None for name in ("fresh_domain", "listener", "env_for")):
+        return True
+    code = getattr(getattr(item, "function", None), "__code__", None)
+    return code is not None and "ros_helpers" in code.co_names
+
+
+def pytest_collection_modifyitems(config, items):
+    """With pytest-xdist (``-n 2 --dist loadgroup``, scripts/test.sh): every ROS test in one group, so they
+    run one after another on one worker as they would alone (their realtime loops and domains never
+    meet), while the ROS-free tests fill the other core."""
+    for item in items:
+        if uses_ros(item):
+            item.add_marker(pytest.mark.xdist_group("ros"))
