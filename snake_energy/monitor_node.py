@@ -100,16 +100,22 @@ class EnergyMonitorNode(Node):
         self.rejected += 1
         self.get_logger().warn(f"rejected {what}: {exc} ({self.rejected} so far)", throttle_duration_sec=1.0)
 
-    def on_joints(self, data: bytes) -> None:
-        """A /joint_states (CDR bytes)."""
+    def _decode(self, data: bytes, what: str, fields: tuple[str, ...]):
+        """(stamp s, arrays of ``fields``) of a JointState's CDR bytes, or None (rejected and logged)."""
         try:
             msg = self.decoder(data)
-            phid, u = ros.joint_arrays(msg, self.names, ("velocity", "effort"))
+            return stamps.stamp_seconds(msg.stamp_ns), ros.joint_arrays(msg, self.names, fields)
         except (cdr.CdrError, ros.MessageRejected) as exc:
-            self._reject("joint state", exc)
+            self._reject(what, exc)
+            return None
+
+    def on_joints(self, data: bytes) -> None:
+        """A /joint_states (CDR bytes)."""
+        if (decoded := self._decode(data, "joint state", ("velocity", "effort"))) is None:
             return
+        t, (phid, u) = decoded
         ahead = self.book.stamps_ahead
-        if not self.book.add_joint_sample(stamps.stamp_seconds(msg.stamp_ns), u, phid):
+        if not self.book.add_joint_sample(t, u, phid):
             self._check_stamps("joint state", ahead)
             return
         self.samples += 1
@@ -120,25 +126,18 @@ class EnergyMonitorNode(Node):
 
     def on_measured_joints(self, data: bytes) -> None:
         """A /joint_states for the measured energy (applied_work with measured_energy)."""
-        try:
-            msg = self.decoder(data)
-            phid, u = ros.joint_arrays(msg, self.names, ("velocity", "effort"))
-        except (cdr.CdrError, ros.MessageRejected) as exc:
-            self._reject("joint state", exc)
+        if (decoded := self._decode(data, "joint state", ("velocity", "effort"))) is None:
             return
-        if self.measured.add_joint_sample(stamps.stamp_seconds(msg.stamp_ns), u, phid):
+        t, (phid, u) = decoded
+        if self.measured.add_joint_sample(t, u, phid):
             self.measured_samples += 1
             if self.measured_samples % self.decimation == 0:
                 self.pub_measured.publish(cdr.encode_float64(self.measured.energy))
 
     def on_measured_command(self, data: bytes) -> None:
-        try:
-            msg = self.decoder(data)
-            (u,) = ros.joint_arrays(msg, self.names, ("effort",))
-        except (cdr.CdrError, ros.MessageRejected) as exc:
-            self._reject("joint command", exc)
-            return
-        self.measured.add_command(stamps.stamp_seconds(msg.stamp_ns), u)
+        if (decoded := self._decode(data, "joint command", ("effort",))) is not None:
+            t, (u,) = decoded
+            self.measured.add_command(t, u)
 
     def on_applied_work(self, data: bytes) -> None:
         """A /snake/applied_work (CDR bytes)."""
@@ -164,13 +163,10 @@ class EnergyMonitorNode(Node):
     def on_command(self, data: bytes) -> None:
         """A /joint_command (CDR bytes): u_k, in force just after the stamp; removes the torque-jump bias of
         joint states alone."""
-        try:
-            msg = self.decoder(data)
-            (u,) = ros.joint_arrays(msg, self.names, ("effort",))
-        except (cdr.CdrError, ros.MessageRejected) as exc:
-            self._reject("joint command", exc)
+        if (decoded := self._decode(data, "joint command", ("effort",))) is None:
             return
-        self.book.add_command(stamps.stamp_seconds(msg.stamp_ns), u)
+        t, (u,) = decoded
+        self.book.add_command(t, u)
         self._publish_new_results()
 
     def _publish_new_results(self) -> None:
