@@ -6,18 +6,8 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(service_msgs REQUIRED)  # services depend on it: its target is patched below too
 
-# The PyPI wheels' exported Python targets name the include directory of the machine that built them
-# (/opt/python/...): point them at this interpreter's, which CMake rejects a missing path without.
-find_package(Python3 REQUIRED COMPONENTS Interpreter Development.Module)
-foreach(dependency builtin_interfaces service_msgs)
-  set(target ${dependency}::${dependency}__rosidl_generator_py)
-  if(TARGET ${target})
-    get_target_property(directories ${target} INTERFACE_INCLUDE_DIRECTORIES)
-    list(FILTER directories EXCLUDE REGEX "^/opt/python/")
-    list(APPEND directories ${Python3_INCLUDE_DIRS})
-    set_target_properties(${target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${directories}")
-  endif()
-endforeach()
+include(${CMAKE_CURRENT_SOURCE_DIR}/../wheel_python_targets.cmake)
+use_this_python_for_wheel_targets(builtin_interfaces service_msgs)
 
 # The player's control services under rosbag2's names and definitions, so `ros2 service call
 # /rosbag2_player/resume rosbag2_interfaces/srv/Resume` works against snake-bag play as against
