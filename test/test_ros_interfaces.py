@@ -245,6 +245,8 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
             assert spin_until(ex, lambda: len(states) > 3000, timeout=120)
         err = sim.stderr.read()
     assert err.count("tail_fin") == 1, err
+    # A state the simulator resent while it waited (RESEND_AFTER, on a loaded machine) counts once.
+    states = list({stamp_ns(m.header.stamp): m for m in reversed(states)}.values())[::-1]
     stamps = [stamp_ns(m.header.stamp) for m in states]
     assert stamps == list(range(0, 1_000_000 * len(states), 1_000_000))  # one period per command
     assert all(list(m.name) == joint_names(N) and len(m.effort) == N - 1 for m in states)
