@@ -2,11 +2,11 @@
 latency with jitter, lost messages. Off by default, each a simulator parameter, all drawn from one
 seeded generator, so a rehearsal repeats exactly (config/hil_rehearsal.yaml, docs/hil.md).
 
-ROS-free. The simulator measures every period's true state through :class:`StateChannel` and
-publishes what it returns (the truth stays in /snake/applied_work and /snake/odom); in real time its
-session takes commands through :class:`DelayLine` as well. Latency and loss exist in real time only:
-in lockstep the simulator waits for the answer to the state it has just sent, so a late or lost state
-would stop it.
+ROS-free. The session measures every period's true state through :class:`StateChannel` and the
+simulator publishes what it delivers (the truth stays in /snake/applied_work and /snake/odom); commands
+reach the joints through a :class:`DelayLine`. In lockstep the session then waits for the answer to the
+newest state delivered and runs periods in which none is delivered on the command in force
+(:class:`snake_sim.session.SimulationSession`), so the same seed gives the same run.
 """
 
 from __future__ import annotations
@@ -54,14 +54,17 @@ class Imperfections:
         return bool(self.encoder_resolution or self.angle_noise or self.rate_noise)
 
     @property
-    def delaying(self) -> bool:
-        """Whether any of them needs real time (latency, jitter or loss)."""
-        return bool(self.state_latency or self.state_jitter or self.state_loss
-                    or self.command_latency or self.command_jitter or self.command_loss)
+    def states_delayed(self) -> bool:
+        """Whether states can arrive late or not at all."""
+        return bool(self.state_latency or self.state_jitter or self.state_loss)
+
+    @property
+    def commands_delayed(self) -> bool:
+        return bool(self.command_latency or self.command_jitter or self.command_loss)
 
     @property
     def active(self) -> bool:
-        return self.measuring or self.delaying
+        return self.measuring or self.states_delayed or self.commands_delayed
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator]:
         """Independent streams for the states and the commands, from the one seed: how many commands
@@ -109,12 +112,6 @@ class StateChannel:
         self.imp = imperfections
         self.rng = rng
         self.line = DelayLine(imperfections.state_latency, imperfections.state_jitter, imperfections.state_loss, rng)
-
-    @property
-    def delaying(self) -> bool:
-        """Whether states can arrive late or not at all."""
-        imp = self.imp
-        return bool(imp.state_latency or imp.state_jitter or imp.state_loss)
 
     def measure(self, phi: Array, phid: Array) -> tuple[Array, Array]:
         """Noise on angle and rate, then the encoder's counts."""

@@ -120,7 +120,8 @@ class SimulationSession:
         # with a bus the session waits for the answer to the newest state delivered, and a period in
         # which none is delivered (latency, loss) runs on the command in force: the same seed, the same run.
         self.sensors = sensors
-        self.bus = mode == "lockstep" and (command_delay is not None or (sensors is not None and sensors.delaying))
+        states_delayed = sensors is not None and sensors.imp.states_delayed
+        self.bus = mode == "lockstep" and (command_delay is not None or states_delayed)
         self.outbox: list[tuple] = []  # measured states to publish: (stamp ns, phi, phid, effort)
         self.awaiting = 0  # lockstep with a bus: the stamp of the newest state delivered
         self.unanswered = False  # lockstep with a bus: whether that state still waits for its answer
@@ -246,11 +247,7 @@ class SimulationSession:
         Lockstep: the answer to the current state advances the session (or waits while paused).
         Real time: the newest answer to a remembered state is held until a newer one arrives."""
         if self.mode == "realtime":
-            self.last_command_wall, self.timed_out = self.clock(), False
-            if self.command_delay is not None:
-                self.command_delay.push(self.k, (command, stamp_ns))
-                return True
-            return self._hold(command, stamp_ns)
+            return self._receive(command, stamp_ns)
         if self.bus:
             if stamp_ns != self.awaiting or not self.unanswered:
                 self.counters.stale += 1  # an answer to a state the bus has delivered a newer one since
@@ -267,8 +264,18 @@ class SimulationSession:
         if self.paused or self.failed:
             self.held = command
         else:
-            self.step(command)
+            self.step(self._command_now(command))
         return True
+
+    @property
+    def newest_stamp(self) -> int:
+        """Lockstep: the stamp an answer must carry (the newest state delivered; the current one without
+        a bus). A ros2_control command answers whatever state was last sent."""
+        return self.awaiting if self.bus else self.stamp_ns
+
+    def _command_now(self, command: JointCommand | ServoSetpoint) -> JointCommand:
+        """The period's command: joint targets become the servo command from the state at its start."""
+        return command.at(*self.joints()) if isinstance(command, ServoSetpoint) else command
 
     def _bus_step(self, command: JointCommand, stamp_ns: int) -> None:
         """Lockstep with a bus: the answer to the newest delivered state goes onto the command bus; the
@@ -286,8 +293,11 @@ class SimulationSession:
             if self.command_delay is not None:
                 for due, answers in self.command_delay.due(self.k):
                     self.held, self.held_answers = due, answers
-            answers = self.held_answers if self.held_answers in self.history else None
-            if self.step(self.held or self.zero_command, answers) is not Event.STEPPED:
+            command = self.held or self.zero_command
+            # A torque answers its state (anchored there); joint targets act from each period's own state.
+            answers = (self.held_answers if self.held_answers in self.history and not isinstance(command, ServoSetpoint)
+                       else None)
+            if self.step(self._command_now(command), answers) is not Event.STEPPED:
                 return
             if self.unanswered:
                 return  # a state is out: wait for its answer
@@ -305,22 +315,22 @@ class SimulationSession:
             self.held, self.held_answers = command, stamp_ns
         return True
 
+    def _receive(self, command: JointCommand | ServoSetpoint, stamp_ns: int | None) -> bool:
+        """Real time: a command arrives; onto the bus, or held at once."""
+        self.last_command_wall, self.timed_out = self.clock(), False
+        if self.command_delay is not None:
+            self.command_delay.push(self.k, (command, stamp_ns))
+            return True
+        return self._hold(command, stamp_ns)
+
     def hold_setpoint(self, setpoint: ServoSetpoint) -> None:
         """Real time: joint targets (ros2_control's position, velocity or effort interfaces) in force
         until the next; each period's command is computed from the state at its start."""
-        self.last_command_wall, self.timed_out = self.clock(), False
-        if self.command_delay is not None:
-            self.command_delay.push(self.k, (setpoint, None))
-        else:
-            self._hold(setpoint, None)
+        self._receive(setpoint, None)
 
     def hold_torque(self, effort: Array) -> None:
         """A pure torque command (ros2_control's effort interface), in force until the next command."""
-        self.last_command_wall, self.timed_out = self.clock(), False
-        if self.command_delay is not None:
-            self.command_delay.push(self.k, (JointCommand.pure_torque(effort), None))
-        else:
-            self._hold(JointCommand.pure_torque(effort), None)
+        self._receive(JointCommand.pure_torque(effort), None)
 
     def _before_period(self) -> None:
         """Real time, before each period: the commands the bus delivers now, then the timeout action."""
@@ -368,8 +378,7 @@ class SimulationSession:
             command = self.held or self.zero_command
             if self.held_answers is not None and self.held_answers not in self.history:
                 break  # a reset dropped the state it answers
-            period = command.at(*self.joints()) if isinstance(command, ServoSetpoint) else command
-            if self.step(period, self.held_answers) is Event.FAILED:
+            if self.step(self._command_now(command), self.held_answers) is Event.FAILED:
                 return advanced
             advanced += 1
         return advanced
@@ -441,7 +450,7 @@ class SimulationSession:
             return True
         if self.held is not None and not self.failed:
             command, self.held = self.held, None
-            self.step(command)
+            self.step(self._command_now(command))
         return True
 
     def past_stop_distance(self) -> bool:

@@ -78,17 +78,17 @@ class SimulatorConfig:
     angle_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint angles (std)", "rad", low=0)
     rate_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint rates (std)", "rad/s",
                               low=0)
-    state_latency: int = param(0, "imperfection, realtime: periods between a state and its publication", "periods",
+    state_latency: int = param(0, "imperfection: periods between a state and its publication", "periods",
                                low=0, high=MAX_DELAY_PERIODS)
-    state_jitter: int = param(0, "imperfection, realtime: up to this many periods more, uniformly", "periods",
+    state_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
                               low=0, high=MAX_DELAY_PERIODS)
-    state_loss: float = param(0.0, "imperfection, realtime: probability that a state is never published", low=0,
+    state_loss: float = param(0.0, "imperfection: probability that a state is never published", low=0,
                               high=0.99)
-    command_latency: int = param(0, "imperfection, realtime: periods between a command's arrival and its effect",
+    command_latency: int = param(0, "imperfection: periods between a command's arrival and its effect",
                                  "periods", low=0, high=MAX_DELAY_PERIODS)
-    command_jitter: int = param(0, "imperfection, realtime: up to this many periods more, uniformly", "periods",
+    command_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
                                 low=0, high=MAX_DELAY_PERIODS)
-    command_loss: float = param(0.0, "imperfection, realtime: probability that a command is dropped", low=0,
+    command_loss: float = param(0.0, "imperfection: probability that a command is dropped", low=0,
                                 high=0.99)
     imperfection_seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
     start_paused: bool = param(False, "hold t = 0 until ~/pause false")
@@ -175,7 +175,7 @@ class SimulatorConfig:
         state_rng, command_rng = imperfections.generators()
         sensors = StateChannel(imperfections, state_rng) if imperfections.active else None
         command_delay = None
-        if imperfections.command_latency or imperfections.command_jitter or imperfections.command_loss:
+        if imperfections.commands_delayed:
             command_delay = DelayLine(imperfections.command_latency, imperfections.command_jitter,
                                       imperfections.command_loss, command_rng)
         return SimulationSession(

@@ -160,8 +160,8 @@ class SimulatorNode(Node):
         setpoint = self.topic_commands.setpoint(s.kp, s.kd, self.velocity_gain)
         if s.mode == "realtime":
             s.hold_setpoint(setpoint)
-        else:  # lockstep: every command answers the state just published
-            s.offer(setpoint.at(*s.joints()), s.stamp_ns)
+        else:  # lockstep: every command answers the state last published
+            s.offer(setpoint, s.newest_stamp)
 
     def on_gains(self, msg: Float64MultiArray) -> None:
         joints = self.model.n - 1

@@ -119,3 +119,24 @@ def test_lockstep_with_a_late_lossy_bus_repeats_exactly_from_the_same_seed():
     delivered = ~np.isnan(a.measured_phi[:, 0])
     assert 0.9 < delivered.mean() < 1.0  # some states lost on the bus, none of the rest held back for ever
     assert np.all(np.isfinite(a.x)) and np.max(np.abs(a.phi - a.measured_phi)[delivered]) < 0.01
+
+
+def test_ros2_control_targets_step_a_lockstep_session_behind_a_late_bus():
+    """Joint targets answer whatever state was delivered last (newest_stamp) and act from each period's
+    own state, with a bus as without one."""
+    from snake_sim.topic_commands import TopicCommands
+
+    session = SimulatorConfig(hardware_interface="topic_based", state_latency=2, command_latency=1,
+                              imperfection_seed=2).session()
+    names = [f"joint_{i + 1}" for i in range(session.model.n - 1)]
+    commands = TopicCommands(names)
+    commands.update(names, [0.2] * len(names), [], [])
+    kv = np.full(len(names), 5.0)
+    while session.k < 1000:
+        session.take_outbox()
+        if session.unanswered:
+            session.offer(commands.setpoint(session.kp, session.kd, kv), session.newest_stamp)
+        else:
+            session.watchdog()
+    assert session.counters.stale == 0
+    assert session.joints()[0] == pytest.approx(np.full(len(names), 0.2), abs=0.02)
