@@ -128,11 +128,11 @@ class SwimResult(TrajectoryValidity):
 
 
 def require_unlimited_joints(model: SnakeModel) -> None:
-    """The continuous engines (this one and snake_energy.fast_swim) have no torque saturation: a robot
-    with a joint effort limit runs in the fixed-step simulator, which applies it."""
-    if math.isfinite(model.params.effort_limit):
-        raise ValueError(f"this robot's joints saturate at {model.params.effort_limit:g} N m, which the continuous "
-                         "engines do not model: swim it with the simulator node (swim), or drop joint_limits")
+    """The continuous engines (this one and snake_energy.fast_swim) model no joint limits: a robot with
+    any runs in the fixed-step simulator, which applies them."""
+    if model.params.joints_limited:
+        raise ValueError("this robot's joints have limits (joint_limits in its file), which the continuous engines "
+                         "do not model: swim it with the simulator node (swim), or drop joint_limits")
 
 
 def closed_loop_rhs(model: SnakeModel, controller: GaitController, dynamics: Dynamics = "newton_euler"):

@@ -19,7 +19,10 @@ from .model import SnakeModel
 
 state_offsets = njit(cache=True)(state.offsets)
 impedance_torque = njit(cache=True)(servo.impedance_torque)
-saturate = njit(cache=True)(servo.saturate)
+motor_torque = njit(cache=True)(servo.motor_torque)
+stop_torque = njit(cache=True)(servo.stop_torque)
+motor_gains = njit(cache=True)(servo.motor_gains)
+stop_gains = njit(cache=True)(servo.stop_gains)
 
 
 def constants(model: SnakeModel) -> tuple:
@@ -183,20 +186,36 @@ def mass_matrix_and_forces(x, u, scal, K, Kt, V, D, M, h):  # pragma: no cover -
 
 
 @njit(cache=True)
-def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, limit,
-                out):
-    n = K.shape[0]
+def _demand(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D):  # pragma: no cover
+    """(the servo's torque demand before the motor's limits, phi, phid) at state x, tau into the command."""
+    n = D.shape[1]
     _, rates, rates_end, _ = state_offsets(n)
+    phi = D @ x[:n]
     phid = D @ x[rates:rates_end]
     if impedance:
-        u = impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k)
-    else:
-        u = effort.copy()
-    u = saturate(u, limit)
+        return impedance_torque(effort, position, velocity, kp, kd, tau, phi, phid, phi_k, phid_k), phi, phid
+    return effort.copy(), phi, phid
+
+
+@njit(cache=True)
+def _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D, limits,
+                out):  # pragma: no cover
+    _, rates, _, _ = state_offsets(K.shape[0])
+    demand, _, phid = _demand(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+    u = motor_torque(demand, phid, limits)
     z = accelerations(x, u, scal, K, Kt, V, D)
     out[:rates] = x[rates:]
     out[rates:] = z
     return u @ phid, u
+
+
+@njit(cache=True)
+def _period_end(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limits):  # pragma: no cover
+    """(the motor torque at the end of a period, whether the motors' limits cut the demand there, whether a
+    joint is in its stop there)."""
+    demand, phi, phid = _demand(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+    u = motor_torque(demand, phid, limits)
+    return u, bool(np.any(u != demand)), bool(np.any(np.abs(phi) > limits[servo.ANGLE]))
 
 
 @njit(cache=True)
@@ -210,10 +229,12 @@ def fastest_joint_rate(x, D):  # pragma: no cover
 
 
 @njit(cache=True)
-def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
-               scal, K, Kt, V, D, limit):  # pragma: no cover
-    """One control period of classic RK4 with ``steps`` substeps; returns (x, u at the end, joint work,
-    fastest joint rate at the end).
+def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k, applied, lag,
+               scal, K, Kt, V, D, limits):  # pragma: no cover
+    """One control period of classic RK4 with ``steps`` substeps; returns (x, motor torque at the end, joint
+    work, fastest joint rate at the end, whether the motors' limits cut the demand at the end, whether a joint
+    is in its stop at the end). No angle stop, no actuator lag (``applied`` and ``lag`` unused): the
+    integrator refuses them.
 
     The impedance correction is anchored at the command's own state (phi_k, phid_k), tau0 seconds
     before this period starts (0 in lockstep)."""
@@ -228,32 +249,20 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0
     for i in range(steps):
         tau = tau0 + i * h
         w1, _ = _derivative(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, scal, K, Kt, V, D,
-                            limit, k1)
+                            limits, k1)
         w2, _ = _derivative(x + 0.5 * h * k1, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, limit, k2)
+                            impedance, scal, K, Kt, V, D, limits, k2)
         w3, _ = _derivative(x + 0.5 * h * k2, tau + 0.5 * h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, limit, k3)
+                            impedance, scal, K, Kt, V, D, limits, k3)
         w4, _ = _derivative(x + h * k3, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k,
-                            impedance, scal, K, Kt, V, D, limit, k4)
+                            impedance, scal, K, Kt, V, D, limits, k4)
         x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
         if not np.all(np.isfinite(x)):
             break
-    _, u_end = _derivative(x, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance,
-                           scal, K, Kt, V, D, limit, k1)
-    return x, u_end, work, fastest_joint_rate(x, D)
-
-
-@njit(cache=True)
-def _servo_torque(x, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit):  # pragma: no cover
-    n = D.shape[1]
-    _, rates, rates_end, _ = state_offsets(n)
-    phid = D @ x[rates:rates_end]
-    if impedance:
-        u = impedance_torque(effort, position, velocity, kp, kd, tau, D @ x[:n], phid, phi_k, phid_k)
-    else:
-        u = effort.copy()
-    return saturate(u, limit), phid
+    u_end, cut, at_stop = _period_end(x, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k,
+                                      impedance, D, limits)
+    return x, u_end, work, fastest_joint_rate(x, D), cut, at_stop
 
 
 @njit(cache=True)
@@ -295,71 +304,162 @@ def lu_solve(a, piv, b):  # pragma: no cover - with lu_factor's a and piv
 
 
 @njit(cache=True)
-def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k,
-                      scal, K, Kt, V, D, limit):  # pragma: no cover
-    """One control period of the ROS2 W-method with ``steps`` substeps; returns (x, u at the end, joint work,
-    fastest joint rate at the end).
+def _joint_space_form(D, w, G):  # pragma: no cover
+    """G[:n, :n] = D^T diag(w) D: joint-space gains in the generalized coordinates."""
+    n = D.shape[1]
+    joints = D.shape[0]
+    for r in range(n):
+        for c in range(n):
+            v = 0.0
+            for j in range(joints):
+                v += D[j, r] * w[j] * D[j, c]
+            G[r, c] = v
 
-    Two stages, linearly implicit in the servo's stiff part J = d[qd; qdd]/d[q; qd; tau] with
-    qdd = M^-1 (... - D^T Kp D phi - D^T Kd D phid + D^T Kp phid* tau): the (2n+4)-system
-    (I - gamma h J) k = r reduces to one (n+2)-system with A = M + gamma h D^T Kd D + (gamma h)^2 D^T Kp D.
-    L-stable for the servo's fast mode, second order for the rest (Verwer et al. 1999). The joint
-    work is the trapezoid over the two stage points."""
+
+@njit(cache=True)
+def rosenbrock_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0, phi_k, phid_k, applied, lag,
+                      scal, K, Kt, V, D, limits):  # pragma: no cover
+    """One control period of the ROS2 W-method with ``steps`` substeps; returns rk4_period's six values.
+
+    Two stages, linearly implicit in the stiff part J = d[qd; qdd]/d[q; qd; tau] with qdd = M^-1 (... -
+    D^T Kp D phi - D^T Kd D phid + D^T Kp phid* tau): the (2n+4)-system (I - gamma h J) k = r reduces to
+    one (n+2)-system with A = M + gamma h D^T Kd D + (gamma h)^2 D^T Kp D. L-stable for the servo's fast
+    mode, second order for the rest (Verwer et al. 1999). Kp and Kd are the motors' gains at the stage
+    start (servo.motor_gains: none for a joint at its torque limit) plus the stops' (servo.stop_gains).
+    With an actuator lag T the motor torque a is a state, a' = (c - a) / T with c the motors' demand
+    (``applied``: a at the start); eliminating its stage increment scales the motors' gains by
+    gh / (T + gh) and brings c - a in through D^T (FixedStepIntegrator._rosenbrock derives it). The
+    joint work is the trapezoid over the two stage points."""
     n = K.shape[0]
     _, rates, _, size = state_offsets(n)
     m = n + 2
+    joints = D.shape[0]
     h = dt / steps
     gh = ROSENBROCK_GAMMA * h
-    Bp = np.zeros((m, m))  # D^T Kp D, D^T Kd D and D^T Kp phid* in generalized coordinates
-    Bd = np.zeros((m, m))
-    btau = np.zeros(m)
+    lagged = lag > 0.0
+    share = gh / (lag + gh) if lagged else 1.0  # the motors' share of the implicit part, through the lag
+    keep = lag / (lag + gh) if lagged else 0.0
+    stops = bool(np.any(np.isfinite(limits[servo.ANGLE])))
+    motor_limited = bool(np.any(np.isfinite(limits[servo.EFFORT])) or np.any(np.isfinite(limits[servo.VELOCITY])))
+    kp_servo = np.zeros(joints)  # the servo's gains as the state sees them (none in effort mode)
+    kd_servo = np.zeros(joints)
     if impedance:
-        Bp[:n, :n] = D.T @ (kp.reshape(-1, 1) * D)
-        Bd[:n, :n] = D.T @ (kd.reshape(-1, 1) * D)
-        btau[:n] = D.T @ (kp * velocity)
+        kp_servo[:] = kp
+        kd_servo[:] = kd
+    # While the motors follow their servos and no stop is near, the implicit part is the same every substep.
+    free = np.zeros((m, m))  # gh D^T Kd D + gh^2 D^T Kp D
+    _joint_space_form(D, share * (gh * kd_servo + gh * gh * kp_servo), free)
+    kq_free = share * kp_servo
+    ramp_free = kp_servo * velocity  # d(demand)/d(tau)
+    Bq_free = np.zeros((m, m))  # D^T Kq D and D^T ramp in the generalized coordinates, for the plain case
+    _joint_space_form(D, kq_free, Bq_free)
+    btau_free = np.zeros(m)
+    btau_free[:n] = D.T @ ramp_free
+    G = np.zeros((m, m))
     M0 = np.empty((m, m))
     f0 = np.empty(m)
     M1 = np.empty((m, m))
     f1 = np.empty(m)
     A = np.empty((m, m))
+    lift = np.zeros(m)  # D^T of a joint-space vector, in the generalized coordinates
     y = x.copy()
     y1 = np.empty(size)
+    a = applied.copy()
+    k1a = np.zeros(joints)
+    k2a = np.zeros(joints)
     work = 0.0
     for i in range(steps):
         tau = tau0 + i * h
-        u0, phid0 = _servo_torque(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit)
-        mass_matrix_and_forces(y, u0, scal, K, Kt, V, D, M0, f0)
+        demand, phi0, phid0 = _demand(y, tau, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        c0 = demand
+        clipped = False
+        if motor_limited:
+            c0 = motor_torque(demand, phid0, limits)
+            clipped = bool(np.any(c0 != demand))
+        kp_motor, kd_motor = kp_servo, kd_servo
+        if clipped:
+            kp_motor, kd_motor = motor_gains(demand, phid0, limits, kp_servo, kd_servo)
+        u0 = a.copy() if lagged else c0
+        torque = u0
+        ks = kd_servo  # placeholders until the stops say otherwise
+        ds = kd_servo
+        pushing = False
+        if stops:
+            torque = u0 + stop_torque(phi0, phid0, limits)
+            ks, ds = stop_gains(phi0, phid0, limits, h)
+            pushing = bool(np.any(ks > 0.0))
+        mass_matrix_and_forces(y, torque, scal, K, Kt, V, D, M0, f0)
+        if pushing or clipped:
+            kq = share * kp_motor
+            kv = share * kd_motor
+            if pushing:
+                kq += ks
+                kv += ds
+            _joint_space_form(D, gh * kv + gh * gh * kq, G)
+            W = G
+            ramp = kp_motor * velocity
+        else:
+            kq, W, ramp = kq_free, free, ramp_free
         for r in range(m):
             for c in range(m):
-                A[r, c] = M0[r, c] + gh * Bd[r, c] + (gh * gh) * Bp[r, c]
+                A[r, c] = M0[r, c] + W[r, c]
         v0 = y[rates:]
-        # A is symmetric positive definite (M is, D^T Kd D and D^T Kp D are semidefinite): one Cholesky
+        # A is symmetric positive definite (M is, the gains' part is semidefinite): one Cholesky
         # factorisation serves both stages, half an LU's work, and M1's solve is one too.
         if not cholesky_factor(A):
             y[:] = np.nan
             break
         # Stage 1: r = f(y) (tau' = 1); with M r_v = f0 no solve with M is needed.
-        k1v = f0 - gh * (Bp @ v0) + gh * btau
+        plain = not (lagged or pushing or clipped)  # the servo's gains as they are: matrices built once
+        ra1 = k1a
+        if plain:
+            k1v = f0 - gh * (Bq_free @ v0) + gh * btau_free
+        else:
+            if lagged:
+                ra1 = (c0 - a) / lag + gh * ramp / lag
+                lift[:n] = D.T @ (keep * ra1 - kq * (D @ v0[:n]))
+            else:
+                lift[:n] = D.T @ (ramp - kq * (D @ v0[:n]))
+            k1v = f0 + gh * lift
         cholesky_substitute(A, k1v)
         k1q = v0 + gh * k1v
         y1[:rates] = y[:rates] + h * k1q
         y1[rates:] = v0 + h * k1v
-        u1, phid1 = _servo_torque(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D, limit)
-        mass_matrix_and_forces(y1, u1, scal, K, Kt, V, D, M1, f1)
+        a1 = a
+        if lagged:
+            k1a = keep * ra1 - share * (kp_motor * (D @ k1q[:n]) + kd_motor * (D @ k1v[:n]))
+            a1 = a + h * k1a
+        demand, phi1, phid1 = _demand(y1, tau + h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D)
+        c1 = motor_torque(demand, phid1, limits) if motor_limited else demand
+        u1 = a1 if lagged else c1
+        torque = u1 + stop_torque(phi1, phid1, limits) if stops else u1
+        mass_matrix_and_forces(y1, torque, scal, K, Kt, V, D, M1, f1)
         if not cholesky_factor(M1):
             y[:] = np.nan
             break
         cholesky_substitute(M1, f1)  # f1 becomes z1, the accelerations at the stage point
         # Stage 2: r = f(y + h k1) - 2 k1 (tau' = 1 - 2).
         rq = y1[rates:] - 2.0 * k1q
-        k2v = M0 @ (f1 - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau
+        ra2 = k1a
+        if plain:
+            k2v = M0 @ (f1 - 2.0 * k1v) - gh * (Bq_free @ rq) - gh * btau_free
+        else:
+            if lagged:
+                ra2 = (c1 - a1) / lag - 2.0 * k1a - gh * ramp / lag
+                lift[:n] = D.T @ (keep * ra2 - kq * (D @ rq[:n]))
+            else:
+                lift[:n] = D.T @ (-ramp - kq * (D @ rq[:n]))
+            k2v = M0 @ (f1 - 2.0 * k1v) + gh * lift
         cholesky_substitute(A, k2v)
         k2q = rq + gh * k2v
+        if lagged:
+            k2a = keep * ra2 - share * (kp_motor * (D @ k2q[:n]) + kd_motor * (D @ k2v[:n]))
+            a += h * (1.5 * k1a + 0.5 * k2a)
         y[:rates] += h * (1.5 * k1q + 0.5 * k2q)
         y[rates:] += h * (1.5 * k1v + 0.5 * k2v)
         work += 0.5 * h * (u0 @ phid0 + u1 @ phid1)
         if not np.all(np.isfinite(y)):
             break
-    u_end, _ = _servo_torque(y, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k, impedance, D,
-                             limit)
-    return y, u_end, work, fastest_joint_rate(y, D)
+    u_end, cut, at_stop = _period_end(y, tau0 + steps * h, effort, position, velocity, kp, kd, phi_k, phid_k,
+                                      impedance, D, limits)
+    return y, a if lagged else u_end, work, fastest_joint_rate(y, D), cut, at_stop

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from . import servo
 from .methods import (
     COMMAND_MODES,
     INTEGRATORS,
@@ -44,7 +45,7 @@ from .methods import (
     ROSENBROCK_STIFFNESS_LIMIT,
 )
 from .model import SnakeModel
-from .servo import CommandAnchor, JointCommand, impedance_torque, saturate
+from .servo import CommandAnchor, JointCommand, impedance_torque, motor_torque, stop_torque
 
 Array = NDArray[np.float64]
 CommandMode = Literal["impedance", "effort"]
@@ -82,8 +83,10 @@ def health_problem(model: SnakeModel, x: Array, max_joint_rate: float) -> str | 
 @dataclass
 class StepResult:
     x: Array  # state at t_k + dt
-    effort: Array  # torque applied at the end of the period (left limit), N m
+    effort: Array  # motor torque at the end of the period (left limit), N m
     work: float  # joint work over the period, J
+    limited: bool = False  # the motors' limits cut the servo's demand at the end of the period
+    at_stop: bool = False  # a joint is in its mechanical stop at the end of the period
 
 
 class FixedStepIntegrator:
@@ -92,7 +95,7 @@ class FixedStepIntegrator:
     def __init__(
         self, model: SnakeModel, integrator: str = "rosenbrock", mode: str = "impedance", substeps: int | str = "auto",
         max_substep: float | None = None, safety: float = 0.5, max_joint_rate: float = 100.0,
-        engine: str = "compiled",
+        engine: str = "compiled", actuator_lag: float = 0.0,
     ) -> None:
         if engine not in ("compiled", "numpy"):
             raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
@@ -104,6 +107,8 @@ class FixedStepIntegrator:
             raise ValueError(f"substeps must be 'auto' or an integer >= 1, got {substeps!r}")
         if not 0 < safety <= 1:
             raise ValueError(f"safety must be in (0, 1], got {safety}")
+        if not (math.isfinite(actuator_lag) and actuator_lag >= 0):
+            raise ValueError(f"actuator_lag must be >= 0 s, got {actuator_lag}")
         self.model = model
         self.integrator = integrator
         self.mode = mode
@@ -113,18 +118,26 @@ class FixedStepIntegrator:
         self.max_joint_rate = max_joint_rate
         self._D = model.mats.D
         self._Dt = model.mats.D.T
-        # The joint modules' torque limit (the robot file's joint_limits; inf: none), on every torque.
-        self.effort_limit = np.full(model.n - 1, float(model.params.effort_limit))
-        if integrator == "stable_pd" and np.isfinite(model.params.effort_limit):
-            raise ValueError("stable_pd solves the servo law implicitly and cannot saturate it: use rosenbrock or "
-                             "rk4 with a joint effort limit")
+        # The joint modules' limits (the robot file's joint_limits; inf: none), on every torque, and the
+        # motors' first-order lag (s; 0: none), which makes the motor torque a state across periods.
+        p = model.params
+        self.limits = servo.joint_limits(p.effort_limit, p.velocity_limit, p.angle_limit, p.stop_stiffness,
+                                         p.stop_damping, model.n - 1)
+        self.stops = math.isfinite(p.angle_limit)
+        self.actuator_lag = float(actuator_lag)
+        if integrator == "stable_pd" and (p.joints_limited or self.actuator_lag > 0):
+            raise ValueError("stable_pd solves the servo law implicitly and cannot apply joint limits or an actuator "
+                             "lag: use rosenbrock")
+        if integrator == "rk4" and (self.stops or self.actuator_lag > 0):
+            raise ValueError("rk4 is explicit and a joint's angle stop and an actuator lag are stiff: use rosenbrock, "
+                             "whose implicit part takes them")
         self.engine = engine
         self._compiled_period = None
         if engine == "compiled" and integrator in ("rk4", "rosenbrock"):
             from . import fast
 
             self._compiled_period = fast.rk4_period if integrator == "rk4" else fast.rosenbrock_period
-            self._fast_constants = (*fast.constants(model), self.effort_limit)
+            self._fast_constants = (*fast.constants(model), self.limits)
         self._cached_kd: Array | None = None
         self._cached_rate: float = 0.0
         self._cached_source: object = None
@@ -185,12 +198,14 @@ class FixedStepIntegrator:
         return closed_loop_fastest_rate(self.model, x, kd) * dt
 
     # --- one period -------------------------------------------------------------------------------
-    def step(self, x: Array, dt: float, command: JointCommand, anchor: CommandAnchor | None = None) -> StepResult:
+    def step(self, x: Array, dt: float, command: JointCommand, anchor: CommandAnchor | None = None,
+             applied: Array | None = None) -> StepResult:
         """State at t + dt from x = x(t) under ``command``; raises SimulationDiverged.
 
         Without ``anchor`` the command answers x itself (lockstep). A command that answers an older
         state (real time: it arrives late) carries that state as its anchor, so that the servo's
-        correction is relative to the state the torque u_k was computed from."""
+        correction is relative to the state the torque u_k was computed from. ``applied`` is the motor
+        torque at t (the previous result's effort; zero if None), which an actuator lag starts from."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         x = np.asarray(x, float)
@@ -200,19 +215,20 @@ class FixedStepIntegrator:
             tau0, (phi_k, phid_k) = 0.0, self.model.joints(x)
         else:
             tau0, phi_k, phid_k = float(anchor.age), np.asarray(anchor.phi, float), np.asarray(anchor.phid, float)
+        a0 = np.zeros(self.model.n - 1) if applied is None else np.asarray(applied, float)
         fastest = math.inf
         try:
             if self._compiled_period is not None:
-                xn, u_end, work, fastest = self._compiled_period(
+                xn, u_end, work, fastest, limited, at_stop = self._compiled_period(
                     x, dt, steps, np.asarray(command.effort, float), np.asarray(command.position, float),
                     np.asarray(command.velocity, float), np.asarray(command.kp, float),
-                    np.asarray(command.kd, float), self.mode == "impedance", tau0, phi_k, phid_k,
-                    *self._fast_constants)
-                out = StepResult(x=xn, effort=u_end, work=float(work))
+                    np.asarray(command.kd, float), self.mode == "impedance", tau0, phi_k, phid_k, a0,
+                    self.actuator_lag, *self._fast_constants)
+                out = StepResult(x=xn, effort=u_end, work=float(work), limited=limited, at_stop=at_stop)
             elif self.integrator == "rk4":
                 out = self._rk4(x, h, steps, command, phi_k, phid_k, tau0)
             elif self.integrator == "rosenbrock":
-                out = self._rosenbrock(x, h, steps, command, phi_k, phid_k, tau0)
+                out = self._rosenbrock(x, h, steps, command, phi_k, phid_k, tau0, a0)
             else:
                 out = self._stable_pd(x, h, steps, command, phi_k, phid_k, tau0)
         except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as exc:
@@ -229,15 +245,25 @@ class FixedStepIntegrator:
             raise SimulationDiverged(f"simulation diverged ({problem}){hint}")
         return out
 
-    def _torque(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> Array:
-        if self.mode == "effort":
-            return saturate(cmd.effort, self.effort_limit)
+    def _demand(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> tuple[Array, Array]:
+        """(the servo's demand before the motors' limits, the motors' torque for it) at x, tau into the command."""
         phi, phid = self.model.joints(x)
-        return saturate(impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau, phi, phid,
-                                         phi_k, phid_k), self.effort_limit)
+        if self.mode == "effort":
+            demand = np.asarray(cmd.effort, float)
+        else:
+            demand = impedance_torque(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, tau, phi, phid,
+                                      phi_k, phid_k)
+        return demand, motor_torque(demand, phid, self.limits)
+
+    def _period_end(self, x: Array, work: float, applied: Array | None, tau: float, cmd: JointCommand, phi_k: Array,
+                    phid_k: Array) -> StepResult:
+        demand, u = self._demand(tau, x, cmd, phi_k, phid_k)
+        at_stop = bool(np.any(np.abs(self.model.joints(x)[0]) > self.limits[servo.ANGLE]))
+        return StepResult(x=x, effort=u if applied is None else applied, work=work,
+                          limited=bool(np.any(u != demand)), at_stop=at_stop)
 
     def _derivative(self, tau: float, x: Array, cmd: JointCommand, phi_k: Array, phid_k: Array) -> tuple[Array, float]:
-        u = self._torque(tau, x, cmd, phi_k, phid_k)
+        u = self._demand(tau, x, cmd, phi_k, phid_k)[1]
         return self.model.state_derivative(x, u), float(u @ self.model.joints(x)[1])
 
     def _rk4(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
@@ -254,48 +280,86 @@ class FixedStepIntegrator:
             work += (h / 6.0) * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
             if not np.all(np.isfinite(x)):
                 break
-        return StepResult(x=x, effort=self._torque(tau0 + steps * h, x, cmd, phi_k, phid_k), work=work)
+        return self._period_end(x, work, None, tau0 + steps * h, cmd, phi_k, phid_k)
 
     def _rosenbrock(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
-                    tau0: float = 0.0) -> StepResult:
+                    tau0: float = 0.0, applied: Array | None = None) -> StepResult:
         """ROS2 W-method (Verwer, Spee, Blom, Hundsdorfer 1999), gamma = 1 + 1/sqrt(2):
-            (I - gamma h J) k1 = f(y),  (I - gamma h J) k2 = f(y + h k1) - 2 k1,  y+ = y + h (3 k1 + k2) / 2,
-        with J the servo's stiff part (fast.rosenbrock_period explains the reduced system)."""
+            (I - gamma h J) k1 = f(y) + gh f_t,  (I - gamma h J) k2 = f(y + h k1) - 2 k1 - gh f_t,
+            y+ = y + h (3 k1 + k2) / 2,
+        with J the stiff part: the joint torques' dependence on the joint angles and rates, as the gains
+        Kq, Kv of the motors (servo.motor_gains: the servo's where the motor follows it) and the stops
+        (servo.stop_gains), taken at each substep's start (fast.rosenbrock_period explains the reduced
+        system).
+
+        With an actuator lag T the motor torque a joins the state, a' = (c - a) / T for the motors' demand
+        c(q, v, t), whose Jacobian is -(Kp D, Kd D) / T. A stage (I - gh J) [kq; kv; ka] = [rq; rv; ra]
+        then gives ka = keep ra - share (Kp D kq + Kd D kv) with share = gh / (T + gh), keep = T / (T + gh),
+        and with kq = rq + gh kv the one (n+2)-system
+            [M + D^T (gh Kv + gh^2 Kq) D] kv = M rv - gh D^T Kq D rq + gh keep D^T ra,
+        where Kq, Kv hold the motors' gains times share, the stops' in full; the servo's explicit time
+        dependence kp phid* / T enters ra."""
         model, n, lay = self.model, self.model.n, self.model.layout
         D, Dt = self._D, self._Dt
-        m = n + 2
         gh = ROSENBROCK_GAMMA * h
-        Bp, Bd, btau = np.zeros((m, m)), np.zeros((m, m)), np.zeros(m)
-        if self.mode == "impedance":
-            Bp[:n, :n] = Dt @ (cmd.kp[:, None] * D)
-            Bd[:n, :n] = Dt @ (cmd.kd[:, None] * D)
-            btau[:n] = Dt @ (cmd.kp * cmd.velocity)
+        lag = self.actuator_lag
+        share, keep = (gh / (lag + gh), lag / (lag + gh)) if lag > 0 else (1.0, 0.0)
+        joints = n - 1
+        kp, kd = (cmd.kp, cmd.kd) if self.mode == "impedance" else (np.zeros(joints), np.zeros(joints))
 
-        def forces(y: Array, tau: float) -> tuple[Array, Array, float]:
-            u = self._torque(tau, y, cmd, phi_k, phid_k)
+        def lift(torque: Array) -> Array:
+            return np.concatenate([Dt @ torque, np.zeros(2)])
+
+        def forces(y: Array, tau: float, a: Array) -> tuple[Array, Array, Array, Array, Array, Array]:
+            """M, M z (the joint torques included), the servo's demand, the motors' torque for it, the
+            torque the motors apply, phid."""
+            phi, phid = model.joints(y)
+            demand, c = self._demand(tau, y, cmd, phi_k, phid_k)
+            u = a if lag > 0 else c
             M, f = model.mass_matrix_and_bias(y)
-            f[:n] += Dt @ u
-            return M, f, float(u @ model.joints(y)[1])
+            f[:n] += Dt @ (u + stop_torque(phi, phid, self.limits) if self.stops else u)
+            return M, f, demand, c, u, phid
 
         y = np.array(x, float)
+        a = np.zeros(joints) if applied is None else np.array(applied, float)
         work = 0.0
         for i in range(steps):
             tau = tau0 + i * h
-            M0, f0, w0 = forces(y, tau)
-            A = M0 + gh * Bd + gh * gh * Bp
+            M0, f0, demand, c0, u0, phid0 = forces(y, tau, a)
+            kp_motor, kd_motor = servo.motor_gains(demand, phid0, self.limits, kp, kd)
+            ks, ds = servo.stop_gains(model.joints(y)[0], phid0, self.limits, h)
+            kq, kv = share * kp_motor + ks, share * kd_motor + ds
+            G = np.zeros_like(M0)
+            G[:n, :n] = Dt @ ((gh * kv + gh * gh * kq)[:, None] * D)
+            A = M0 + G
+            ramp = kp_motor * cmd.velocity  # d(demand)/d(tau) where the motor follows the servo
             v0 = y[lay.rates]
-            k1v = np.linalg.solve(A, f0 - gh * (Bp @ v0) + gh * btau)
+            if lag > 0:
+                ra1 = (c0 - a) / lag + gh * ramp / lag
+                k1v = np.linalg.solve(A, f0 + gh * lift(keep * ra1 - kq * (D @ v0[:n])))
+            else:
+                k1v = np.linalg.solve(A, f0 + gh * lift(ramp - kq * (D @ v0[:n])))
             k1q = v0 + gh * k1v
+            k1a = (keep * ra1 - share * (kp_motor * (D @ k1q[:n]) + kd_motor * (D @ k1v[:n]))) if lag > 0 else 0.0
             y1 = np.concatenate([y[lay.coordinates] + h * k1q, v0 + h * k1v])
-            M1, f1, w1 = forces(y1, tau + h)
+            a1 = a + h * k1a
+            M1, f1, _, c1, u1, phid1 = forces(y1, tau + h, a1)
             rq = y1[lay.rates] - 2.0 * k1q
-            k2v = np.linalg.solve(A, M0 @ (np.linalg.solve(M1, f1) - 2.0 * k1v) - gh * (Bp @ rq) - gh * btau)
-            k2q = rq + gh * k2v
+            rv = M0 @ (np.linalg.solve(M1, f1) - 2.0 * k1v)
+            if lag > 0:
+                ra2 = (c1 - a1) / lag - 2.0 * k1a - gh * ramp / lag
+                k2v = np.linalg.solve(A, rv + gh * lift(keep * ra2 - kq * (D @ rq[:n])))
+                k2q = rq + gh * k2v
+                k2a = keep * ra2 - share * (kp_motor * (D @ k2q[:n]) + kd_motor * (D @ k2v[:n]))
+                a = a + h * (1.5 * k1a + 0.5 * k2a)
+            else:
+                k2v = np.linalg.solve(A, rv + gh * lift(-ramp - kq * (D @ rq[:n])))
+                k2q = rq + gh * k2v
             y = np.concatenate([y[lay.coordinates] + h * (1.5 * k1q + 0.5 * k2q), v0 + h * (1.5 * k1v + 0.5 * k2v)])
-            work += 0.5 * h * (w0 + w1)
+            work += 0.5 * h * (float(u0 @ phid0) + float(u1 @ phid1))
             if not np.all(np.isfinite(y)):
                 break
-        return StepResult(x=y, effort=self._torque(tau0 + steps * h, y, cmd, phi_k, phid_k), work=work)
+        return self._period_end(y, work, a if lag > 0 else None, tau0 + steps * h, cmd, phi_k, phid_k)
 
     def _stable_pd(self, x: Array, h: float, steps: int, cmd: JointCommand, phi_k: Array, phid_k: Array,
                    tau0: float = 0.0) -> StepResult:

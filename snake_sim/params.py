@@ -44,7 +44,15 @@ class RobotParams:
     J: float | None = None
     current: tuple[float, float] = (0.0, 0.0)
     name: str = "custom"
-    effort_limit: float = math.inf  # N m each joint module can give (the robot file's joint_limits: effort)
+    # The joint modules' limits (the robot file's joint_limits; inf: none): the motor's torque and its
+    # no-load speed (servo.motor_torque), and the mechanical stop at +-angle_limit (servo.stop_torque),
+    # ten times the paper's kp stiff so that a servo cannot push a joint far into it, and about critically
+    # damped on one of the paper's links.
+    effort_limit: float = math.inf  # N m
+    velocity_limit: float = math.inf  # rad/s
+    angle_limit: float = math.inf  # rad
+    stop_stiffness: float = 2000.0  # N m / rad
+    stop_damping: float = 5.0  # N m s / rad
 
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int | float) or self.n != int(self.n):
@@ -71,13 +79,24 @@ class RobotParams:
         except (TypeError, ValueError):
             raise ParameterError(f"current must be a pair (V_x, V_y), got {self.current!r}") from None
         object.__setattr__(self, "current", (_finite_float("current V_x", vx), _finite_float("current V_y", vy)))
+        for key, what in (("effort_limit", "joint effort limit"), ("velocity_limit", "joint velocity limit"),
+                          ("angle_limit", "joint angle limit"), ("stop_stiffness", "joint stop stiffness")):
+            object.__setattr__(self, key, _positive_limit(what, getattr(self, key)))
         try:
-            limit = float(self.effort_limit)
+            damping = float(self.stop_damping)
         except (TypeError, ValueError):
-            raise ParameterError(f"joint effort limit must be a number, got {self.effort_limit!r}") from None
-        if not limit > 0:  # inf is no limit
-            raise ParameterError(f"joint effort limit must be > 0 N m, got {self.effort_limit!r}")
-        object.__setattr__(self, "effort_limit", limit)
+            raise ParameterError(f"joint stop damping must be a number, got {self.stop_damping!r}") from None
+        if not (math.isfinite(damping) and damping >= 0):
+            raise ParameterError(f"joint stop damping must be >= 0 N m s/rad, got {self.stop_damping!r}")
+        object.__setattr__(self, "stop_damping", damping)
+        if math.isfinite(self.angle_limit) and not self.angle_limit < math.pi:
+            raise ParameterError(f"joint angle limit must be < pi rad (a link cannot turn through its neighbour), "
+                                 f"got {self.angle_limit!r}")
+
+    @property
+    def joints_limited(self) -> bool:
+        """Whether any joint limit is set (the continuous engines model none)."""
+        return not all(math.isinf(v) for v in (self.effort_limit, self.velocity_limit, self.angle_limit))
 
     @property
     def total_mass(self) -> float:
@@ -94,6 +113,19 @@ class RobotParams:
         d = asdict(self)
         d["current"] = list(self.current)
         return d
+
+
+def _positive_limit(what: str, value: Any) -> float:
+    """A limit from a robot file: a number > 0, inf meaning none."""
+    if isinstance(value, bool):
+        raise ParameterError(f"{what} must be a number, got {value!r}")
+    try:
+        limit = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} must be a number, got {value!r}") from None
+    if not limit > 0:  # NaN fails too
+        raise ParameterError(f"{what} must be > 0, got {value!r}")
+    return limit
 
 
 def _finite_float(key: str, value: Any) -> float:
@@ -231,10 +263,16 @@ def params_from_mapping(
     if unknown:
         raise ParameterError(f"unknown robot keys: {sorted(unknown)}")
     limits = data.get("joint_limits") or {}
-    if not isinstance(limits, Mapping) or set(limits) - {"effort"}:
-        raise ParameterError(f"joint_limits must be a mapping with effort (N m), got {limits!r}")
+    if not isinstance(limits, Mapping) or set(limits) - set(JOINT_LIMIT_KEYS):
+        raise ParameterError(f"joint_limits must be a mapping with any of {', '.join(JOINT_LIMIT_KEYS)}, "
+                             f"got {limits!r}")
     robot = _robot_from_sections(data, n, current, name)
-    return robot if "effort" not in limits else replace(robot, effort_limit=limits["effort"])
+    return replace(robot, **{JOINT_LIMIT_KEYS[key]: value for key, value in limits.items()})
+
+
+# The robot file's joint_limits keys (ros2_control's joint_limits names, position symmetric) and their fields.
+JOINT_LIMIT_KEYS = {"effort": "effort_limit", "velocity": "velocity_limit", "position": "angle_limit",
+                    "stop_stiffness": "stop_stiffness", "stop_damping": "stop_damping"}
 
 
 def _robot_from_sections(data: Mapping[str, Any], n: int | None, current: tuple[float, float] | None,

@@ -20,10 +20,10 @@ from .params import RobotParams
 
 ODOM_FRAME, BASE_FRAME = "odom", "base_link"
 WATER_DENSITY = 1000.0  # kg/m^3: the paper's robot is neutrally buoyant, which sets a link's radius
-# The model has no torque or speed limit; URDF requires one on a revolute joint, so the URDF states
-# bounds no swim of the paper reaches.
+# URDF requires effort and velocity limits on a revolute joint: a robot file without them gets bounds
+# no swim of the paper reaches.
 JOINT_EFFORT_LIMIT = 100.0  # N m: the URDF's effort limit when the robot file sets none
-JOINT_VELOCITY_LIMIT = 50.0  # rad/s
+JOINT_VELOCITY_LIMIT = 50.0  # rad/s: likewise
 
 
 def link_names(n: int) -> list[str]:
@@ -107,14 +107,16 @@ def ros2_control_block(n: int, hardware: TopicBasedHardware, name: str = "underw
 def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG, name: str = "underwater_snake",
          hardware: TopicBasedHardware | None = TopicBasedHardware()) -> str:
     """A URDF of the robot: n cylinder links (length 2l, mass m, the model's J about z) in a chain of
-    n - 1 revolute joints about -z named as in /joint_states, with the joint limit as position limit,
-    and (unless ``hardware`` is None) the ``<ros2_control>`` block for the topic-based interface."""
+    n - 1 revolute joints about -z named as in /joint_states, with the robot file's joint limits (the angle
+    stop, else ``joint_limit_deg``, the gait's limit), and (unless ``hardware`` is None) the
+    ``<ros2_control>`` block for the topic-based interface."""
     n, l, m = params.n, params.l, params.m  # noqa: E741 - the paper's symbol
     r = link_radius(params)
     ixx = 0.5 * m * r * r
     iyy = m * (3.0 * r * r + (2.0 * l) ** 2) / 12.0
-    limit = math.radians(joint_limit_deg)
+    limit = params.angle_limit if math.isfinite(params.angle_limit) else math.radians(joint_limit_deg)
     effort = params.effort_limit if math.isfinite(params.effort_limit) else JOINT_EFFORT_LIMIT
+    velocity = params.velocity_limit if math.isfinite(params.velocity_limit) else JOINT_VELOCITY_LIMIT
     lines = ['<?xml version="1.0"?>', f'<robot name="{name}">',
              '  <material name="body"><color rgba="0.2 0.5 0.9 1"/></material>',
              '  <material name="head"><color rgba="0.9 0.5 0.1 1"/></material>']
@@ -132,7 +134,7 @@ def urdf(params: RobotParams, joint_limit_deg: float = defaults.JOINT_LIMIT_DEG,
                   f'    <parent link="link_{i + 1}"/><child link="link_{i + 2}"/>',
                   f'    <origin xyz="{2 * l!r} 0 0" rpy="0 0 0"/><axis xyz="0 0 -1"/>',
                   f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{effort!r}" '
-                  f'velocity="{JOINT_VELOCITY_LIMIT!r}"/>',
+                  f'velocity="{velocity!r}"/>',
                   '  </joint>']
     if hardware is not None:
         lines += ros2_control_block(n, hardware, name)

@@ -55,11 +55,86 @@ def impedance_torque(effort: Array, position: Array, velocity: Array, kp: Array,
     return effort + kp * ((position + velocity * tau - phi) - (position - phi_k)) - kd * (phid - phid_k)
 
 
-def saturate(u: Array, limit: Array) -> Array:
-    """The torque a joint module can give: u clipped to +-limit (inf: no limit). Applied to every torque
-    the integrators evaluate, so the joint work counts what the motor delivered; the numpy steppers
-    call it and numba compiles it for the fast path."""
-    return np.minimum(np.maximum(u, -limit), limit)
+# Rows of the joint limits array (:func:`joint_limits`) the steppers take: one column per joint.
+EFFORT, VELOCITY, ANGLE, STOP_STIFFNESS, STOP_DAMPING = range(5)
+
+
+def joint_limits(effort: float, velocity: float, angle: float, stop_stiffness: float, stop_damping: float,
+                 joints: int) -> Array:
+    """The (5, joints) array of a robot's joint limits in the row order above (inf: no limit)."""
+    return np.array([[effort], [velocity], [angle], [stop_stiffness], [stop_damping]], float) * np.ones(joints)
+
+
+def motor_torque(u: Array, phid: Array, limits: Array) -> Array:
+    """The torque a joint motor gives when its servo asks for u at joint rate phid: a DC motor's
+    torque-speed envelope, +-effort at rest, falling linearly to 0 at the velocity limit (its no-load
+    speed) in the direction of motion, so no motor drives its joint past the velocity limit. Applied
+    to every torque the integrators evaluate, so the joint work counts what the motor delivered.
+    Plain loops, so that numba compiles this very function for the fast path (and inf * 0 never occurs)."""
+    out = np.empty_like(u)
+    for j in range(u.shape[0]):
+        effort, speed = limits[EFFORT, j], phid[j] / limits[VELOCITY, j]
+        upper = effort if speed <= 0.0 else (effort * (1.0 - speed) if speed < 1.0 else 0.0)
+        lower = -effort if speed >= 0.0 else (-effort * (1.0 + speed) if speed > -1.0 else 0.0)
+        out[j] = min(max(u[j], lower), upper)
+    return out
+
+
+def motor_gains(demand: Array, phid: Array, limits: Array, kp: Array, kd: Array) -> tuple[Array, Array]:
+    """d(motor torque)/d(phi, phid) as servo gains (kp, kd) for the servo's demand at (phi, phid): the
+    servo's own where the motor follows it, none where the motor gives its torque limit, and the
+    torque-speed line's slope effort / velocity as damping where that cuts the demand. The W-method's
+    implicit part needs these, not the servo's: a joint at its limit is not held by its servo, and taking
+    the servo's stiffness there would damp its motion that is not damped."""
+    kp_motor = np.empty_like(demand)
+    kd_motor = np.empty_like(demand)
+    for j in range(demand.shape[0]):
+        effort, speed = limits[EFFORT, j], phid[j] / limits[VELOCITY, j]
+        upper = effort if speed <= 0.0 else (effort * (1.0 - speed) if speed < 1.0 else 0.0)
+        lower = -effort if speed >= 0.0 else (-effort * (1.0 + speed) if speed > -1.0 else 0.0)
+        kp_motor[j] = kd_motor[j] = 0.0
+        if lower <= demand[j] <= upper:
+            kp_motor[j], kd_motor[j] = kp[j], kd[j]
+        elif (demand[j] > upper and 0.0 < speed < 1.0) or (demand[j] < lower and -1.0 < speed < 0.0):
+            kd_motor[j] = effort / limits[VELOCITY, j]
+    return kp_motor, kd_motor
+
+
+def stop_gains(phi: Array, phid: Array, limits: Array, horizon: float) -> tuple[Array, Array]:
+    """d(stop torque)/d(phi, phid) as gains (stiffness, damping) for the W-method's implicit part: the
+    stop's own where it pushes (:func:`stop_torque`) or where the joint would reach it within ``horizon``
+    seconds at its rate (a stop met within a substep and taken explicitly would throw the light link
+    back), else none."""
+    stiffness = np.zeros_like(phi)
+    damping = np.zeros_like(phi)
+    for j in range(phi.shape[0]):
+        ahead = phi[j] + horizon * phid[j]
+        over = phi[j] - limits[ANGLE, j]
+        under = phi[j] + limits[ANGLE, j]
+        if over > 0.0:
+            engaged = -limits[STOP_STIFFNESS, j] * over - limits[STOP_DAMPING, j] * phid[j] < 0.0
+        elif under < 0.0:
+            engaged = -limits[STOP_STIFFNESS, j] * under - limits[STOP_DAMPING, j] * phid[j] > 0.0
+        else:
+            engaged = abs(ahead) > limits[ANGLE, j]
+        if engaged:
+            stiffness[j], damping[j] = limits[STOP_STIFFNESS, j], limits[STOP_DAMPING, j]
+    return stiffness, damping
+
+
+def stop_torque(phi: Array, phid: Array, limits: Array) -> Array:
+    """The reaction of each joint's mechanical stop at +-angle: a stiff spring-damper on the
+    penetration that only ever pushes the joint back (it never pulls it into the stop). A passive part of
+    the structure, so it is not joint work; the W-method takes its stiffness into its implicit part."""
+    out = np.zeros_like(phi)
+    for j in range(phi.shape[0]):
+        over = phi[j] - limits[ANGLE, j]
+        under = phi[j] + limits[ANGLE, j]
+        if over > 0.0:
+            out[j] = min(0.0, -limits[STOP_STIFFNESS, j] * over - limits[STOP_DAMPING, j] * phid[j])
+        elif under < 0.0:
+            out[j] = max(0.0, -limits[STOP_STIFFNESS, j] * under - limits[STOP_DAMPING, j] * phid[j])
+    return out
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,8 @@ class Counters:
     timeouts: int = 0  # lockstep watchdog periods without a command
     late_ticks: int = 0  # real-time ticks that had to catch up more than one period
     dropped_periods: int = 0  # periods given up on because the simulator was too far behind
-    saturated: int = 0  # periods that ended with a joint at its effort limit
+    saturated: int = 0  # periods that ended with the motors' limits cutting a servo's demand
+    at_stop: int = 0  # periods that ended with a joint in its mechanical stop
     max_lateness: float = 0.0
     lateness_sum: float = 0.0
     lateness_count: int = 0
@@ -103,7 +104,7 @@ class SimulationSession:
         if x0.shape != (model.layout.size,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial state must be {model.layout.size} finite values")
         self.model, self.integrator, self.mode = model, integrator, mode
-        self._limited = bool(np.any(np.isfinite(integrator.effort_limit)))
+        self._limited = model.params.joints_limited
         self.dt_ns = dt_ns
         self.dt = dt_ns * 1e-9
         self.x0 = x0
@@ -218,15 +219,15 @@ class SimulationSession:
             anchor = CommandAnchor(age=(self.stamp_ns - answers) * 1e-9, phi=phi, phid=phid)
         start = time.perf_counter()
         try:
-            result = self.integrator.step(self.x, self.dt, command, anchor)
+            result = self.integrator.step(self.x, self.dt, command, anchor, self.effort)
         except SimulationDiverged as exc:
             self.failed = str(exc)
             return self._report(Event.FAILED)
         self.physics_seconds += time.perf_counter() - start
         self.x, self.effort, self.last_step = result.x, result.effort, result
         self.applied_work += result.work
-        if self._limited and np.any(np.abs(result.effort) >= self.integrator.effort_limit):
-            self.counters.saturated += 1
+        self.counters.saturated += result.limited
+        self.counters.at_stop += result.at_stop
         self.k += 1
         self.counters.steps += 1
         self.waiting_since = self.clock()
@@ -489,8 +490,13 @@ class SimulationSession:
             "numerical_health": "diverged" if self.failed else "ok", "reached": str(self.reached).lower(),
         }
         if self._limited:
-            values.update(effort_limit_Nm=f"{float(np.min(integrator.effort_limit)):g}",
-                          saturated_periods=str(c.saturated), saturation_time_s=f"{c.saturated * self.dt:.3f}")
+            robot = self.model.params
+            values.update(effort_limit_Nm=f"{robot.effort_limit:g}", velocity_limit_rad_s=f"{robot.velocity_limit:g}",
+                          angle_limit_rad=f"{robot.angle_limit:g}", saturated_periods=str(c.saturated),
+                          saturation_time_s=f"{c.saturated * self.dt:.3f}", stop_periods=str(c.at_stop),
+                          stop_time_s=f"{c.at_stop * self.dt:.3f}")
+        if integrator.actuator_lag > 0:
+            values.update(actuator_lag_s=f"{integrator.actuator_lag:g}")
         if self.mode == "realtime":
             p50, p99 = self.lateness.percentiles((50, 99))
             values.update(late_ticks=str(c.late_ticks), dropped_periods=str(c.dropped_periods),

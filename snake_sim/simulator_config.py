@@ -90,6 +90,8 @@ class SimulatorConfig:
                                 low=0, high=MAX_DELAY_PERIODS)
     command_loss: float = param(0.0, "imperfection: probability that a command is dropped", low=0,
                                 high=0.99)
+    actuator_lag: float = param(0.0, "imperfection: time constant of the motors' first-order lag behind the "
+                                "servo's demand; 0: none (rosenbrock only)", "s", low=0, high=1.0)
     imperfection_seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
     start_paused: bool = param(False, "hold t = 0 until ~/pause false")
     allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
@@ -163,7 +165,8 @@ class SimulatorConfig:
             raise ValueError("joint_commands_topic and joint_states_topic must differ")
         model = SnakeModel(robot)
         integrator = FixedStepIntegrator(model, integrator=self.integrator, mode=self.command_mode,
-                                         substeps="auto" if self.substeps == 0 else int(self.substeps))
+                                         substeps="auto" if self.substeps == 0 else int(self.substeps),
+                                         actuator_lag=float(self.actuator_lag))
         x0 = model.state_from_joints(phi0, phid0, heading=pose[2], p=(pose[0], pose[1]))
         if self.hardware_interface == "topic_based":  # the velocity loop's gain sets a period's cost as kd does
             try:

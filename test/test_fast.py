@@ -2,7 +2,6 @@
 """The compiled (numba) twins held directly to their numpy references: accelerations, servo law, a
 whole RK4 control period, the state layout."""
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -48,15 +47,32 @@ def test_compiled_servo_law_is_the_numpy_one():
     np.testing.assert_array_equal(fast.impedance_torque(*args), impedance_torque(*args))
 
 
+# Each joint-module feature alone and all together (rk4 refuses stops and the lag: they are stiff).
+LIMITS = {
+    "unlimited": ({}, 0.0),
+    "saturating": ({"effort_limit": 0.4}, 0.0),
+    "speed_limited": ({"effort_limit": 3.0, "velocity_limit": 0.1}, 0.0),
+    "governed": ({"velocity_limit": 0.1}, 0.0),  # no effort limit: the motor only stops at its no-load speed
+    "stops": ({"angle_limit": 0.5, "stop_stiffness": 200.0}, 0.0),
+    "lagging": ({}, 4e-3),
+    "everything": ({"effort_limit": 0.4, "velocity_limit": 0.1, "angle_limit": 0.5, "stop_stiffness": 200.0}, 4e-3),
+}
+
+
 @pytest.mark.parametrize("integrator", ["rk4", "rosenbrock"])
 @pytest.mark.parametrize("mode", ["impedance", "effort"])
 @pytest.mark.parametrize("anchored", [False, True])
-@pytest.mark.parametrize("effort_limit", [math.inf, 0.4], ids=["unlimited", "saturating"])
-def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, effort_limit):
-    robot = replace(load_preset("paper", n=6, current=(0.05, 0.02)), effort_limit=effort_limit)
+@pytest.mark.parametrize("limits", LIMITS)
+def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, limits):
+    fields, lag = LIMITS[limits]
+    if integrator == "rk4" and (lag or "angle_limit" in fields):
+        pytest.skip("rk4 refuses stops and an actuator lag (test_joint_limits)")
+    free_robot = load_preset("paper", n=6, current=(0.05, 0.02))
+    robot = replace(free_robot, **fields)
     model = SnakeModel(robot)
     rng = np.random.default_rng(11)
     x = random_state(model, rng)
+    x[model.layout.theta] *= 0.3  # joint angles up to 0.7 rad: two joints in their stops
     x[model.layout.theta_dot] *= 0.1
     joints = model.n - 1
     cmd = JointCommand(effort=rng.normal(size=joints), position=rng.normal(size=joints) * 0.3,
@@ -64,17 +80,20 @@ def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, 
     anchor = None
     if anchored:
         anchor = CommandAnchor(age=2e-3, phi=rng.normal(size=joints) * 0.3, phid=rng.normal(size=joints))
-    kwargs = dict(integrator=integrator, mode=mode, substeps=13 if mode == "impedance" else 2)
+    applied = rng.normal(size=joints) * 0.2
+    kwargs = dict(integrator=integrator, mode=mode, substeps=13 if mode == "impedance" else 2, actuator_lag=lag)
     dt = 1e-3 if mode == "impedance" else 5e-5
-    compiled = FixedStepIntegrator(model, engine="compiled", **kwargs).step(x, dt, cmd, anchor)
-    reference = FixedStepIntegrator(model, engine="numpy", **kwargs).step(x, dt, cmd, anchor)
+    compiled = FixedStepIntegrator(model, engine="compiled", **kwargs).step(x, dt, cmd, anchor, applied)
+    reference = FixedStepIntegrator(model, engine="numpy", **kwargs).step(x, dt, cmd, anchor, applied)
     np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(compiled.effort, reference.effort, rtol=1e-12, atol=1e-11)
     assert compiled.work == pytest.approx(reference.work, rel=1e-11, abs=1e-15)
-    assert np.all(np.abs(compiled.effort) <= effort_limit)
-    if math.isfinite(effort_limit):  # the random command asks for more: the limit acts within the period
-        free = FixedStepIntegrator(SnakeModel(replace(robot, effort_limit=math.inf)), engine="compiled", **kwargs)
-        assert np.max(np.abs(free.step(x, dt, cmd, anchor).x - compiled.x)) > 1e-9
+    assert (compiled.limited, compiled.at_stop) == (reference.limited, reference.at_stop)
+    if "effort_limit" in fields:
+        assert np.all(np.abs(compiled.effort) <= robot.effort_limit)
+    if fields or lag:  # the random command meets each feature: it acts within the period
+        free = FixedStepIntegrator(SnakeModel(free_robot), engine="compiled", **{**kwargs, "actuator_lag": 0.0})
+        assert np.max(np.abs(free.step(x, dt, cmd, anchor, applied).x - compiled.x)) > 1e-9
 
 
 def test_state_layout_slices_are_the_eq_18_blocks():
