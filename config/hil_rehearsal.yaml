@@ -1,13 +1,15 @@
 # A hardware-in-the-loop rehearsal (docs/hil.md): the default swim with what real joint modules and
-# their bus do to it, off in config/swim.yaml: a 12-bit encoder, noise on angles and rates, a period of
-# latency with a period of jitter each way, one message in a thousand lost, and the servos holding
-# their angles when commands stop. Seeded: the same seed gives the same run (in lockstep, to rounding).
+# their bus do to it, off in config/swim.yaml: joint modules with torque, speed and angle limits
+# (config/robots/paper_hil.yaml), a 2 ms motor lag, a 12-bit encoder, noise on angles and rates, a
+# period of latency with a period of jitter each way, one message in a thousand lost, and the servos
+# holding their angles when commands stop. Seeded: the same seed gives the same run (in lockstep, to
+# rounding).
 #
 #   swim --params-file config/hil_rehearsal.yaml                          # lockstep, reproducible
 #   swim --params-file config/hil_rehearsal.yaml --mode realtime --duration 60
 /**:
   ros__parameters:
-    preset: paper
+    preset: paper_hil         # the paper's robot with joint limits
     n: 10
 
 simulator:
@@ -33,6 +35,7 @@ simulator:
     command_latency: 1         # periods from a command's arrival to its effect
     command_jitter: 1
     command_loss: 0.001
+    actuator_lag: 0.002        # s: the motors' torque follows the servo's demand with a 2 ms time constant
     command_timeout_action: hold_position  # realtime: the servos keep the angles when commands stop
     imperfection_seed: 1
 

@@ -4,6 +4,7 @@ import math
 
 from snake_energy.launch.progress import (
     MONITOR_CATCH_UP,
+    RECORDED_BEFORE_START,
     Next,
     SwimProgress,
     format_summary,
@@ -75,6 +76,20 @@ def test_release_waits_for_every_listener_and_every_match():
     assert unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "1"}) == [topics.ODOM]
     assert not unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "2"})
     assert unmatched_by_simulator({topics.ODOM: 0}, {}) == [topics.ODOM]  # no report yet: wait for one
+
+
+def test_a_topic_based_swim_waits_for_a_controller_from_outside_and_records_its_commands():
+    external = ("/robot_joint_commands", "/robot_joint_states")
+    ours = ["simulator", "energy_monitor", "recorder"]
+    subscribed = {t: {"energy_monitor", "recorder"} for t in (*RECORDED_BEFORE_START, *external)}
+    subscribed[external[1]] = {"recorder", "_NODE_NAME_UNKNOWN_"}  # ours, and one discovery has not named yet
+    missing = not_listening(lambda t: subscribed.get(t, set()), ours, True, "applied_work", external)
+    assert missing == ["a controller on /robot_joint_states"]  # and the suite's controller is not awaited
+    subscribed[external[1]].add("controller_manager")
+    assert not not_listening(lambda t: subscribed.get(t, set()), ours, True, "applied_work", external)
+    del subscribed[external[0]]  # the recorder must hear the first command too
+    assert not_listening(lambda t: subscribed.get(t, set()), ours, True, "applied_work", external) == [
+        f"recorder {external[0]}"]
 
 
 def test_the_summary_says_what_was_reached():

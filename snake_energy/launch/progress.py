@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from snake_energy.json_output import per_cycle
 from snake_energy.monitor import whole_number
 from snake_sim import topics
+from snake_sim.publisher_lock import UNKNOWN_NODE
 
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
 MONITOR_QUIET = 1.0  # s without a monitor message after the stop that mean it has caught up
@@ -38,16 +39,32 @@ def unmatched_by_simulator(expected: Mapping[str, int], simulator_status: Mappin
 
 
 def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str], recording: bool,
-                  energy_source: str) -> list[str]:
-    """Who is not subscribed yet among those that must hear t = 0 (empty: all are), as 'node topic'."""
-    wanted = [("controller", topics.JOINT_STATES)]
+                  energy_source: str, external_controller: tuple[str, str] | None = None) -> list[str]:
+    """Who is not subscribed yet among those that must hear t = 0 (empty: all are), as 'node topic'. With
+    ``external_controller`` (its commands and states topics) the controller is any node on the states topic
+    that is not one of ``nodes`` (a node discovery has not named yet counts once it has a name), and the
+    recorder takes its commands instead of the suite controller's topics."""
+    missing = []
+    recorded = RECORDED_BEFORE_START
+    if external_controller is None:
+        wanted = [("controller", topics.JOINT_STATES)]
+    else:
+        commands, states = external_controller
+        wanted = []
+        if not subscribers(states) - set(nodes) - {LAUNCHER_NODE, UNKNOWN_NODE}:
+            missing.append(f"a controller on {states}")
+        recorded = (*(t for t in RECORDED_BEFORE_START if t not in CONTROLLER_OUTPUTS), commands, states)
     wanted += [("energy_monitor", t) for t in MONITOR_INPUTS.get(energy_source, (topics.ODOM,))]
     if "guidance" in nodes:
         wanted += [("guidance", topics.ODOM), ("controller", topics.JOINT_OFFSET),
                    ("controller", topics.JOINT_OFFSET_STAMPED)]
     if recording:
-        wanted += [("recorder", t) for t in RECORDED_BEFORE_START]
-    return [f"{node} {topic}" for node, topic in wanted if node not in subscribers(topic)]
+        wanted += [("recorder", t) for t in recorded]
+    return missing + [f"{node} {topic}" for node, topic in wanted if node not in subscribers(topic)]
+
+
+CONTROLLER_OUTPUTS = (topics.JOINT_COMMAND, topics.GAINS, topics.REFERENCE)  # the suite controller's topics
+LAUNCHER_NODE = "swim_launcher"
 
 
 def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
@@ -65,7 +82,7 @@ def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
             "physics_us_per_step": 1e6 * physics / steps if steps and physics is not None else None,
             # the imperfections and the timeout action, when on (docs/hil.md)
             **{key: number(key, int) for key in ("states_lost", "commands_lost") if key in status},
-            **({"saturation_time_s": number("saturation_time_s")} if "saturation_time_s" in status else {}),
+            **{key: number(key) for key in ("saturation_time_s", "stop_time_s") if key in status},
             **({"command_timeouts": number("command_timeouts", int)}
                if status.get("mode") == "realtime" and number("command_timeouts", int) else {})}
 
@@ -177,6 +194,8 @@ def format_summary(s: Mapping, distance: float) -> str:
     else:
         head = []
     nodes = f"three nodes{' in one process' if s.get('composed') else ''}{' and guidance' if head else ''}"
+    if s.get("external_controller"):
+        nodes = f"simulator and energy monitor, commands on {s['external_controller']}"
     first = (f"  ({nodes}, {s.get('mode', 'lockstep')} through ROS 2 topics)" if head else
              f"swim: {'reached' if s['reached'] else 'did NOT reach'} {distance:g} m ({nodes}, "
              f"{s.get('mode', 'lockstep')} through ROS 2 topics)")
@@ -202,7 +221,9 @@ def timing_lines(t: Mapping, mode: str | None) -> list[str]:
         lines.append(f"  timing:                 lateness p50 {1e3 * t['lateness_p50_s']:.3f} ms, p99 "
                      f"{1e3 * t['lateness_p99_s']:.3f} ms, {t.get('dropped_periods') or 0} periods dropped")
     if t.get("saturation_time_s") is not None:
-        lines.append(f"  torque saturation:      {t['saturation_time_s']:.3f} s at the joints' effort limit")
+        lines.append(f"  torque saturation:      {t['saturation_time_s']:.3f} s at the motors' torque or speed limit")
+    if t.get("stop_time_s"):
+        lines.append(f"  joint stops:            {t['stop_time_s']:.3f} s with a joint in its stop")
     lost = {k: t[k] for k in ("states_lost", "commands_lost", "command_timeouts") if t.get(k)}
     if lost:
         lines.append("  bus:                    " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in lost.items()))
