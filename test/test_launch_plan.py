@@ -201,3 +201,17 @@ def test_a_params_file_is_read_as_rcl_reads_it(tmp_path):
 
 def test_no_plots_analyses_the_bag_without_drawing():
     assert plan_for("--no-plots").plots is False and plan_for().plots is True
+
+
+def test_a_topic_based_simulator_swims_without_the_suites_controller(tmp_path):
+    params = yaml.safe_load(PARAMS.read_text())
+    params["simulator"]["ros__parameters"].update(hardware_interface="topic_based",
+                                                  joint_commands_topic="/arm/commands")
+    file = tmp_path / "topic_based.yaml"
+    file.write_text(yaml.safe_dump(params))
+    plan = plan_for("--params-file", str(file), "--no-bag")
+    assert [n.name for n in plan.nodes] == ["simulator", "energy_monitor"]
+    assert plan.external_controller == ("/arm/commands", "/robot_joint_states")
+    assert plan_for("--no-bag").external_controller is None
+    with pytest.raises(LaunchError, match="drop --composed"):
+        plan_for("--params-file", str(file), "--composed")

@@ -289,3 +289,39 @@ def test_the_hil_rehearsal_repeats_from_its_seed_in_lockstep():
     for key in ("energy", "energy_measured", "distance", "sim_time", "cot"):
         assert second[key] == pytest.approx(first[key], rel=1e-9, abs=1e-12), key
     assert first["energy_measured"] != first["energy"] and first["timing"]["states_lost"] is not None
+
+
+def test_swim_runs_the_simulator_as_hardware_for_a_ros2_control_style_controller(tmp_path):
+    """hardware_interface topic_based: swim starts no controller of its own, waits for one on the
+    topic-based interface's topics (here the stand-in, in its own process, one command per state) and
+    records its commands from the first."""
+    import json
+
+    import yaml
+    from ros_helpers import ROOT
+
+    from snake_sim.bag.reader import BagReader
+
+    params = yaml.safe_load((ROOT / "config" / "swim.yaml").read_text())
+    params["simulator"]["ros__parameters"]["hardware_interface"] = "topic_based"
+    params_file = tmp_path / "topic_based.yaml"
+    params_file.write_text(yaml.safe_dump(params))
+    domain = fresh_domain()
+    stand_in = subprocess.Popen([sys.executable, "-m", "snake_control.topic_based_stand_in", "--rate", "0"],
+                                env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--params-file", str(params_file),
+                            "--distance", "0.2", "--bag", str(tmp_path / "bag"), "--no-plots", "--json",
+                            "--domain-id", str(domain), "--time-limit", "120"],
+                           env=env_for(domain), capture_output=True, text=True, timeout=180)
+    finally:
+        stand_in.terminate()
+        stand_in.wait(timeout=10)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["reached"] and summary["distance"] >= 0.2 and summary["energy"] > 0
+    with BagReader(tmp_path / "bag") as bag:
+        counts = {name: topic.message_count for name, topic in bag.topics.items()}
+    # One command per state, from t = 0; no suite controller spoke.
+    assert counts["/robot_joint_commands"] == counts["/robot_joint_states"] > 100
+    assert counts.get(topics.JOINT_COMMAND, 0) == 0

@@ -88,6 +88,8 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
     remove_custom_data_file(plan)
     summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,
                    gait_period=plan.gait_period)
+    if plan.external_controller is not None:
+        summary["external_controller"] = plan.external_controller[0]
     disagreement = None
     if plan.bag is not None:
         summary["bag"] = str(plan.bag)

@@ -90,6 +90,10 @@ class SwimPlan:
     plots: bool = True  # the bag analysis draws its plots
     domain_id: int | None = None  # as asked; None: $ROS_DOMAIN_ID or a free one
     warnings: tuple[str, ...] = ()  # one line each, printed before the swim starts
+    # hardware_interface topic_based: the (commands, states) topics of a controller from outside the swim
+    # (the controller manager with TopicBasedSystem), which must be there before the release; None: the
+    # suite's controller drives the simulator.
+    external_controller: tuple[str, str] | None = None
 
     @property
     def recording(self) -> bool:
@@ -169,6 +173,16 @@ def unknown_parameters(params_file: Path) -> list[str]:
 
 def simulator_mode(params_file: Path) -> str:
     return str(node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode))
+
+
+def external_controller_topics(params_file: Path) -> tuple[str, str] | None:
+    """The simulator's (commands, states) topics when it takes ros2_control's topic-based commands (a
+    controller from outside the swim drives it), else None (the suite's controller node does)."""
+    sim = node_parameters(params_file, "simulator")
+    if str(sim.get("hardware_interface", SimulatorConfig.hardware_interface)) != "topic_based":
+        return None
+    return (str(sim.get("joint_commands_topic", SimulatorConfig.joint_commands_topic)),
+            str(sim.get("joint_states_topic", SimulatorConfig.joint_states_topic)))
 
 
 def monitor_energy_source(params_file: Path) -> str:
@@ -359,8 +373,14 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
         energy_source = monitor_energy_source(params_file)
         period, _ = gait_period(params_file)
         warnings = tuple(unknown_parameters(params_file))
+        external = external_controller_topics(params_file)
     except (ValueError, TypeError) as exc:
         raise LaunchError(f"{params_file}: {exc}") from None
+    if external is not None and args.composed:
+        raise LaunchError("--composed runs the suite's controller in the simulator's process, but hardware_interface "
+                          "topic_based takes its commands from a controller outside the swim: drop --composed")
+    if external is not None and path is not None:
+        raise LaunchError("--path steers the suite's controller, which hardware_interface topic_based does not run")
     overrides["simulator"].append("start_paused:=true")  # released once every listener is matched
     overrides["simulator"].append("allow_reset:=false")  # the summary and the bag describe one run
     if args.initial_pose is not None:
@@ -378,7 +398,8 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
     if args.composed:
         nodes.append(NodeSpec("composed", tuple(composed_command(params_file, overrides))))
     else:
-        nodes += [NodeSpec(n, tuple(node_command(n, params_file, overrides[n]))) for n in CLOSED_LOOP]
+        nodes += [NodeSpec(n, tuple(node_command(n, params_file, overrides[n]))) for n in CLOSED_LOOP
+                  if not (n == "controller" and external is not None)]
     if path is not None:
         nodes.append(NodeSpec("guidance", tuple(node_command("guidance", params_file, overrides["guidance"]))))
     log_dir = None if args.log_dir is None else checked_directory(args.log_dir, "write logs to")
@@ -387,7 +408,7 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
                     energy_source=energy_source,
                     gait_period=period, nodes=tuple(nodes), scheduling=scheduling, bag=bag, custom_data=custom,
                     path=path, json=args.json, log_dir=log_dir, plots=not args.no_plots,
-                    domain_id=args.domain_id, warnings=warnings)
+                    domain_id=args.domain_id, warnings=warnings, external_controller=external)
 
 
 def time_limit(given: float | None, mode: str, duration: float | None) -> float:

@@ -12,7 +12,7 @@ import time
 from .domain import DOMAIN_CHECK_NODE
 from .plan import CLOSED_LOOP, LaunchError, SwimPlan
 from .processes import Children, exit_description
-from .progress import SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
+from .progress import LAUNCHER_NODE, SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
 
 RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
 # s after the simulator's publishers appear that observers already on the domain get to subscribe:
@@ -40,7 +40,7 @@ class Watcher:
         self.progress = SwimProgress(plan.distance, plan.duration, follows_path=plan.path is not None)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node("swim_launcher", context=self.context)
+        self.node = rclpy.create_node(LAUNCHER_NODE, context=self.context)
         raw = functools.partial(self.on_raw, cdr.CdrError)
         for name in (*SUMMARY_ENERGY, topics.ENERGY_MEASURED):
             topic = topics.energy(name)
@@ -102,7 +102,8 @@ class Watcher:
         def subscribers(topic: str) -> set[str]:
             return {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
 
-        if not_listening(subscribers, self.children.procs, self.plan.recording, self.plan.energy_source):
+        if not_listening(subscribers, self.children.procs, self.plan.recording, self.plan.energy_source,
+                         self.plan.external_controller):
             return False, []
         # Observers: the nodes the domain check saw, and any other node this graph shows by now that is
         # not one of the swim's (the domain check's discovery may have been too short to see them).
@@ -114,8 +115,10 @@ class Watcher:
             if self.simulator_seen is None or time.monotonic() < self.simulator_seen + JOIN_GRACE:
                 return False, []
         ours = suite | self.observers
+        external = self.plan.external_controller
+        state_topics = topics.SIMULATOR_STATE + ((external[1],) if external else ())
         expected = {t: sum(1 for i in self.node.get_subscriptions_info_by_topic(t) if i.node_name in ours)
-                    for t in topics.SIMULATOR_STATE}
+                    for t in state_topics}
         waiting = unmatched_by_simulator(expected, self.progress.simulator_status)
         return not waiting, waiting
 
@@ -125,13 +128,20 @@ class Watcher:
         seen from each side separately: a subscription this process sees may not be matched by the
         simulator yet, and a message sent then is lost (a monitor that missed t = 0 would count its
         energy from the next pose)."""
-        deadline = time.monotonic() + RELEASE_TIMEOUT
+        # A controller from outside the swim comes when its user starts it: it may take the whole swim's time.
+        external = self.plan.external_controller
+        deadline = time.monotonic() + (self.plan.time_limit if external else RELEASE_TIMEOUT)
+        told = False
         while True:
             ready, waiting = self.ready()
             if ready and self.pause.service_is_ready():
                 break
             self.spin()
             self.check_children("during start-up")
+            if external and not told and not self.plan.json:
+                told = True
+                print(f"swim: waiting for a controller on {external[1]} and {external[0]} (ros2_control with "
+                      "TopicBasedSystem, docs/hil.md)", file=sys.stderr, flush=True)
             if time.monotonic() > deadline:
                 raise LaunchError(f"the nodes did not come up (no subscriptions / pause service) within "
                                   f"{RELEASE_TIMEOUT:g} s" + (f"; the simulator has not matched {', '.join(waiting)}"
