@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -70,7 +71,11 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, ros.QOS_STREAM)
         self.pub_gains = self.create_publisher(Float64MultiArray, topics.GAINS, ros.QOS_LATCHED)
         self.pub_ref = self.create_publisher(JointState, topics.REFERENCE, ros.QOS_STREAM)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, ros.QOS_STREAM, raw=True)
+        self.sub_state = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, ros.QOS_STREAM,
+                                                  raw=True)
+        # Composed with the simulator (snake_sim.in_process): where each command goes in the process, as data.
+        self.hand_command: Callable | None = None
+        self.trampoline = None
         self.offsets = OffsetSchedule(config.joint_offset_sync_period, config.joint_offset_rate)
         self.sync_wait = config.joint_offset_wait
         # The offsets' first publisher is locked in: a stray one is refused (and logged as an ERROR).
@@ -171,6 +176,17 @@ class ControllerNode(Node):
         except cdr.CdrError as exc:
             self.reject_state(exc)
             return
+        self.take_state(msg)
+
+    def connect_in_process(self, hand_command: Callable, trampoline) -> None:
+        """Composed: take states from :meth:`take_state` only (no /joint_states subscription) and hand every
+        command to ``hand_command(stamp_ns, position, velocity, effort)`` through ``trampoline``
+        (snake_sim.in_process); /joint_command stays published for everyone else."""
+        self.destroy_subscription(self.sub_state)
+        self.hand_command, self.trampoline = hand_command, trampoline
+
+    def take_state(self, msg: cdr.JointStateData) -> None:
+        """A joint state: from /joint_states, or handed over in the process (composed)."""
         self.newest_state = max(self.newest_state, stamps.stamp_seconds(msg.stamp_ns))
         if not self.offsets.ready(stamps.stamp_seconds(msg.stamp_ns)):
             if self.held is None:
@@ -194,6 +210,8 @@ class ControllerNode(Node):
         self.last_t = t
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=joint_offset)
         self.pub_cmd.publish(self.command_encoder.encode(msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort))
+        if self.hand_command is not None:
+            self.trampoline.post(self.hand_command, msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort)
         self.states_answered += 1
         if (self.states_answered - 1) % self.reference_decimation == 0:
             # The command carries the same references every period; this topic is for watching.

@@ -4,14 +4,16 @@ executor: ``swim --composed``, for the fastest offline run.
     python -m snake_energy.composed [-o BAG --all [--custom-data K=V ...]] --ros-args --params-file F ...
 
 The nodes are the same classes as the separate executables, with the same parameters (node-scoped
-``-p simulator:name:=value`` overrides work as they do for separate processes). Messages between them
-stay inside the process (Fast DDS delivers within one participant without the transport), which costs
-a fraction of a round trip between two processes (benchmarks/bench_lockstep.py). Separate processes
-stay the default: that is what ``ros2 run`` users get.
+``-p simulator:name:=value`` overrides work as they do for separate processes). The simulator hands
+each state to the controller and the controller each command to the simulator straight through the
+process (snake_sim.in_process), and both still publish them on /joint_states and /joint_command for
+every other subscriber, from Fast DDS's asynchronous publication thread: nothing in the loop waits
+for a message to go out. Separate processes stay the default: that is what ``ros2 run`` users get.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 import rclpy
@@ -20,9 +22,37 @@ from rclpy.signals import SignalHandlerOptions
 from snake_control.controller_node import ControllerNode
 from snake_sim import ros_interface as ros
 from snake_sim.bag import recorder_node
+from snake_sim.in_process import Trampoline
 from snake_sim.simulator_node import SimulatorNode
 
 from .monitor_node import EnergyMonitorNode
+
+FLUSH_TIMEOUT = 2.0  # s in all for the subscribers to acknowledge the last messages of a stopped loop
+
+
+def connect(simulator: SimulatorNode, controller: ControllerNode, executor) -> Trampoline:
+    """States and commands between the two straight through the process (snake_sim.in_process), unless
+    the simulator takes ros2_control's topic-based commands, which no controller here sends."""
+    trampoline = Trampoline(executor)
+    if simulator.topic_commands is None:
+        simulator.connect_in_process(controller.take_state, trampoline)
+        controller.connect_in_process(simulator.take_command, trampoline)
+    return trampoline
+
+
+def flush(nodes, timeout: float = FLUSH_TIMEOUT) -> None:
+    """Wait until every subscriber has acknowledged what the nodes published: sent asynchronously, the
+    last messages may still be queued when the loop stops."""
+    import time
+
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        for publisher in node.publishers:
+            left = deadline - time.monotonic()
+            if left <= 0 or not publisher.wait_for_all_acked(Duration(seconds=left)):
+                return
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
             print(exc.line, file=sys.stderr)
             return exc.code
     stop = ros.stop_on_signals(exit_after=recorder_node.DRAIN_LIMIT + 60.0)
+    # The loop hands states and commands over in the process, so nothing here waits for a message to
+    # go out: Fast DDS sends them from its own thread, on the other CPU, not from the loop's.
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
     recorder = None
@@ -59,8 +92,12 @@ def main(argv: list[str] | None = None) -> int:
         for node in nodes:
             executor.add_node(node)
         simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
+        controller = next(node for node in nodes if isinstance(node, ControllerNode))
+        trampoline = connect(simulator, controller, executor)
         ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
                  and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
+        trampoline.close()
+        flush(nodes)
         if recorder is not None:
             # The loop stops first: spinning the simulator while draining would keep it stepping, and
             # the recorder would chase it until the drain limit.

@@ -29,7 +29,7 @@ QOS_STREAM = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, his
 QOS_DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Gains are state: late joiners get the last value.
 QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-QOS_CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+QOS_CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 # ros2_control's topic-based hardware interface: it publishes commands with rclcpp::QoS(1) (reliable,
 # volatile, depth 1: the newest command is the one that counts) and reads states with SensorDataQoS
 # (best effort, which a reliable writer serves).

@@ -10,6 +10,8 @@ on it and its events into messages.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
@@ -27,6 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from . import cdr, topics
 from . import ros_interface as ros
 from .body_messages import BodyMessages
+from .in_process import Trampoline
 from .robot_description import TopicBasedHardware, urdf
 from .servo import JointCommand
 from .session import Event
@@ -48,6 +51,7 @@ class SimulatorNode(Node):
         self.session = self.config.session(listener=self.on_session_event)  # ValueError: exit 2
         self.model = self.session.model
         self.names = ros.joint_names(self.model.n)
+        self.name_tuple = tuple(self.names)
         self.rejected = 0
         # Who each state topic reaches (this side's matches: a subscriber discovered elsewhere may not be
         # matched here yet) is in the diagnostics, sent again at each change: a launcher releases the
@@ -65,10 +69,11 @@ class SimulatorNode(Node):
         joints = self.model.n - 1
         self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.command_decoder = cdr.JointStateDecoder(self.names)
+        self.zero_joints = np.zeros(joints)
         self.body = BodyMessages(self.model)
         # What the sensors and the bus deliver (the session's, off by default) is what /joint_states
         # carries; the truth stays in /snake/applied_work and /snake/odom.
-        self.last_measured: bytes | None = None  # a resend repeats the last delivery: no new draws
+        self.last_measured: tuple | None = None  # a resend repeats the last delivery: no new draws
         self.pub_links = pub(PoseArray, topics.LINKS, 10)
         self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
         self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
@@ -91,7 +96,11 @@ class SimulatorNode(Node):
             self.create_subscription(JointState, self.config.joint_commands_topic, self.on_robot_command,
                                      ros.QOS_ROBOT_COMMANDS, raw=True)
         else:
-            self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, ros.QOS_STREAM, raw=True)
+            self.sub_command = self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command,
+                                                        ros.QOS_STREAM, raw=True)
+        # Composed with the controller (snake_sim.in_process): where each state goes in the process, as data.
+        self.hand_state: Callable[[cdr.JointStateData], None] | None = None
+        self.trampoline: Trampoline | None = None
         self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -139,11 +148,27 @@ class SimulatorNode(Node):
         except (cdr.CdrError, ros.MessageRejected) as exc:
             self._reject("joint command", str(exc))
             return
-        zeros = np.zeros(joints)
+        self.take_command(msg.stamp_ns, position, velocity, effort)
+
+    def take_command(self, stamp_ns: int, position: np.ndarray | None, velocity: np.ndarray | None,
+                     effort: np.ndarray) -> None:
+        """The controller's answer to the state stamped ``stamp_ns``: from /joint_command, or handed over
+        in the process (composed)."""
+        zeros = self.zero_joints
         command = JointCommand(effort=effort, position=zeros if position is None else position,
                                velocity=zeros if velocity is None else velocity,
                                kp=self.session.kp, kd=self.session.kd)
-        self.session.offer(command, msg.stamp_ns)
+        self.session.offer(command, stamp_ns)
+
+    def connect_in_process(self, hand_state: Callable[[cdr.JointStateData], None], trampoline: Trampoline) -> None:
+        """Composed: hand every state to ``hand_state`` through ``trampoline`` and take commands from
+        :meth:`take_command` only (no /joint_command subscription, so no answer arrives twice); the
+        topics stay published for everyone else."""
+        if self.topic_commands is not None:
+            raise ValueError("hardware_interface topic_based takes its commands from ros2_control, not from the "
+                             "controller node: do not compose them")
+        self.destroy_subscription(self.sub_command)
+        self.hand_state, self.trampoline = hand_state, trampoline
 
     def on_robot_command(self, data: bytes) -> None:
         """A command from ros2_control's topic-based hardware interface (sensor_msgs/JointState bytes)."""
@@ -237,10 +262,15 @@ class SimulatorNode(Node):
 
     def publish_state(self, resend: bool = False) -> None:
         s = self.session
-        for joint_states in self.joint_state_messages(resend):
+        for reading in self.state_readings(resend):
+            joint_states = self.joints_encoder.encode(*reading)
             self.pub_joints.publish(joint_states)
             if self.topic_commands is not None:
                 self.pub_robot_states.publish(joint_states)
+            if self.hand_state is not None:
+                stamp_ns, phi, phid, effort = reading
+                self.trampoline.post(self.hand_state, cdr.JointStateData(stamp_ns, "", self.name_tuple, phi, phid,
+                                                                         effort))
         if resend or s.k % self.config.clock_decimation == 0:
             self.pub_clock.publish(cdr.encode_clock(s.stamp_ns))
         # The decimated topics in two halves, half a decimation apart: each one is a burst of messages
@@ -252,13 +282,14 @@ class SimulatorNode(Node):
         if resend or s.k % d == d // 2:
             self.publish_view(markers=resend or (s.k // d) % self.config.marker_decimation == 0)
 
-    def joint_state_messages(self, resend: bool) -> list[bytes]:
-        """The /joint_states to publish now: the true state, or what the sensors and the bus deliver."""
+    def state_readings(self, resend: bool) -> list[tuple]:
+        """The /joint_states to publish now as (stamp ns, phi, phid, effort): the true state, or what the
+        sensors and the bus deliver."""
         s = self.session
         if s.sensors is None:
             phi, phid = s.joints()
-            return [self.joints_encoder.encode(s.stamp_ns, phi, phid, s.effort)]
-        out = [bytes(self.joints_encoder.encode(*delivered)) for delivered in s.take_outbox()]
+            return [(s.stamp_ns, phi, phid, s.effort)]
+        out = s.take_outbox()
         if out:
             self.last_measured = out[-1]
         elif resend and self.last_measured is not None:

@@ -122,7 +122,19 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["composed"] and summary["reached"]
-    states = {ns(m): m for _, m in read_all(bag)[topics.JOINT_STATES]}
+    recorded = read_all(bag)
+    states = {ns(m): m for _, m in recorded[topics.JOINT_STATES]}
+    # The controller takes each state in the process, and the topics still carry every period, as a
+    # separate-process swim's bag does: every state and every command, the decimated streams on schedule
+    # (a state resent while paused may be there twice, as there).
+    last = max(states)
+    every = lambda period_ns: list(range(0, last + 1, period_ns))  # noqa: E731
+    assert sorted({ns(m) for _, m in recorded[topics.JOINT_STATES]}) == every(1_000_000)
+    assert sorted({ns(m) for _, m in recorded[topics.JOINT_COMMAND]}) == every(1_000_000)
+    clock = sorted({m.clock.sec * 10**9 + m.clock.nanosec for _, m in recorded[topics.CLOCK]})
+    assert clock == every(10_000_000) + ([last] if last % 10_000_000 else [])  # and the stop's
+    odom = sorted({ns(m) for _, m in recorded[topics.ODOM]})
+    assert odom == every(20_000_000) + ([last] if last % 20_000_000 else [])
     model, ctrl = paper_case()
     duration = 2.0
     run = run_sampled(model, ctrl, initial_state(model, ctrl), 1e-3, duration, FixedStepIntegrator(model))

@@ -47,7 +47,8 @@ def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str]
     missing = []
     recorded = RECORDED_BEFORE_START
     if external_controller is None:
-        wanted = [("controller", topics.JOINT_STATES)]
+        # Composed, the controller takes each state from the simulator in the process (snake_sim.in_process).
+        wanted = [] if "composed" in nodes else [("controller", topics.JOINT_STATES)]
     else:
         commands, states = external_controller
         wanted = []
