@@ -173,10 +173,11 @@ class ControllerNode(Node):
         """A /joint_states (sensor_msgs/JointState as CDR bytes)."""
         try:
             msg = self.state_decoder(data)
-        except cdr.CdrError as exc:
+            phi, phid = ros.joint_arrays(msg, self.names, ("position", "velocity"))
+        except (cdr.CdrError, ros.MessageRejected) as exc:
             self.reject_state(exc)
             return
-        self.take_state(msg)
+        self.take_state(replace(msg, position=phi, velocity=phid))
 
     def connect_in_process(self, hand_command: Callable, trampoline) -> None:
         """Composed: take states from :meth:`take_state` only (no /joint_states subscription) and hand every
@@ -186,7 +187,8 @@ class ControllerNode(Node):
         self.hand_command, self.trampoline = hand_command, trampoline
 
     def take_state(self, msg: cdr.JointStateData) -> None:
-        """A joint state: from /joint_states, or handed over in the process (composed)."""
+        """A joint state with full, finite position and velocity arrays: from /joint_states (checked), or
+        handed over in the process (composed: the simulator's own)."""
         self.newest_state = max(self.newest_state, stamps.stamp_seconds(msg.stamp_ns))
         if not self.offsets.ready(stamps.stamp_seconds(msg.stamp_ns)):
             if self.held is None:
@@ -200,11 +202,7 @@ class ControllerNode(Node):
         self.get_logger().warn(f"rejected joint state: {reason} ({self.rejected} so far)", throttle_duration_sec=1.0)
 
     def answer(self, msg: cdr.JointStateData) -> None:
-        try:
-            phi, phid = ros.joint_arrays(msg, self.names, ("position", "velocity"))
-        except ros.MessageRejected as exc:
-            self.reject_state(exc)
-            return
+        phi, phid = msg.position, msg.velocity
         t = stamps.stamp_seconds(msg.stamp_ns)
         joint_offset = self.offsets.advance(t)
         self.last_t = t

@@ -135,6 +135,9 @@ class SimulationSession:
         joints = model.n - 1
         self.k = 0
         self.x = x0.copy()
+        self._joints_of: Array | None = None
+        position = model.layout.position
+        self._position = (position.start, position.start + 1)
         self.set_gains(np.full(joints, 1.0) if kp is None else kp, np.full(joints, 1.0) if kd is None else kd)
         self.zero_command = JointCommand.pure_torque(np.zeros(joints))
         self.counters = Counters()
@@ -177,8 +180,11 @@ class SimulationSession:
         return stamp_seconds(self.stamp_ns)
 
     def joints(self) -> tuple[Array, Array]:
-        """(phi, phid) of the current state."""
-        return self.model.joints(self.x)
+        """(phi, phid) of the current state (computed once per state: each period's publication, its
+        command and its bookkeeping all ask)."""
+        if self._joints_of is not self.x:  # x is replaced, never changed in place
+            self._joints, self._joints_of = self.model.joints(self.x), self.x
+        return self._joints
 
     def power(self) -> float:
         """Joint power at the current stamp, W (the torque in force just before it, eq. 22)."""
@@ -186,8 +192,8 @@ class SimulationSession:
 
     def distance(self) -> float:
         """How far the CM has moved from the initial state."""
-        pos = self.model.layout.position
-        return math.hypot(*(self.x[pos] - self.x0[pos]))
+        px, py = self._position
+        return math.hypot(float(self.x[px] - self.x0[px]), float(self.x[py] - self.x0[py]))
 
     def _measure(self) -> None:
         """The current state through the sensors and the bus, into the outbox."""
@@ -213,10 +219,11 @@ class SimulationSession:
     def step(self, command: JointCommand, answers: int | None = None) -> Event:
         """Advance one control period under ``command``; ``answers`` is the stamp of the (older) state it
         was computed from. Returns and reports STEPPED, REACHED or FAILED."""
-        anchor = None
         if answers is not None and answers != self.stamp_ns:
             phi, phid = self.history[answers]
             anchor = CommandAnchor(age=(self.stamp_ns - answers) * 1e-9, phi=phi, phid=phid)
+        else:  # the command answers this very state
+            anchor = CommandAnchor(0.0, *self.joints())
         start = time.perf_counter()
         try:
             result = self.integrator.step(self.x, self.dt, command, anchor, self.effort)
