@@ -103,8 +103,8 @@ class JointStateEncoder:
         """The message bytes; each array must have the length given at construction (ValueError)."""
         values = {"position": position, "velocity": velocity, "effort": effort}
         for field, count in self.lengths.items():
-            if np.size(values[field]) != count:
-                raise ValueError(f"{field} needs {count} values, got {np.size(values[field])}")
+            if len(values[field]) != count:  # len, not np.size: a third of this call's time at 1 kHz
+                raise ValueError(f"{field} needs {count} values, got {len(values[field])}")
         self._template.set_stamp(self._stamp, stamp_ns)
         for field, view in self._views.items():
             view[:] = values[field]
