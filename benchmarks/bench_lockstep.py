@@ -9,9 +9,12 @@ ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an
 them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
 exchange them), the same with the recorder taking both topics (what a recording
 costs the transport itself, before any node does any work), lockstep with the recorder on every
-topic, and the same with the three nodes composed in one process (`swim --composed`). The recorder
-and the energy monitor yield to the loop as `swim` starts them (`--background-nice`). Target:
-lockstep with the recorder >= 0.7 of the ping-pong rate.
+topic, and the three nodes composed in one process (`swim --composed`) with and without the
+recorder, and the main command itself (`swim --composed --distance 4`, recording, as scripts/main.sh
+runs it: its real-time factor from the summary). The recorder and the energy monitor yield to the
+loop as `swim` starts them (`--background-nice`). Targets: lockstep with the recorder >= 0.7 of the
+ping-pong rate; composed with the recorder >= 1.5 of it, every /joint_states and /joint_command
+period in the main command's bag.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--seconds 10] [--executor events|single] [--json]
         [--simulator-param NAME:=VALUE ...] [--background-nice N]
@@ -122,8 +125,9 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                                          "--all"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
         try:
+            # The monitor as swim starts it: on the simulator's applied work, no 1 kHz stream.
             with nodes(domain, {"simulator": ["start_paused:=true", *simulator_params], "controller": [],
-                                "energy_monitor": []},
+                                "energy_monitor": ["energy_source:=applied_work"]},
                        composed=composed, background_nice=nice) as procs:
                 if recorder is not None:
                     def recorder_listens() -> bool:
@@ -153,6 +157,27 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
             "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}
 
 
+def main_command_run(domain: int) -> dict:
+    """The main command as scripts/main.sh runs it (after its bootstrap): the summary's real-time factor
+    and how many /joint_states and /joint_command periods its bag lacks."""
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        out = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--composed", "--distance", "4",
+                              "--bag", str(bag), "--no-plots", "--json", "--domain-id", str(domain)],
+                             env=env_for(domain), capture_output=True, text=True, timeout=600, check=True).stdout
+        summary = json.loads(out.strip().splitlines()[-1])
+        from snake_sim.cdr import decode_header_stamp
+
+        expected = set(range(0, round(summary["sim_time"] * 1000) * 1_000_000 + 1, 1_000_000))
+        with BagReader(bag) as reader:
+            stamps = {t: set() for t in (topics.JOINT_STATES, topics.JOINT_COMMAND)}
+            for message in reader.messages(list(stamps)):
+                stamps[message.topic].add(decode_header_stamp(message.data))
+        missing = sum(len(expected - got) for got in stamps.values())
+    return {"real_time_factor": summary["sim_time"] / summary["wall_time"], "wall_s": summary["wall_time"],
+            "sim_time_s": summary["sim_time"], "missing_periods": missing}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
@@ -175,6 +200,9 @@ def main() -> None:
     recorded = lockstep(fresh_domain(), args.seconds, recording=True, simulator_params=extra, nice=nice)
     composed = lockstep(fresh_domain(), args.seconds, recording=True, composed=True, simulator_params=extra,
                         nice=nice)
+    composed_bare = lockstep(fresh_domain(), args.seconds, recording=False, composed=True, simulator_params=extra,
+                             nice=nice)
+    main_command = main_command_run(fresh_domain())
     result = {"pingpong_round_trips_per_s": ceiling, "pingpong_raw_round_trips_per_s": ceiling_raw,
               "ratio_recording_raw": recorded["steps_per_s"] / ceiling_raw,
               "pingpong_recorded_round_trips_per_s": ceiling_recorded,
@@ -185,7 +213,12 @@ def main() -> None:
               "cpu_us_per_step": plain["cpu_us_per_step"],
               "cpu_us_per_step_recording": recorded["cpu_us_per_step"],
               "steps_per_s_composed_recording": composed["steps_per_s"],
-              "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"], "executor": args.executor,
+              "cpu_us_per_step_composed_recording": composed["cpu_us_per_step"],
+              "ratio_composed_recording": composed["steps_per_s"] / ceiling,
+              "steps_per_s_composed": composed_bare["steps_per_s"],
+              "ratio_composed": composed_bare["steps_per_s"] / ceiling,
+              "cpu_us_per_step_composed": composed_bare["cpu_us_per_step"], "main_command": main_command,
+              "executor": args.executor,
               "steal_fraction": {"lockstep": plain["steal_fraction"], "recording": recorded["steal_fraction"],
                                  "composed_recording": composed["steal_fraction"]},
               "background_nice": nice}
@@ -196,12 +229,17 @@ def main() -> None:
     print(f"  the same with the recorder taking both topics: {ceiling_recorded:.0f} round trips/s "
           f"= {ceiling_recorded / ceiling_raw:.2f} of the ping-pong with CDR bytes; lockstep + recorder = "
           f"{recorded['steps_per_s'] / ceiling_recorded:.2f} of that")
-    for label, run in (("lockstep", plain), ("lockstep + recorder", recorded), ("composed + recorder", composed)):
+    for label, run, target in (("lockstep", plain, 0.7), ("lockstep + recorder", recorded, 0.7),
+                               ("composed", composed_bare, 1.5), ("composed + recorder", composed, 1.5)):
         print(f"{label:20s}: {run['steps_per_s']:5.0f} steps/s = {run['steps_per_s'] / ceiling:.2f} of the ceiling "
-              f"(target >= 0.7), real-time factor {run['steps_per_s'] / 1000:.2f}")
+              f"(target >= {target:g}), real-time factor {run['steps_per_s'] / 1000:.2f}")
         print(f"  per step: physics {run['physics_us']:.0f} us; CPU "
               + ", ".join(f"{n} {us:.0f} us" for n, us in run["cpu_us_per_step"].items())
               + "; stolen by the host " + ", ".join(f"{100 * f:.1f} %" for f in run["steal_fraction"]))
+    print(f"main command (swim --composed --distance 4, recording): real-time factor "
+          f"{main_command['real_time_factor']:.2f}, {main_command['wall_s']:.1f} s of wall time for "
+          f"{main_command['sim_time_s']:.1f} s simulated; bag: {main_command['missing_periods']} /joint_states or "
+          "/joint_command periods missing")
     print(f"  JointState (de)serialization: {1e6 * ser:.1f} / {1e6 * de:.1f} us each")
     print("  the rest is rclpy's executor and Fast DDS in each process; 2 cores serve 3-4 node processes")
     if args.json:
