@@ -59,14 +59,16 @@ LIMITS = {
 }
 
 
-@pytest.mark.parametrize("integrator", ["rk4", "rosenbrock"])
+# rk4 refuses stops and the lag (test_joint_limits), so it meets the motor's limits only.
+CASES = [(integrator, limits) for integrator in ("rk4", "rosenbrock") for limits in LIMITS
+         if integrator == "rosenbrock" or not (LIMITS[limits][1] or "angle_limit" in LIMITS[limits][0])]
+
+
+@pytest.mark.parametrize("integrator, limits", CASES)
 @pytest.mark.parametrize("mode", ["impedance", "effort"])
 @pytest.mark.parametrize("anchored", [False, True])
-@pytest.mark.parametrize("limits", LIMITS)
 def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, limits):
     fields, lag = LIMITS[limits]
-    if integrator == "rk4" and (lag or "angle_limit" in fields):
-        pytest.skip("rk4 refuses stops and an actuator lag (test_joint_limits)")
     free_robot = load_preset("paper", n=6, current=(0.05, 0.02))
     robot = replace(free_robot, **fields)
     model = SnakeModel(robot)
