@@ -1,5 +1,6 @@
 """Where a composed lockstep step's CPU goes: the simulator, controller and energy monitor in this
-process as `swim --composed` runs them (states and commands handed over in the process), no recorder.
+process as `swim --composed` runs them (states and commands handed over in the process), with or without
+a recorder.
 
 Two runs of --steps lockstep periods each, after a warm-up: one plain, for steps/s and CPU per step
 (the process, and of it this thread: the rest is Fast DDS's threads), one under cProfile, whose time
@@ -7,7 +8,7 @@ goes into the budget's parts by the function that spent it (a numpy or rclpy bui
 part of its caller). cProfile slows the Python calls it counts, so the parts are its shares of the
 profiled step, scaled to the plain run's CPU per step of this thread.
 
-    .venv/bin/python benchmarks/bench_composed_budget.py [--steps 5000] [--recorder] [--json]
+    .venv/bin/python benchmarks/bench_composed_budget.py [--steps 5000] [--recorder process|in-process] [--json]
 
 With BUDGET_TOP=N in the environment it also prints the N functions of most own time.
 """
@@ -75,8 +76,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--recorder", action="store_true", help="with snake-bag record --all in its own process, "
-                        "as swim --composed runs it")
+    parser.add_argument("--recorder", choices=("process", "in-process"), default=None,
+                        help="with snake-bag record --all in its own process (as swim --composed runs it in "
+                             "realtime) or in this one (as in lockstep)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
@@ -96,25 +98,36 @@ def main() -> None:
     for node, values in overrides.items():
         for value in values:
             argv += ["-p", f"{node}:{value}"]
-    recorder = None
-    if args.recorder:
+    recorder = in_process_recorder = None
+    if args.recorder == "process":
         import subprocess
         import tempfile
 
         from snake_energy.launch.plan import BACKGROUND_NICE
         from snake_energy.launch.processes import lower_priority
 
-        bag_dir = tempfile.TemporaryDirectory()
+        process_bag_dir = tempfile.TemporaryDirectory()
         recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o",
-                                     f"{bag_dir.name}/bag", "--all"], stderr=subprocess.DEVNULL,
+                                     f"{process_bag_dir.name}/bag", "--all"], stderr=subprocess.DEVNULL,
                                     preexec_fn=lambda: lower_priority(BACKGROUND_NICE))
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")  # as composed runs
     rclpy.init(args=argv)
-    nodes = [SimulatorNode(), ControllerNode(), EnergyMonitorNode()]
+    nodes = []
+    if args.recorder == "in-process":
+        import tempfile
+
+        from snake_sim.bag import recorder_node
+
+        bag_dir = tempfile.TemporaryDirectory()
+        record = recorder_node.parse_args(["-o", f"{bag_dir.name}/bag", "--all"])
+        in_process_recorder = recorder_node.RecorderNode(recorder_node.open_writer(record), [], True, None)
+        nodes.append(in_process_recorder)
+    nodes += [SimulatorNode(), ControllerNode(), EnergyMonitorNode()]
     executor = ros.make_executor("events")
     for node in nodes:
         executor.add_node(node)
-    simulator = nodes[0]
-    connect(simulator, nodes[1], executor)
+    simulator, controller = nodes[-3], nodes[-2]
+    connect(simulator, controller, executor, in_process_recorder)
 
     def run(steps: int, profile: cProfile.Profile | None = None) -> tuple[float, float, float, float]:
         """(wall s, process CPU s, this thread's CPU s, physics s) over ``steps`` periods."""
@@ -154,7 +167,8 @@ def main() -> None:
               "main_thread_us_per_step": 1e6 * thread / args.steps,
               "dds_threads_us_per_step": 1e6 * (cpu - thread) / args.steps,
               "physics_us_per_step": 1e6 * physics / args.steps, "budget_us_per_step": per_step}
-    print(f"composed lockstep, n = 10, {'the recorder beside it' if recorder else 'no recorder'}: "
+    where = {"process": "the recorder beside it", "in-process": "the recorder in it"}.get(args.recorder, "no recorder")
+    print(f"composed lockstep, n = 10, {where}: "
           f"{result['steps_per_s']:.0f} steps/s, "
           f"{result['cpu_us_per_step']:.0f} us CPU per step: {result['main_thread_us_per_step']:.0f} us in the "
           f"executor's thread, {result['dds_threads_us_per_step']:.0f} us in Fast DDS's threads")
@@ -171,6 +185,8 @@ def main() -> None:
     if recorder is not None:
         recorder.terminate()
         recorder.wait(timeout=60)
+    if in_process_recorder is not None:
+        in_process_recorder.writer.close()
 
 
 if __name__ == "__main__":

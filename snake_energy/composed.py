@@ -6,9 +6,10 @@ executor: ``swim --composed``, for the fastest offline run.
 The nodes are the same classes as the separate executables, with the same parameters (node-scoped
 ``-p simulator:name:=value`` overrides work as they do for separate processes). The simulator hands
 each state to the controller and the controller each command to the simulator straight through the
-process (snake_sim.in_process), and both still publish them on /joint_states and /joint_command for
-every other subscriber, from Fast DDS's asynchronous publication thread: nothing in the loop waits
-for a message to go out. Separate processes stay the default: that is what ``ros2 run`` users get.
+process (snake_sim.in_process); both still publish them on /joint_states and /joint_command for every
+other subscriber, from Fast DDS's asynchronous publication thread (nothing in the loop waits for a
+send), and a recorder in the process (-o) takes their bytes as they are published. Separate processes
+stay the default: that is what ``ros2 run`` users get.
 """
 
 from __future__ import annotations
@@ -21,22 +22,29 @@ from rclpy.signals import SignalHandlerOptions
 
 from snake_control.controller_node import ControllerNode
 from snake_sim import ros_interface as ros
+from snake_sim import topics
 from snake_sim.bag import recorder_node
 from snake_sim.in_process import Trampoline
 from snake_sim.simulator_node import SimulatorNode
 
 from .monitor_node import EnergyMonitorNode
 
+# The loop's 1 kHz topics, which a recorder in the process takes from the nodes, not from Fast DDS.
+HANDED_TO_RECORDER = (topics.JOINT_STATES, topics.JOINT_COMMAND)
 FLUSH_TIMEOUT = 2.0  # s in all for the subscribers to acknowledge the last messages of a stopped loop
 
 
-def connect(simulator: SimulatorNode, controller: ControllerNode, executor) -> Trampoline:
+def connect(simulator: SimulatorNode, controller: ControllerNode, executor,
+            recorder: recorder_node.RecorderNode | None = None) -> Trampoline:
     """States and commands between the two straight through the process (snake_sim.in_process), unless
-    the simulator takes ros2_control's topic-based commands, which no controller here sends."""
+    the simulator takes ros2_control's topic-based commands, which no controller here sends; and with a
+    recorder in the process, their bytes straight to it as they are published."""
     trampoline = Trampoline(executor)
     if simulator.topic_commands is None:
         simulator.connect_in_process(controller.take_state, trampoline)
         controller.connect_in_process(simulator.take_command, trampoline)
+        if recorder is not None:
+            simulator.record = controller.record = recorder.take_in_process(list(HANDED_TO_RECORDER))
     return trampoline
 
 
@@ -93,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             executor.add_node(node)
         simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
         controller = next(node for node in nodes if isinstance(node, ControllerNode))
-        trampoline = connect(simulator, controller, executor)
+        trampoline = connect(simulator, controller, executor, recorder)
         ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
                  and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
         trampoline.close()

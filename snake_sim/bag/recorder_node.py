@@ -49,6 +49,9 @@ def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
+IN_PROCESS = "in process"  # a topic handed over by the nodes of this process (RecorderNode.take_in_process)
+
+
 class RecorderNode(Node):
     """Subscribes to the selected topics as they appear and writes their CDR bytes. Driven by an
     executor (callbacks and timers: the composed process) or, without one, by :meth:`poll` and
@@ -67,6 +70,7 @@ class RecorderNode(Node):
         self.regex = re.compile(regex) if regex else None
         self.exclude_topics = {t if t.startswith("/") else "/" + t for t in exclude_topics or []}
         self.subscriptions_by_topic: dict[str, object] = {}
+        self.handed: set[str] = set()  # topics the nodes of this process hand over instead (take_in_process)
         self.received = 0
         self.write_error: OSError | None = None
         self.started = time.monotonic()
@@ -106,10 +110,14 @@ class RecorderNode(Node):
                 self.get_logger().warn(f"{topic}: {exc}; not recorded", once=True)
                 self.subscriptions_by_topic[topic] = None
                 continue
-            self.subscriptions_by_topic[topic] = self.create_subscription(
-                msg_class, topic, lambda data, t=topic: self.on_message(t, data),
-                subscription_qos([i.qos_profile for i in infos]), raw=True)
-            self.get_logger().info(f"recording {topic} [{type_name}]")
+            if topic in self.handed:
+                self.subscriptions_by_topic[topic] = IN_PROCESS
+            else:
+                self.subscriptions_by_topic[topic] = self.create_subscription(
+                    msg_class, topic, lambda data, t=topic: self.on_message(t, data),
+                    subscription_qos([i.qos_profile for i in infos]), raw=True)
+            where = " (handed over in the process)" if topic in self.handed else ""
+            self.get_logger().info(f"recording {topic} [{type_name}]{where}")
         missing = [t for t in self.wanted if t not in self.subscriptions_by_topic]
         if missing and not self.warned_missing and time.monotonic() - self.started > 5.0:
             self.warned_missing = True
@@ -124,7 +132,7 @@ class RecorderNode(Node):
         the middleware's receive time and publish time the publisher's source time, as rosbag2 stores."""
         taken = 0
         for topic, sub in self.subscriptions_by_topic.items():
-            if sub is None:
+            if sub is None or sub is IN_PROCESS:
                 continue
             while self.write_error is None:
                 with sub.handle:
@@ -136,6 +144,23 @@ class RecorderNode(Node):
                 self.on_message(topic, data, received, info.get("source_timestamp") or None)
                 taken += 1
         return taken
+
+    def take_in_process(self, topics: list[str]) -> Callable[[str, bytes], None]:
+        """Record ``topics`` from the nodes of this process, which hand over each message's bytes as they
+        publish it (snake_sim.in_process), instead of through a subscription: the same bytes, with the
+        hand-over's wall time as log time, and no copy through Fast DDS. Call before the topics appear."""
+        self.handed.update(topics)
+        return self.on_handed
+
+    def on_handed(self, topic: str, data: bytes) -> None:
+        if topic not in self.subscriptions_by_topic:
+            if not self.selected(topic):
+                return
+            self.discover()  # the first message of a topic the graph has only just shown
+            if topic not in self.subscriptions_by_topic:
+                return
+        if self.subscriptions_by_topic[topic] is IN_PROCESS:
+            self.on_message(topic, data)
 
     def on_message(self, topic: str, data: bytes, log_time: int | None = None,
                    publish_time: int | None = None) -> None:
