@@ -166,9 +166,10 @@ class RecorderNode(Node):
                    publish_time: int | None = None) -> None:
         if self.write_error is not None:
             return
+        if log_time is None:  # rclpy's clock builds two objects per call; the wall clock is what it reads
+            log_time = self.get_clock().now().nanoseconds if self.sim_time else time.time_ns()
         try:
-            self.writer.write(topic, self.get_clock().now().nanoseconds if log_time is None else log_time, data,
-                              publish_time)
+            self.writer.write(topic, log_time, data, publish_time)
         except OSError as exc:  # a full disk, a removed directory: stop recording, say why, keep the bag
             self.write_error = exc
             return
