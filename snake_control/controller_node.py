@@ -178,7 +178,7 @@ class ControllerNode(Node):
         except (cdr.CdrError, ros.MessageRejected) as exc:
             self.reject_state(exc)
             return
-        self.take_state(replace(msg, position=phi, velocity=phid))
+        self.take_state(cdr.JointStateData(msg.stamp_ns, msg.frame_id, msg.name, phi, phid, msg.effort))
 
     def connect_in_process(self, hand_command: Callable, trampoline) -> None:
         """Composed: take states from :meth:`take_state` only (no /joint_states subscription) and hand every
