@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
@@ -65,17 +66,34 @@ def joint_limits(effort: float, velocity: float, angle: float, stop_stiffness: f
     return np.array([[effort], [velocity], [angle], [stop_stiffness], [stop_damping]], float) * np.ones(joints)
 
 
+@register_jitable
+def envelope(effort: float, speed: float) -> tuple[float, float]:
+    """(lower, upper) torque a DC motor gives at ``speed`` (joint rate / no-load speed): +-effort at rest,
+    falling linearly to 0 at the no-load speed in the direction of motion (and inf * 0 never occurs)."""
+    upper = effort if speed <= 0.0 else (effort * (1.0 - speed) if speed < 1.0 else 0.0)
+    lower = -effort if speed >= 0.0 else (-effort * (1.0 + speed) if speed > -1.0 else 0.0)
+    return lower, upper
+
+
+@register_jitable
+def stop_reaction(phi: float, phid: float, angle: float, stiffness: float, damping: float) -> float:
+    """A joint's mechanical stop at +-angle: a spring-damper on the penetration that only ever pushes the
+    joint back (it never pulls it into the stop); 0 outside the stop."""
+    if phi > angle:
+        return min(0.0, -stiffness * (phi - angle) - damping * phid)
+    if phi < -angle:
+        return max(0.0, -stiffness * (phi + angle) - damping * phid)
+    return 0.0
+
+
 def motor_torque(u: Array, phid: Array, limits: Array) -> Array:
-    """The torque a joint motor gives when its servo asks for u at joint rate phid: a DC motor's
-    torque-speed envelope, +-effort at rest, falling linearly to 0 at the velocity limit (its no-load
-    speed) in the direction of motion, so no motor drives its joint past the velocity limit. Applied
-    to every torque the integrators evaluate, so the joint work counts what the motor delivered.
-    Plain loops, so that numba compiles this very function for the fast path (and inf * 0 never occurs)."""
+    """The torque a joint motor gives when its servo asks for u at joint rate phid, within its
+    :func:`envelope`, so no motor drives its joint past the velocity limit. Applied to every torque the
+    integrators evaluate, so the joint work counts what the motor delivered. Plain loops, so that numba
+    compiles this very function for the fast path."""
     out = np.empty_like(u)
     for j in range(u.shape[0]):
-        effort, speed = limits[EFFORT, j], phid[j] / limits[VELOCITY, j]
-        upper = effort if speed <= 0.0 else (effort * (1.0 - speed) if speed < 1.0 else 0.0)
-        lower = -effort if speed >= 0.0 else (-effort * (1.0 + speed) if speed > -1.0 else 0.0)
+        lower, upper = envelope(limits[EFFORT, j], phid[j] / limits[VELOCITY, j])
         out[j] = min(max(u[j], lower), upper)
     return out
 
@@ -86,55 +104,40 @@ def motor_gains(demand: Array, phid: Array, limits: Array, kp: Array, kd: Array)
     torque-speed line's slope effort / velocity as damping where that cuts the demand. The W-method's
     implicit part needs these, not the servo's: a joint at its limit is not held by its servo, and taking
     the servo's stiffness there would damp its motion that is not damped."""
-    kp_motor = np.empty_like(demand)
-    kd_motor = np.empty_like(demand)
+    kp_motor = np.zeros_like(demand)
+    kd_motor = np.zeros_like(demand)
     for j in range(demand.shape[0]):
-        effort, speed = limits[EFFORT, j], phid[j] / limits[VELOCITY, j]
-        upper = effort if speed <= 0.0 else (effort * (1.0 - speed) if speed < 1.0 else 0.0)
-        lower = -effort if speed >= 0.0 else (-effort * (1.0 + speed) if speed > -1.0 else 0.0)
-        kp_motor[j] = kd_motor[j] = 0.0
+        speed = phid[j] / limits[VELOCITY, j]
+        lower, upper = envelope(limits[EFFORT, j], speed)
         if lower <= demand[j] <= upper:
             kp_motor[j], kd_motor[j] = kp[j], kd[j]
         elif (demand[j] > upper and 0.0 < speed < 1.0) or (demand[j] < lower and -1.0 < speed < 0.0):
-            kd_motor[j] = effort / limits[VELOCITY, j]
+            kd_motor[j] = limits[EFFORT, j] / limits[VELOCITY, j]
     return kp_motor, kd_motor
+
+
+def stop_torque(phi: Array, phid: Array, limits: Array) -> Array:
+    """Each joint's :func:`stop_reaction`: a passive part of the structure, so not joint work; the
+    W-method takes its stiffness into its implicit part (:func:`stop_gains`)."""
+    out = np.empty_like(phi)
+    for j in range(phi.shape[0]):
+        out[j] = stop_reaction(phi[j], phid[j], limits[ANGLE, j], limits[STOP_STIFFNESS, j], limits[STOP_DAMPING, j])
+    return out
 
 
 def stop_gains(phi: Array, phid: Array, limits: Array, horizon: float) -> tuple[Array, Array]:
     """d(stop torque)/d(phi, phid) as gains (stiffness, damping) for the W-method's implicit part: the
-    stop's own where it pushes (:func:`stop_torque`) or where the joint would reach it within ``horizon``
-    seconds at its rate (a stop met within a substep and taken explicitly would throw the light link
-    back), else none."""
+    stop's own where it pushes or where the joint would reach it within ``horizon`` seconds at its rate
+    (a stop met within a substep and taken explicitly would throw the light link back), else none."""
     stiffness = np.zeros_like(phi)
     damping = np.zeros_like(phi)
     for j in range(phi.shape[0]):
-        ahead = phi[j] + horizon * phid[j]
-        over = phi[j] - limits[ANGLE, j]
-        under = phi[j] + limits[ANGLE, j]
-        if over > 0.0:
-            engaged = -limits[STOP_STIFFNESS, j] * over - limits[STOP_DAMPING, j] * phid[j] < 0.0
-        elif under < 0.0:
-            engaged = -limits[STOP_STIFFNESS, j] * under - limits[STOP_DAMPING, j] * phid[j] > 0.0
-        else:
-            engaged = abs(ahead) > limits[ANGLE, j]
-        if engaged:
+        angle = limits[ANGLE, j]
+        inside = -angle <= phi[j] <= angle
+        pushing = stop_reaction(phi[j], phid[j], angle, limits[STOP_STIFFNESS, j], limits[STOP_DAMPING, j]) != 0.0
+        if pushing or (inside and abs(phi[j] + horizon * phid[j]) > angle):
             stiffness[j], damping[j] = limits[STOP_STIFFNESS, j], limits[STOP_DAMPING, j]
     return stiffness, damping
-
-
-def stop_torque(phi: Array, phid: Array, limits: Array) -> Array:
-    """The reaction of each joint's mechanical stop at +-angle: a stiff spring-damper on the
-    penetration that only ever pushes the joint back (it never pulls it into the stop). A passive part of
-    the structure, so it is not joint work; the W-method takes its stiffness into its implicit part."""
-    out = np.zeros_like(phi)
-    for j in range(phi.shape[0]):
-        over = phi[j] - limits[ANGLE, j]
-        under = phi[j] + limits[ANGLE, j]
-        if over > 0.0:
-            out[j] = min(0.0, -limits[STOP_STIFFNESS, j] * over - limits[STOP_DAMPING, j] * phid[j])
-        elif under < 0.0:
-            out[j] = max(0.0, -limits[STOP_STIFFNESS, j] * under - limits[STOP_DAMPING, j] * phid[j])
-    return out
 
 
 @dataclass(frozen=True)
