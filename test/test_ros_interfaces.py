@@ -237,11 +237,14 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
             assert spin_until(ex, lambda: bool(states) and stray.get_subscription_count() > 0, timeout=60)
             assert node.count_subscribers(topics.JOINT_COMMAND) == 0  # one command source only
             # Unknown names are ignored (and said once); a subset leaves the other joints' targets alone.
+            # Each stray command steps one period: wait for its new state (a resent one, on a loaded
+            # machine, is not it), and give the stand-in the newest state, as its first cycle reads.
+            newest = lambda: max(stamp_ns(m.header.stamp) for m in states)  # noqa: E731
             for _ in range(2):
                 stray.publish(JointState(name=["joint_2", "tail_fin"], position=[0.0, 1.0]))
-                assert spin_until(ex, lambda n=len(states): len(states) > n, timeout=10)
+                assert spin_until(ex, lambda before=newest(): newest() > before, timeout=10)
             stand_in = TopicBasedStandIn(node, gait)
-            stand_in.on_state(states[-1])  # the controller manager's first cycle reads the latest state
+            stand_in.on_state(max(states, key=lambda m: stamp_ns(m.header.stamp)))
             assert spin_until(ex, lambda: len(states) > 3000, timeout=120)
         err = sim.stderr.read()
     assert err.count("tail_fin") == 1, err

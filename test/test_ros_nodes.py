@@ -1,6 +1,7 @@
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -83,7 +84,16 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
         with nodes(domain, {"simulator": overrides, "controller": [], "energy_monitor": ["measured_energy:=true"]}):
             unpause(node, ex)
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
-            spin_until(ex, lambda: False, timeout=0.5)
+            # The monitor (niced, on a loaded machine) may still work through its queue: until it is quiet.
+            heard = [sum(map(len, energy.values())), time.monotonic()]
+
+            def monitor_quiet() -> bool:
+                count = sum(map(len, energy.values()))
+                if count != heard[0]:
+                    heard[:] = [count, time.monotonic()]
+                return time.monotonic() - heard[1] > 1.0
+
+            spin_until(ex, monitor_quiet, timeout=60)
     assert ok
     model, ctrl = paper_case()
     config = SimulatorConfig(**imperfect)
