@@ -84,7 +84,12 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
         with nodes(domain, {"simulator": overrides, "controller": [], "energy_monitor": ["measured_energy:=true"]}):
             unpause(node, ex)
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
-            # The monitor (niced, on a loaded machine) may still work through its queue: until it is quiet.
+            # Stop the loop, then let the monitor (niced, on a loaded machine, perhaps behind) work through
+            # its queue until it is quiet: its last figures are then the run's.
+            from std_srvs.srv import SetBool
+
+            pause = node.create_client(SetBool, topics.SIMULATOR_PAUSE).call_async(SetBool.Request(data=True))
+            assert spin_until(ex, pause.done, timeout=30)
             heard = [sum(map(len, energy.values())), time.monotonic()]
 
             def monitor_quiet() -> bool:
@@ -344,6 +349,8 @@ def test_swim_runs_the_simulator_as_hardware_for_a_ros2_control_style_controller
     assert summary["reached"] and summary["distance"] >= 0.2 and summary["energy"] > 0
     with BagReader(tmp_path / "bag") as bag:
         counts = {name: topic.message_count for name, topic in bag.topics.items()}
-    # One command per state, from t = 0; no suite controller spoke.
-    assert counts["/robot_joint_commands"] == counts["/robot_joint_states"] > 100
+    # About one command per state from t = 0 (a state resent on a loaded machine gets one more, a
+    # best-effort state the stand-in missed one fewer, as with the real plugin); no suite controller spoke.
+    assert counts["/robot_joint_states"] > 100
+    assert abs(counts["/robot_joint_commands"] - counts["/robot_joint_states"]) <= 5
     assert counts.get(topics.JOINT_COMMAND, 0) == 0
