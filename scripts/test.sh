@@ -7,6 +7,5 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1
 bash scripts/bootstrap.sh
 .venv/bin/ruff check .
-# Two workers: every test that starts ROS nodes runs on one of them, in turn, as it would alone (the
-# conftest puts them in one xdist group); the ROS-free tests fill the other core.
-exec .venv/bin/python -m pytest -n 2 --dist loadgroup "$@"
+# Two workers (pyproject.toml's addopts): the ROS tests in turn on one, the ROS-free ones on the other.
+exec .venv/bin/python -m pytest "$@"

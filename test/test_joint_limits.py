@@ -76,8 +76,8 @@ def held_command(phi: np.ndarray, phid: np.ndarray, target: float, rate: float =
 
 @pytest.mark.parametrize("fields, lag", [
     ({"effort_limit": 0.3, "velocity_limit": 2.0}, 0.0),
-    ({"angle_limit": 0.2}, 0.0),
-    ({}, 0.003),
+    pytest.param({"angle_limit": 0.2}, 0.0, marks=pytest.mark.slow),  # a ringing stop: Radau takes seconds
+    pytest.param({}, 0.003, marks=pytest.mark.slow),  # a ringing servo, likewise
     ({"effort_limit": 0.3, "velocity_limit": 2.0, "angle_limit": 0.2}, 0.003),
 ], ids=["motor", "stops", "lag", "all"])
 def test_the_w_method_follows_the_continuous_ode_of_the_limited_lagging_joint(fields, lag):
