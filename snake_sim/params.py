@@ -82,10 +82,7 @@ class RobotParams:
         for key, what in (("effort_limit", "joint effort limit"), ("velocity_limit", "joint velocity limit"),
                           ("angle_limit", "joint angle limit"), ("stop_stiffness", "joint stop stiffness")):
             object.__setattr__(self, key, _positive_limit(what, getattr(self, key)))
-        try:
-            damping = float(self.stop_damping)
-        except (TypeError, ValueError):
-            raise ParameterError(f"joint stop damping must be a number, got {self.stop_damping!r}") from None
+        damping = _number("joint stop damping", self.stop_damping)
         if not (math.isfinite(damping) and damping >= 0):
             raise ParameterError(f"joint stop damping must be >= 0 N m s/rad, got {self.stop_damping!r}")
         object.__setattr__(self, "stop_damping", damping)
@@ -115,26 +112,26 @@ class RobotParams:
         return d
 
 
-def _positive_limit(what: str, value: Any) -> float:
-    """A limit from a robot file: a number > 0, inf meaning none."""
+def _number(what: str, value: Any) -> float:
+    """A robot file's number as a float (a YAML true is no number); ParameterError naming ``what``."""
     if isinstance(value, bool):
         raise ParameterError(f"{what} must be a number, got {value!r}")
     try:
-        limit = float(value)
+        return float(value)
     except (TypeError, ValueError):
         raise ParameterError(f"{what} must be a number, got {value!r}") from None
+
+
+def _positive_limit(what: str, value: Any) -> float:
+    """A limit from a robot file: a number > 0, inf meaning none."""
+    limit = _number(what, value)
     if not limit > 0:  # NaN fails too
         raise ParameterError(f"{what} must be > 0, got {value!r}")
     return limit
 
 
 def _finite_float(key: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ParameterError(f"{key} must be a number, got {value!r}")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{key} must be a number, got {value!r}") from None
+    x = _number(key, value)
     if not math.isfinite(x):
         raise ParameterError(f"{key} must be finite, got {value!r}")
     return x
