@@ -354,7 +354,8 @@ def probe_children(swim: subprocess.Popen, names: tuple[str, ...], probe) -> dic
                 except (OSError, ValueError, IndexError, StopIteration):
                     continue
             time.sleep(0.2)
-        assert swim.wait(timeout=120) == 0
+        _, err = swim.communicate(timeout=120)  # a swim's stderr is a few progress lines
+        assert swim.returncode == 0, err
     finally:
         if swim.poll() is None:
             swim.kill()
@@ -373,7 +374,7 @@ def test_realtime_priority_and_cpus_apply_to_the_loop_nodes_only():
     swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
                              "--mode", "realtime", "--duration", "4",
                              "--no-bag", "--realtime-priority", "10", "--cpus", "0", "--domain-id", str(domain)],
-                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     policies = probe_children(swim, ("simulator_node", "controller_node", "monitor_node"),
                               lambda pid: (os.sched_getscheduler(pid), os.sched_getaffinity(pid)))
     assert policies["simulator_node"] == (os.SCHED_FIFO, {0}) and policies["controller_node"] == (os.SCHED_FIFO, {0})
@@ -394,7 +395,7 @@ def test_simulator_cpus_put_the_simulator_alone_and_everything_else_on_the_rest(
     swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
                              "--mode", "realtime", "--duration", "4",
                              "--bag", str(bag), "--simulator-cpus", str(mine), "--domain-id", str(domain)],
-                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     found = probe_children(swim, ("simulator_node", "controller_node", "monitor_node", "recorder_node"),
                            os.sched_getaffinity)
     rest = allowed - {mine}
@@ -426,7 +427,7 @@ def test_the_recorder_and_the_monitor_yield_to_the_loop_and_background_nice_0_le
         swim = subprocess.Popen([sys.executable, "-m", "snake_energy.launch", "--no-plots",
                                  "--mode", "realtime", "--duration",
                                  "3", "--bag", str(tmp_path / f"bag{raised}"), "--domain-id", str(domain), *option],
-                                env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         found = probe_children(swim, names, probe)
         expected = min(19, base + raised)
         for name in ("monitor_node", "recorder_node"):

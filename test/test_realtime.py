@@ -57,11 +57,14 @@ def test_realtime_energy_is_the_work_the_simulator_applied(realtime_bag):
     e0, e1 = np.interp(boundaries, t, work)  # the simulator's own integral, read independently
     p_monitor = recorded[topics.energy("p_avg")][-1][1].data
     assert p_monitor == pytest.approx((e1 - e0) / period, rel=1e-3)
-    # ...and that integral is the joint power the states show (eq. 22, trapezoid over 1 ms samples).
+    # ...and that integral is the joint power the states show (eq. 22, trapezoid over 1 ms samples). The
+    # states carry the torque just before each stamp, so the trapezoid misses half of each period's torque
+    # jump; in real time a loaded machine delays commands and the jumps grow (1.2 % measured beside a busy
+    # core), while a wrong integral is off by its whole size.
     states = recorded[topics.JOINT_STATES]
     ts = np.array([ns(m) * 1e-9 for _, m in states])
     power = np.array([float(np.dot(m.effort, m.velocity)) for _, m in states])
     inside = (ts >= boundaries[0]) & (ts <= boundaries[1])
     from_states = np.trapezoid(power[inside], ts[inside]) / period
-    assert from_states == pytest.approx(p_monitor, rel=1e-2)
+    assert from_states == pytest.approx(p_monitor, rel=3e-2)
     assert summary["timing"]["physics_us_per_step"] > 0

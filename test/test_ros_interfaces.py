@@ -33,11 +33,11 @@ def call(node, ex, srv_type, name, request, timeout=30.0):
 
 def test_realtime_mode_with_the_controller_keeps_up_and_stays_stable():
     domain = fresh_domain()
-    diags, worst = [], [0.0]
+    diags, largest = [], []  # (stamp s, largest |phi_i|) of each state
     with listener(domain) as (node, ex):
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
-        node.create_subscription(JointState, topics.JOINT_STATES, lambda m: worst.__setitem__(
-            0, max(worst[0], float(np.max(np.abs(m.position))))), DEEP)
+        node.create_subscription(JointState, topics.JOINT_STATES, lambda m: largest.append(
+            (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, float(np.max(np.abs(m.position))))), DEEP)
         with nodes(domain, {"simulator": ["mode:=realtime"], "controller": []}):
             ok = spin_until(ex, lambda: float(simulator_status(diags).get("sim_time", 0)) > 4.0, timeout=60)
     assert ok, simulator_status(diags)
@@ -48,9 +48,13 @@ def test_realtime_mode_with_the_controller_keeps_up_and_stays_stable():
     assert float(status["sim_time"]) <= float(status["wall_seconds"]) + 0.01
     assert int(status["stale_commands"]) == 0
     alpha = math.radians(20.0)
-    # Tracking the gait, neither frozen nor diverging (a diverging loop leaves any bound by far). The
-    # upper bound leaves room for the overshoot of commands that a loaded machine delivers late.
-    assert 0.5 * alpha < worst[0] < 2.5 * alpha
+    # Tracking the gait, neither frozen nor diverging (a diverging loop leaves any bound by far). Over the
+    # last two seconds the bound leaves room for the overshoot of commands a loaded machine delivers late;
+    # over the whole run also for the start, where a busy core delays the controller's first commands
+    # (2.7 alpha measured beside a busy core).
+    t_end = max(t for t, _ in largest)
+    assert 0.5 * alpha < max(a for t, a in largest if t > t_end - 2.0) < 2.5 * alpha
+    assert max(a for _, a in largest) < 4.0 * alpha
 
 
 def test_pause_and_reset_services():
