@@ -9,9 +9,10 @@ ping-pong (benchmarks/pingpong.py, the transport ceiling: message objects, as an
 them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator and the controller
 exchange them), the same with the recorder taking both topics (what a recording
 costs the transport itself, before any node does any work), lockstep with the recorder on every
-topic, and the three nodes composed in one process (`swim --composed`) with and without the
-recorder, and the main command itself (`swim --composed --distance 4`, recording, as scripts/main.sh
-runs it: its real-time factor from the summary). The recorder and the energy monitor yield to the
+topic, and the three nodes composed in one process (`swim --composed`) with and without
+recording (the process records itself, as swim --composed does in lockstep), and the main command
+itself (`swim --composed --distance 4`, recording, as scripts/main.sh runs it: its real-time factor
+from the summary). The recorder and the energy monitor yield to the
 loop as `swim` starts them (`--background-nice`). Targets: lockstep with the recorder >= 0.7 of the
 ping-pong rate; composed with the recorder >= 1.5 of it, every /joint_states and /joint_command
 period in the main command's bag.
@@ -109,7 +110,8 @@ def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = Fa
 
 def lockstep(domain: int, seconds: float, recording: bool, composed: bool = False,
              simulator_params: tuple[str, ...] = (), nice: int = 0) -> dict:
-    """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step."""
+    """Steps/s of simulator + controller + monitor (+ recorder of every topic), and CPU per step. Composed,
+    the process records itself, as `swim --composed` records in lockstep."""
     status: dict[str, str] = {}
 
     def on_diag(msg: DiagnosticArray) -> None:
@@ -120,7 +122,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
     with tempfile.TemporaryDirectory() as tmp, listener(domain) as (node, ex):
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         recorder = None
-        if recording:
+        if recording and not composed:
             recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
                                          "--all"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
@@ -128,11 +130,16 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
             # The monitor as swim starts it: on the simulator's applied work, no 1 kHz stream.
             with nodes(domain, {"simulator": ["start_paused:=true", *simulator_params], "controller": [],
                                 "energy_monitor": ["energy_source:=applied_work"]},
-                       composed=composed, background_nice=nice) as procs:
-                if recorder is not None:
+                       composed=composed, background_nice=nice,
+                       record_to=Path(tmp) / "bag" if recording and composed else None) as procs:
+                if recording:
+                    # In the composed process the recorder takes the 1 kHz topics from the nodes.
+                    subscribed = [t for t in (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.CLOCK)
+                                  if not (composed and t in topics.HANDED_IN_PROCESS)]
+
                     def recorder_listens() -> bool:
                         return all("recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
-                                   for t in ("/joint_states", "/joint_command", "/clock"))
+                                   for t in subscribed)
 
                     spin_until(ex, recorder_listens, timeout=60)
                 unpause(node, ex)
@@ -151,7 +158,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                 recorder.wait(timeout=60)
     steps = steps1 - steps0  # diagnostics come once a second: a window of whole seconds
     names = [*(["composed"] if composed else ["simulator", "controller", "energy_monitor"]),
-             *(["recorder"] if recording else [])]
+             *(["recorder"] if recorder is not None else [])]
     return {"steps_per_s": steps / wall, "physics_us": 1e6 * (phys1 - phys0) / steps,
             "steal_fraction": [(b - a) / wall for a, b in zip(steal0, steal1, strict=True)],
             "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}

@@ -29,8 +29,6 @@ from snake_sim.simulator_node import SimulatorNode
 
 from .monitor_node import EnergyMonitorNode
 
-# The loop's 1 kHz topics, which a recorder in the process takes from the nodes, not from Fast DDS.
-HANDED_TO_RECORDER = (topics.JOINT_STATES, topics.JOINT_COMMAND)
 FLUSH_TIMEOUT = 2.0  # s in all for the subscribers to acknowledge the last messages of a stopped loop
 
 
@@ -44,7 +42,7 @@ def connect(simulator: SimulatorNode, controller: ControllerNode, executor,
         simulator.connect_in_process(controller.take_state, trampoline)
         controller.connect_in_process(simulator.take_command, trampoline)
         if recorder is not None:
-            simulator.record = controller.record = recorder.take_in_process(list(HANDED_TO_RECORDER))
+            simulator.record = controller.record = recorder.take_in_process(list(topics.HANDED_IN_PROCESS))
     return trampoline
 
 

@@ -12,6 +12,8 @@ JOINT_COMMAND = "/joint_command"  # sensor_msgs/JointState: u_k (effort), phi*_k
 GAINS = "/joint_command/gains"  # std_msgs/Float64MultiArray [kp..., kd...], transient local
 EFFORT_COMMANDS = "/effort_controller/commands"  # std_msgs/Float64MultiArray, ros2_control effort form
 CLOCK = "/clock"  # rosgraph_msgs/Clock
+# What the composed process hands from node to node, and to a recorder in it, without Fast DDS.
+HANDED_IN_PROCESS = (JOINT_STATES, JOINT_COMMAND)
 
 # The robot's body and its work, decimated.
 REFERENCE = "/snake/joint_reference"  # sensor_msgs/JointState: phi*, phid*

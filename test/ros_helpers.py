@@ -52,15 +52,17 @@ def cpu_load(processes: int = 2, seconds: float = 120.0):
 
 @contextmanager
 def nodes(domain: int, which: dict[str, list[str]], distance: float = 0.0, composed: bool = False,
-          background_nice: int = 0):
+          background_nice: int = 0, record_to: Path | None = None):
     """Run the named nodes with the default params file plus extra -p overrides (with ``composed``: all
-    three in one process, snake_energy.composed); always stop them. ``background_nice``: as `swim
-    --background-nice` does to the energy monitor."""
+    three in one process, snake_energy.composed, recording every topic to ``record_to`` if given); always
+    stop them. ``background_nice``: as `swim --background-nice` does to the energy monitor."""
     derived = derived_overrides(PARAMS, distance)
     procs = []
     try:
         if composed:
             cmd = composed_command(PARAMS, {k: derived[k] + which.get(k, []) for k in derived})
+            if record_to is not None:
+                cmd[3:3] = ["-o", str(record_to), "--all"]  # after `python -m snake_energy.composed`
             procs.append(subprocess.Popen(cmd, env=env_for(domain), start_new_session=True,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         for node, extra in ({} if composed else which).items():

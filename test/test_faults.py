@@ -274,11 +274,13 @@ def tiny_disk(tmp_path):
         subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
-def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(tiny_disk):
+@pytest.mark.parametrize("processes", [[], ["--composed"]], ids=["recorder", "composed_records"])
+def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(tiny_disk, processes):
     domain = fresh_domain()
     bag = tiny_disk / "bag"
     r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "3", "--bag", str(bag),
-                        "--domain-id", str(domain)], env=env_for(domain), capture_output=True, text=True, timeout=180)
+                        "--domain-id", str(domain), *processes], env=env_for(domain), capture_output=True, text=True,
+                       timeout=180)
     assert r.returncode == 1, r.stderr
     line = next(line for line in r.stderr.splitlines() if line.startswith("swim: recorder: "))
     assert "cannot write" in line and "No space left on device" in line and "bytes free" in line

@@ -56,6 +56,19 @@ def test_composed_and_realtime_change_the_processes_and_the_monitors_wait():
     assert int(overrides_of(composed, "energy_monitor")["command_wait"]) >= 0
 
 
+def test_composed_records_in_its_own_process_in_lockstep_and_beside_a_recorder_in_realtime(tmp_path):
+    bag = tmp_path / "bag"
+    plan = plan_for("--composed", "--bag", str(bag))
+    assert [n.name for n in plan.nodes] == ["composed"] and plan.recorder == "composed" and plan.recording
+    argv = list(plan.node("composed").argv)
+    assert argv[argv.index("-o") + 1] == str(bag) and "--all" in argv
+    assert argv.index("-o") < argv.index("--ros-args")  # the recorder's options are the program's, not ROS's
+    plan = plan_for("--composed", "--bag", str(tmp_path / "rt"), "--mode", "realtime", "--duration", "1")
+    assert [n.name for n in plan.nodes] == ["recorder", "composed"] and plan.recorder == "recorder"
+    assert "-o" not in plan.node("composed").argv
+    assert plan_for("--composed", "--no-bag").recorder is None
+
+
 def test_a_path_swim_adds_the_guidance_and_synchronises_the_controller(tmp_path):
     path = tmp_path / "path.yaml"
     path.write_text(yaml.safe_dump({"waypoints": [[0, 0], [2, 0], [2, 2]]}))

@@ -167,17 +167,11 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
 
     from conftest import ns, read_all
 
-    from snake_energy.launch.plan import composed_command, derived_overrides
     from snake_sim.bag.recorder_node import DRAIN_LIMIT
 
     domain = fresh_domain()
-    overrides = derived_overrides(PARAMS, 1000.0, "lockstep")
-    overrides["simulator"].append("start_paused:=true")
-    cmd = composed_command(PARAMS, overrides)
-    cmd[3:3] = ["-o", str(tmp_path / "bag"), "--all"]  # after `python -m snake_energy.composed`
-    proc = subprocess.Popen(cmd, env=env_for(domain), start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
-    try:
+    with nodes(domain, {"simulator": ["start_paused:=true"]}, distance=1000.0, composed=True,
+               record_to=tmp_path / "bag") as (proc,):
         with listener(domain) as (node, ex):
             states: list = []
             node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
@@ -191,9 +185,6 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
         # The loop stops at the signal and the recorder drains what came: it never chases a simulator
         # that goes on stepping until the drain limit.
         _, err = proc.communicate(timeout=DRAIN_LIMIT / 2)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 0 and "recorder: wrote" in err, err
     stamps = sorted({ns(m) for _, m in read_all(tmp_path / "bag")[topics.JOINT_STATES]})
     assert stamps[0] == 0 and stamps == list(range(0, stamps[-1] + 1, 1_000_000)) and len(stamps) > 2000

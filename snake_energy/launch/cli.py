@@ -77,9 +77,9 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
             children.stop(interrupted=True)
         remove_custom_data_file(plan)
         print(f"swim: {exc}", file=sys.stderr)
-        recorder = children.procs.get("recorder")
+        recorder = children.procs.get(plan.recorder) if plan.recorder is not None else None
         if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
-            print(f"swim: {children.last_line('recorder')}", file=sys.stderr)
+            print(f"swim: {children.last_line(plan.recorder)}", file=sys.stderr)
             if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
                 print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
         return 1

@@ -48,6 +48,7 @@ class LaunchError(RuntimeError):
 class NodeSpec:
     name: str
     argv: tuple[str, ...]
+    records: bool = False  # writes the swim's bag (the recorder, or a composed process that records)
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,11 @@ class SwimPlan:
     @property
     def recording(self) -> bool:
         return self.bag is not None
+
+    @property
+    def recorder(self) -> str | None:
+        """The process that writes the bag: the recorder, or the composed process that records too."""
+        return next((n.name for n in self.nodes if n.records), None)
 
     def node(self, name: str) -> NodeSpec:
         return next(n for n in self.nodes if n.name == name)
@@ -241,8 +247,11 @@ def node_command(node: str, params_file: Path, overrides: Sequence[str]) -> list
     return cmd
 
 
-def composed_command(params_file: Path, overrides: Mapping[str, Sequence[str]]) -> list[str]:
-    cmd = [sys.executable, "-m", NODE_MODULES["composed"], "--ros-args", "--params-file", str(params_file)]
+def composed_command(params_file: Path, overrides: Mapping[str, Sequence[str]],
+                     bag: Path | None = None) -> list[str]:
+    """The composed process; with ``bag`` it records too, as the recorder would (:func:`recording_args`)."""
+    cmd = [sys.executable, "-m", NODE_MODULES["composed"], *(recording_args(bag) if bag is not None else ()),
+           "--ros-args", "--params-file", str(params_file)]
     for node in CLOSED_LOOP:
         for o in overrides[node]:
             cmd += ["-p", f"{node}:{o}"]
@@ -254,8 +263,12 @@ def recorder_command(bag: Path, custom: Mapping[str, str]) -> list[str]:
     start), since a long path's waypoints do not fit a command line. Wall-clock log times, as
     `ros2 bag record` writes them: distinct and in receive order (sim time would give many messages the
     same log time; their stamps carry sim time anyway)."""
-    return [sys.executable, "-m", NODE_MODULES["recorder"], "-o", str(bag), "--all",
-            "--custom-data-file", str(custom_data_file(bag))]
+    return [sys.executable, "-m", NODE_MODULES["recorder"], *recording_args(bag)]
+
+
+def recording_args(bag: Path) -> list[str]:
+    """What to record and where, for the recorder and for a composed process that records."""
+    return ["-o", str(bag), "--all", "--custom-data-file", str(custom_data_file(bag))]
 
 
 def custom_data_file(bag: Path) -> Path:
@@ -394,9 +407,17 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
             overrides["controller"].append(f"joint_offset_sync_period:={odometry_period(params_file)!r}")
     bag = None if args.no_bag else checked_bag(args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S"))
     custom = custom_data(params_file, args, overrides, mode, energy_source, path) if bag is not None else {}
-    nodes = [NodeSpec("recorder", tuple(recorder_command(bag, custom)))] if bag is not None else []
+    # Composed in lockstep, the process records too: it hands the 1 kHz states and commands to its
+    # recorder as arrays' bytes, so nothing leaves the process through Fast DDS, and nothing waits for
+    # the bag (the loop waits for nobody in lockstep). In real time a separate recorder keeps the file's
+    # writes off the loop's thread.
+    records_in_process = args.composed and bag is not None and mode == "lockstep"
+    nodes = ([NodeSpec("recorder", tuple(recorder_command(bag, custom)), records=True)]
+             if bag is not None and not records_in_process else [])
     if args.composed:
-        nodes.append(NodeSpec("composed", tuple(composed_command(params_file, overrides))))
+        nodes.append(NodeSpec("composed", tuple(composed_command(params_file, overrides,
+                                                                 bag if records_in_process else None)),
+                              records=records_in_process))
     else:
         nodes += [NodeSpec(n, tuple(node_command(n, params_file, overrides[n]))) for n in CLOSED_LOOP
                   if not (n == "controller" and external is not None)]
@@ -467,8 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("--no-bag", action="store_true", help="do not record")
     add("--no-plots", action="store_true", help="analyse the bag without drawing its plots (snake-bag analyze "
         "draws them later)")
-    add("--composed", action="store_true", help="run the three nodes in one process on one executor (the "
-        "recorder beside it): fastest offline; the default is separate processes, as `ros2 run` starts them")
+    add("--composed", action="store_true", help="run the three nodes in one process on one executor, which "
+        "in lockstep records the bag too (in realtime the recorder runs beside it): fastest offline; the default "
+        "is separate processes, as `ros2 run` starts them")
     add("--path", type=Path, default=None, metavar="FILE.yaml", help="follow this path with the guidance node "
         "(docs/guidance.md); the swim ends when the path is complete (--distance is then not used)")
     add("--initial-pose", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),

@@ -100,18 +100,22 @@ def preexec_for(name: str, plan: Scheduling, launcher_pid: int) -> Callable[[], 
 
 class Children:
     """The swim's processes by node name, each in a session of its own, with its output in
-    ``log_dir/<name>.log`` (or, for the recorder, a temporary file whose last line explains its death)."""
+    ``log_dir/<name>.log`` (or, for the process that records, a temporary file whose last line explains
+    its death)."""
 
     def __init__(self, plan: Scheduling, log_dir: Path | None) -> None:
         self.plan, self.log_dir = plan, log_dir
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, IO[str]] = {}
+        self.recorder: str | None = None  # the process that writes the bag (NodeSpec.records)
         self.launcher_pid = os.getpid()
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
 
     def spawn(self, spec: NodeSpec) -> subprocess.Popen:
-        kept = self.log_dir is not None or spec.name == "recorder"
+        if spec.records:
+            self.recorder = spec.name
+        kept = self.log_dir is not None or spec.records
         out: IO[str] | int = subprocess.DEVNULL
         if kept:
             out = (self.log_dir / f"{spec.name}.log").open("w+") if self.log_dir else tempfile.TemporaryFile("w+")
@@ -141,10 +145,13 @@ class Children:
         the recorder has not received yet and deliver it while it drains; a node stopped first takes
         those samples with it. With ``bag``, the recorder is first given time to write its backlog.
         ``interrupted``: the swim did not end, so the loop still runs and the recorder would chase it
-        until its drain limit; the other nodes stop first and the bag ends where they did."""
+        until its drain limit; the other nodes stop first and the bag ends where they did (a composed
+        process that records stops its own loop before it drains)."""
+        name = self.recorder
+        others = {k: p for k, p in self.procs.items() if k != name}
         if interrupted:
-            stop_processes({k: p for k, p in self.procs.items() if k != "recorder"})
-        recorder = self.procs.get("recorder")
+            stop_processes(others)
+        recorder = self.procs.get(name) if name is not None else None
         if recorder is not None:
             if bag is not None and recorder.poll() is None:
                 wait_until_recorded(bag)
@@ -153,8 +160,8 @@ class Children:
                 try:
                     recorder.wait(timeout=120)
                 except subprocess.TimeoutExpired:
-                    stop_processes({"recorder": recorder})
-        stop_processes({k: p for k, p in self.procs.items() if k != "recorder"})
+                    stop_processes({name: recorder})
+        stop_processes(others)
 
 
 def exit_description(returncode: int) -> str:
