@@ -25,6 +25,7 @@ from snake_sim import ros_interface as ros
 from snake_sim import topics
 from snake_sim.bag import recorder_node
 from snake_sim.in_process import Trampoline
+from snake_sim.launch_gate import wait_for_launcher
 from snake_sim.simulator_node import SimulatorNode
 
 from .monitor_node import EnergyMonitorNode
@@ -70,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     record = recorder_node.parse_args(own, prog="composed") if own else None
     ros.ensure_localhost_discovery()
+    wait_for_launcher()  # started by swim: nothing is created before the swim starts
     writer = None
     if record is not None:
         try:

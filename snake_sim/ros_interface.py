@@ -267,6 +267,9 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    from .launch_gate import wait_for_launcher
+
+    wait_for_launcher()  # started by swim: imports done, join the domain it chose
     stop = stop_on_signals(exit_after=SHUTDOWN_LIMIT)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None

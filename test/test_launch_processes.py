@@ -101,3 +101,34 @@ def test_a_childs_end_is_described_by_its_code_or_its_signal():
     assert processes.exit_description(2) == "exited with code 2"
     assert processes.exit_description(-9) == "was killed by SIGKILL"
     assert processes.exit_description(-15) == "was killed by SIGTERM"
+
+
+def test_a_gated_node_joins_the_domain_the_launcher_names_or_leaves_quietly(monkeypatch):
+    from snake_sim.launch_gate import GATE_ENV, wait_for_launcher
+
+    def gate(text: str | None) -> None:
+        read_end, write_end = os.pipe()
+        if text is not None:
+            os.write(write_end, text.encode())
+        os.close(write_end)
+        monkeypatch.setenv(GATE_ENV, str(read_end))
+
+    monkeypatch.delenv(GATE_ENV, raising=False)
+    monkeypatch.setenv("ROS_DOMAIN_ID", "9")
+    wait_for_launcher()  # no gate (ros2 run, a script): straight on
+    assert os.environ["ROS_DOMAIN_ID"] == "9"
+    gate("42\n")
+    wait_for_launcher()
+    assert os.environ["ROS_DOMAIN_ID"] == "42" and GATE_ENV not in os.environ  # its own children have none
+    gate(None)  # closed without a domain: the swim did not start
+    with pytest.raises(SystemExit) as left:
+        wait_for_launcher()
+    assert left.value.code == 0
+    gate("the moon\n")
+    with pytest.raises(SystemExit) as refused:
+        wait_for_launcher()
+    assert refused.value.code == 2
+    monkeypatch.setenv(GATE_ENV, "not a descriptor")
+    with pytest.raises(SystemExit) as refused:
+        wait_for_launcher()
+    assert refused.value.code == 2

@@ -11,7 +11,7 @@ import json
 import os
 import signal
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import yaml
@@ -31,20 +31,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in plan.warnings:
             print(f"swim: warning: {line}", file=sys.stderr)
         check_plan_scheduling(plan.scheduling)
-        from .domain import choose_domain
-
-        domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     except LaunchError as exc:
         parser.error(str(exc))
+    return run(plan, parser.error)
+
+
+def join_a_domain(plan: SwimPlan) -> list[str]:
+    """Choose the swim's domain (snake_energy.launch.domain) and enter it; the observers already there."""
+    from .domain import choose_domain
+
+    domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     joined = f", joining {', '.join(observers)}" if observers else ""
     print(f"swim: ROS domain {domain} (ROS_DOMAIN_ID={domain} to watch it){joined}", file=sys.stderr, flush=True)
-    return run(plan, observers)
+    return observers
 
 
-def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
-    """Start the plan's nodes, follow the swim, stop them; print the summary; the exit code.
-    ``observers``: nodes already on the domain (recorders, viewers) that should hear t = 0 too."""
+def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
+    """Start the plan's nodes, choose the domain meanwhile, follow the swim, stop them; print the
+    summary; the exit code. The nodes import their modules while the domain check listens, and join
+    ROS when it is done (snake_sim.launch_gate); ``refuse`` reports a domain that cannot be used (a
+    usage error: nothing has run) and does not return."""
     from .watcher import watch
 
     def on_signal(_signum, _frame):
@@ -62,7 +69,15 @@ def run(plan: SwimPlan, observers: list[str] | tuple[str, ...] = ()) -> int:
                 raise LaunchError(f"cannot hand the recorder its custom data ({custom_data_file(plan.bag)}): "
                                   f"{exc.strerror or exc}") from None
         for spec in plan.nodes:
-            children.spawn(spec)
+            children.spawn(spec, gated=True)
+        try:
+            observers = join_a_domain(plan)
+        except LaunchError as exc:
+            with signals_deferred():
+                children.stop(interrupted=True)  # at their gates: they leave with nothing done
+            remove_custom_data_file(plan)
+            refuse(str(exc))
+        children.open_gates(int(os.environ["ROS_DOMAIN_ID"]))
         if plan.scheduling.other_cpus is not None:
             os.sched_setaffinity(0, plan.scheduling.other_cpus)  # the launcher follows beside the other nodes
         summary = watch(plan, children, observers)

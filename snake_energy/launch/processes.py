@@ -13,6 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
+from snake_sim.launch_gate import GATE_ENV
+
 from .plan import LaunchError, NodeSpec, Scheduling
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -108,11 +110,14 @@ class Children:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, IO[str]] = {}
         self.recorder: str | None = None  # the process that writes the bag (NodeSpec.records)
+        self.gates: dict[str, int] = {}  # write ends of the start gates still closed (snake_sim.launch_gate)
         self.launcher_pid = os.getpid()
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
 
-    def spawn(self, spec: NodeSpec) -> subprocess.Popen:
+    def spawn(self, spec: NodeSpec, gated: bool = False) -> subprocess.Popen:
+        """Start ``spec``. ``gated``: it imports its modules, then waits at its start gate until
+        :meth:`open_gates` names the domain (or :meth:`close_gates` sends it away)."""
         if spec.records:
             self.recorder = spec.name
         kept = self.log_dir is not None or spec.records
@@ -120,11 +125,42 @@ class Children:
         if kept:
             out = (self.log_dir / f"{spec.name}.log").open("w+") if self.log_dir else tempfile.TemporaryFile("w+")
             self.logs[spec.name] = out
-        proc = subprocess.Popen(list(spec.argv), stdout=out, stderr=subprocess.STDOUT if kept else None,
-                                start_new_session=True, env=os.environ.copy(),
-                                preexec_fn=preexec_for(spec.name, self.plan, self.launcher_pid))
+        env, passed = os.environ.copy(), ()
+        if gated:
+            read_end, write_end = os.pipe()
+            env[GATE_ENV], passed = str(read_end), (read_end,)
+        try:
+            proc = subprocess.Popen(list(spec.argv), stdout=out, stderr=subprocess.STDOUT if kept else None,
+                                    start_new_session=True, env=env, pass_fds=passed,
+                                    preexec_fn=preexec_for(spec.name, self.plan, self.launcher_pid))
+        except BaseException:
+            if gated:
+                os.close(write_end)
+            raise
+        finally:
+            for fd in passed:
+                os.close(fd)
+        if gated:
+            self.gates[spec.name] = write_end
         self.procs[spec.name] = proc
         return proc
+
+    def open_gates(self, domain: int) -> None:
+        """Let every gated child join ROS ``domain``."""
+        for name in list(self.gates):
+            fd = self.gates.pop(name)
+            try:
+                os.write(fd, f"{domain}\n".encode())
+            except OSError:
+                pass  # it has died already: the watcher reports it
+            finally:
+                os.close(fd)
+
+    def close_gates(self) -> None:
+        """Send the gated children still waiting away: they exit 0 with nothing done."""
+        for fd in self.gates.values():
+            os.close(fd)
+        self.gates.clear()
 
     def dead(self) -> list[str]:
         return [k for k, p in self.procs.items() if p.poll() is not None]
@@ -147,6 +183,7 @@ class Children:
         ``interrupted``: the swim did not end, so the loop still runs and the recorder would chase it
         until its drain limit; the other nodes stop first and the bag ends where they did (a composed
         process that records stops its own loop before it drains)."""
+        self.close_gates()
         name = self.recorder
         others = {k: p for k, p in self.procs.items() if k != name}
         if interrupted:

@@ -30,6 +30,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from snake_sim import ros_interface as ros
 from snake_sim.cli_format import DefaultsHelpFormatter
+from snake_sim.launch_gate import wait_for_launcher
 
 from . import msgdefs
 from .errors import BagError
@@ -301,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     own = rclpy.utilities.remove_ros_args(argv)
     args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "recorder")
     ros.ensure_localhost_discovery()
+    wait_for_launcher()  # started by swim: nothing is created before the swim starts
     try:
         writer = open_writer(args)
     except RecorderStartError as exc:
