@@ -15,7 +15,7 @@ from typing import IO
 
 from snake_sim.launch_gate import GATE_ENV
 
-from .plan import LaunchError, NodeSpec, Scheduling
+from .plan import LOOP_NODES, LaunchError, NodeSpec, Scheduling
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 AUTOGROUP = Path("/proc/self/autogroup")
@@ -190,7 +190,9 @@ class Children:
             stop_processes(others)
         recorder = self.procs.get(name) if name is not None else None
         if recorder is not None:
-            if bag is not None and recorder.poll() is None:
+            # A recorder in the loop's own process has written each of the loop's messages as it was
+            # published: there is no backlog to wait for.
+            if bag is not None and recorder.poll() is None and name not in LOOP_NODES:
                 wait_until_recorded(bag)
             if recorder.poll() is None:
                 os.killpg(recorder.pid, signal.SIGTERM)
