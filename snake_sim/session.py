@@ -55,6 +55,7 @@ RESEND_AFTER = 0.2  # s: lockstep resends the state a command has not answered (
 class Event(enum.Enum):
     STEPPED = "stepped"  # one period advanced: publish the new state
     RESEND = "resend"  # publish the current state again (someone may have missed it)
+    UNANSWERED = "unanswered"  # the state again for a controller that has not answered it (lockstep)
     REACHED = "reached"  # the stop distance was reached: the session paused itself
     FAILED = "failed"  # the integration diverged: the session stopped (``failed`` says why)
 
@@ -414,7 +415,7 @@ class SimulationSession:
             self.counters.timeouts += 1
         if now - max(self.waiting_since, self._last_resend) > RESEND_AFTER:
             self._last_resend = now
-            self._report(Event.RESEND)
+            self._report(Event.UNANSWERED)
         return waited if timed_out else None
 
     # --- control ----------------------------------------------------------------------------------

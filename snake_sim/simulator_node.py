@@ -259,9 +259,13 @@ class SimulatorNode(Node):
             self.publish_state(resend=True)
             self.publish_diagnostics()
         else:
-            self.publish_state(resend=event is Event.RESEND)
+            self.publish_state(resend=event in (Event.RESEND, Event.UNANSWERED), motion=event is not Event.UNANSWERED)
 
-    def publish_state(self, resend: bool = False) -> None:
+    def publish_state(self, resend: bool = False, motion: bool = True) -> None:
+        """The state, and the decimated topics when due or (``resend``) at once. ``motion``: with them the
+        work and odometry; not when the state is only repeated for a late controller: between two
+        odometry stamps (a loop paused by the guidance just after a path's last odometry) that sample
+        would carry the monitor's totals past the end the guidance reported, whenever the timer fired."""
         s = self.session
         for reading in self.state_readings(resend):
             joint_states = self.joints_encoder.encode(*reading)
@@ -280,7 +284,7 @@ class SimulatorNode(Node):
         # for the monitor, the recorder and the launcher, and one burst per decimation set the realtime
         # p99 lateness (docs/ros.md).
         d = self.config.publish_decimation
-        if resend or s.k % d == 0:
+        if (resend and motion) or s.k % d == 0:
             self.publish_motion()
         if resend or s.k % d == d // 2:
             self.publish_view(markers=resend or (s.k // d) % self.config.marker_decimation == 0)

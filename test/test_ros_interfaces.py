@@ -283,3 +283,30 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
         assert np.array(states[k + 1].position) == pytest.approx(session.joints()[0], abs=1e-12), k
     assert "<plugin>topic_based_ros2_control/TopicBasedSystem</plugin>" in description[-1]
     assert '<param name="joint_commands_topic">/robot_joint_commands</param>' in description[-1]
+
+
+def test_a_state_resent_to_a_late_controller_adds_no_work_or_odometry_between_their_stamps():
+    """Lockstep resends a state no command has answered (every RESEND_AFTER); between two odometry
+    stamps that resend must not publish work or odometry at its own stamp, or a loop paused there (the
+    guidance's pause at a path's end) would end the monitor's totals past the reported end."""
+    from nav_msgs.msg import Odometry
+
+    domain = fresh_domain()
+    states, work, odometry = [], [], []
+    with listener(domain) as (node, ex):
+        node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
+        node.create_subscription(JointState, topics.APPLIED_WORK, work.append, DEEP)
+        node.create_subscription(Odometry, topics.ODOM, odometry.append, DEEP)
+        commands = node.create_publisher(JointState, topics.JOINT_COMMAND, DEEP)
+        with nodes(domain, {"simulator": []}):
+            assert spin_until(ex, lambda: bool(states) and bool(work) and commands.get_subscription_count() > 0,
+                              timeout=60)
+            spin_until(ex, lambda: False, timeout=0.5)
+            answer = JointState(name=joint_names(N), position=list(states[0].position),
+                                velocity=[0.0] * (N - 1), effort=[0.0] * (N - 1))
+            answer.header.stamp = states[0].header.stamp  # the state at t = 0 answered, then silence
+            commands.publish(answer)
+            assert spin_until(ex, lambda: sum(stamp_ns(m.header.stamp) == 1_000_000 for m in states) >= 3,
+                              timeout=10)  # the state at 1 ms, resent to the silent controller
+    assert {stamp_ns(m.header.stamp) for m in states} == {0, 1_000_000}
+    assert {stamp_ns(m.header.stamp) for m in work} == {stamp_ns(m.header.stamp) for m in odometry} == {0}

@@ -75,11 +75,11 @@ def test_watchdog_counts_timeouts_and_resends_the_unanswered_state(robot):
     clock.now += 0.1
     assert s.watchdog() is None and events == []
     clock.now += 0.15
-    assert s.watchdog() is None and events == [Event.RESEND]
+    assert s.watchdog() is None and events == [Event.UNANSWERED]
     clock.now += 0.1
-    assert s.watchdog() is None and events == [Event.RESEND]  # resends come every RESEND_AFTER
+    assert s.watchdog() is None and events == [Event.UNANSWERED]  # resends come every RESEND_AFTER
     clock.now += 1.5
-    assert s.watchdog() == pytest.approx(1.85) and s.counters.timeouts == 1 and events[-1] is Event.RESEND
+    assert s.watchdog() == pytest.approx(1.85) and s.counters.timeouts == 1 and events[-1] is Event.UNANSWERED
 
 
 def test_a_stalled_lockstep_run_warns_then_reports_an_error_until_commands_return(robot):
