@@ -146,6 +146,9 @@ class EnergyBook:
         self._commands: dict[float, ArrayLike] = {}  # u_k by the stamp of the state it answers
         self._phid_last: ArrayLike | None = None
         self._commands_seen = False  # without a controller on /joint_command nothing is waited for
+        # Set by whoever sees a controller publish /joint_command (the node, from the graph): then the
+        # first command is waited for too, as a busy monitor can take states before it.
+        self.commands_expected = False
         self.power = math.nan  # at the latest joint sample (torque just before its stamp)
         self._energy_stamps: deque[float] = deque(maxlen=5000)  # recent joint stamps and the energy there
         self._energy_values: deque[float] = deque(maxlen=5000)
@@ -227,7 +230,7 @@ class EnergyBook:
             else:
                 u_k = self._commands.pop(integral.t_last, None)
                 waiting = self.command_wait is None or len(self._pending) <= self.command_wait
-                if u_k is None and self._commands_seen and waiting:
+                if u_k is None and (self._commands_seen or self.commands_expected) and waiting:
                     break  # the command answering t_last may still be on its way
                 start = None if u_k is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)
@@ -239,6 +242,10 @@ class EnergyBook:
             for stale in [s for s in self._commands if s < integral.t_last]:
                 del self._commands[stale]
         self._resolve_poses()
+
+    @property
+    def commands_seen(self) -> bool:
+        return self._commands_seen
 
     def energy_at(self, t: float) -> float:
         """Energy at stamp t: at the newest integrated joint stamp not after t (0 before the first)."""

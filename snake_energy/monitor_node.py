@@ -114,6 +114,7 @@ class EnergyMonitorNode(Node):
         if (decoded := self._decode(data, "joint state", ("velocity", "effort"))) is None:
             return
         t, (phid, u) = decoded
+        self._expect_commands(self.book)
         ahead = self.book.stamps_ahead
         if not self.book.add_joint_sample(t, u, phid):
             self._check_stamps("joint state", ahead)
@@ -129,10 +130,17 @@ class EnergyMonitorNode(Node):
         if (decoded := self._decode(data, "joint state", ("velocity", "effort"))) is None:
             return
         t, (phid, u) = decoded
+        self._expect_commands(self.measured)
         if self.measured.add_joint_sample(t, u, phid):
             self.measured_samples += 1
             if self.measured_samples % self.decimation == 0:
                 self.pub_measured.publish(cdr.encode_float64(self.measured.energy))
+
+    def _expect_commands(self, book) -> None:
+        """Until the first command arrives, whether a controller publishes /joint_command: then the
+        book waits for that first command rather than integrating the states before it without it."""
+        if not (book.commands_expected or book.commands_seen):
+            book.commands_expected = self.count_publishers(topics.JOINT_COMMAND) > 0
 
     def on_measured_command(self, data: bytes) -> None:
         if (decoded := self._decode(data, "joint command", ("effort",))) is not None:

@@ -175,6 +175,24 @@ def test_lockstep_wait_makes_energy_independent_of_how_late_commands_arrive():
         EnergyBook(1.0, 1.0, command_wait=-1)
 
 
+def test_a_book_that_expects_commands_waits_for_the_first_one_too():
+    from snake_energy.monitor import EnergyBook
+
+    t, a, before, exact = _jumping_torque()
+    burst = 40  # states a monitor still starting up takes before the first command
+    expecting, unaware = EnergyBook(1.0, 1.0, command_wait=None), EnergyBook(1.0, 1.0, command_wait=None)
+    expecting.commands_expected = True  # the node saw a controller publish /joint_command
+    for book in (expecting, unaware):
+        for k in range(len(t)):
+            book.add_joint_sample(t[k], [before[k]], [1.0])
+            if k >= burst:
+                book.add_command(t[k - burst], [a[k - burst]])
+        for k in range(len(t) - burst, len(a)):
+            book.add_command(t[k], [a[k]])
+    assert expecting.energy == pytest.approx(exact, rel=1e-12)
+    assert abs(unaware.energy - exact) > 1e-4 * exact  # no controller known: the first states alone
+
+
 def test_energy_book_says_where_it_started_counting():
     from snake_energy.monitor import EnergyBook
 

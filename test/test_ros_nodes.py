@@ -205,8 +205,8 @@ def test_a_monitor_on_joint_states_alone_agrees_with_the_work_the_simulator_appl
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 100)
         with nodes(domain, {"simulator": ["start_paused:=true"], "controller": [],
                             "energy_monitor": ["energy_source:=joint_states"]}):
-            # The monitor spinning before t = 0: one still starting up takes a burst of states before the
-            # first command, and integrates those intervals without it (docs/ros.md, known races).
+            # The monitor spinning before t = 0 (a burst of states before the first command is waited out
+            # too, docs/ros.md, but the test need not depend on it alone).
             assert spin_until(ex, lambda: bool(sources), timeout=60)
             unpause(node, ex)
             assert spin_until(ex, lambda: bool(p_avg), timeout=120)
