@@ -155,6 +155,16 @@ def test_energy_book_is_independent_of_delivery_order():
     assert results[0][3] == t[200]  # COT at the last pose, with the energy at that same stamp
 
 
+def _feed_with_late_commands(book, t, a, before, late: int) -> None:
+    """Joint states (torque ``before`` in force before each t) with each command ``late`` states behind."""
+    for k in range(len(t)):
+        book.add_joint_sample(t[k], [before[k]], [1.0])
+        if k >= late:
+            book.add_command(t[k - late], [a[k - late]])
+    for k in range(len(t) - late, len(a)):
+        book.add_command(t[k], [a[k]])
+
+
 def test_lockstep_wait_makes_energy_independent_of_how_late_commands_arrive():
     from snake_energy.monitor import COMMAND_WAIT, EnergyBook
 
@@ -163,12 +173,7 @@ def test_lockstep_wait_makes_energy_independent_of_how_late_commands_arrive():
     unbounded, bounded = EnergyBook(1.0, 1.0, command_wait=None), EnergyBook(1.0, 1.0)
     for book in (unbounded, bounded):
         book.add_command(-1.0, [0.0])
-        for k in range(len(t)):
-            book.add_joint_sample(t[k], [before[k]], [1.0])
-            if k >= late:
-                book.add_command(t[k - late], [a[k - late]])
-        for k in range(len(t) - late, len(a)):
-            book.add_command(t[k], [a[k]])
+        _feed_with_late_commands(book, t, a, before, late)
     assert unbounded.energy == pytest.approx(exact, rel=1e-12)  # every interval paired with its command
     assert abs(bounded.energy - exact) > 1e-4 * exact  # the bounded wait fell back to the states alone
     with pytest.raises(ValueError, match="command_wait"):
@@ -183,12 +188,7 @@ def test_a_book_that_expects_commands_waits_for_the_first_one_too():
     expecting, unaware = EnergyBook(1.0, 1.0, command_wait=None), EnergyBook(1.0, 1.0, command_wait=None)
     expecting.commands_expected = True  # the node saw a controller publish /joint_command
     for book in (expecting, unaware):
-        for k in range(len(t)):
-            book.add_joint_sample(t[k], [before[k]], [1.0])
-            if k >= burst:
-                book.add_command(t[k - burst], [a[k - burst]])
-        for k in range(len(t) - burst, len(a)):
-            book.add_command(t[k], [a[k]])
+        _feed_with_late_commands(book, t, a, before, burst)
     assert expecting.energy == pytest.approx(exact, rel=1e-12)
     assert abs(unaware.energy - exact) > 1e-4 * exact  # no controller known: the first states alone
 
