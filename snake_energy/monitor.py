@@ -149,6 +149,7 @@ class EnergyBook:
         # Set by whoever sees a controller publish /joint_command (the node, from the graph): then the
         # first command is waited for too, as a busy monitor can take states before it.
         self.commands_expected = False
+        self._newest_command: float | None = None  # commands arrive in stamp order, from one publisher
         self.power = math.nan  # at the latest joint sample (torque just before its stamp)
         self._energy_stamps: deque[float] = deque(maxlen=5000)  # recent joint stamps and the energy there
         self._energy_values: deque[float] = deque(maxlen=5000)
@@ -215,6 +216,7 @@ class EnergyBook:
             return False
         self._commands[t] = u
         self._commands_seen = True
+        self._newest_command = t if self._newest_command is None else max(t, self._newest_command)
         self._settle()
         return True
 
@@ -230,7 +232,10 @@ class EnergyBook:
             else:
                 u_k = self._commands.pop(integral.t_last, None)
                 waiting = self.command_wait is None or len(self._pending) <= self.command_wait
-                if u_k is None and (self._commands_seen or self.commands_expected) and waiting:
+                # A command for a later state has come: the one answering t_last never will (a state
+                # the controller never got, or one before its first command).
+                superseded = self._newest_command is not None and self._newest_command > integral.t_last
+                if u_k is None and (self._commands_seen or self.commands_expected) and waiting and not superseded:
                     break  # the command answering t_last may still be on its way
                 start = None if u_k is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)

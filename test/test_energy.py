@@ -191,6 +191,15 @@ def test_a_book_that_expects_commands_waits_for_the_first_one_too():
         _feed_with_late_commands(book, t, a, before, burst)
     assert expecting.energy == pytest.approx(exact, rel=1e-12)
     assert abs(unaware.energy - exact) > 1e-4 * exact  # no controller known: the first states alone
+    # States the controller never got (a bus's latency at the start) get no command: the first command,
+    # for a later state, says so, and the book goes on without theirs.
+    latent = EnergyBook(1.0, 1.0, command_wait=None)
+    latent.commands_expected = True
+    for stamp in (0.0, 0.1, 0.2):
+        latent.add_joint_sample(stamp, [1.0], [1.0])
+    assert latent.energy == 0.0  # waiting for the command answering t = 0
+    latent.add_command(0.1, [1.0])
+    assert latent.energy == pytest.approx(0.2)
 
 
 def test_energy_book_says_where_it_started_counting():
