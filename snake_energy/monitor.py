@@ -145,9 +145,9 @@ class EnergyBook:
         self._pending: deque[tuple[float, float, ArrayLike]] = deque()  # (t, power before t, phid)
         self._commands: dict[float, ArrayLike] = {}  # u_k by the stamp of the state it answers
         self._phid_last: ArrayLike | None = None
-        self._commands_seen = False  # without a controller on /joint_command nothing is waited for
-        # Set by whoever sees a controller publish /joint_command (the node, from the graph): then the
-        # first command is waited for too, as a busy monitor can take states before it.
+        # Without a controller on /joint_command nothing is waited for. Whoever sees one publish (the node,
+        # from the graph) sets commands_expected: then the first command is waited for too, as a busy
+        # monitor can take states before it.
         self.commands_expected = False
         self._newest_command: float | None = None  # commands arrive in stamp order, from one publisher
         self.power = math.nan  # at the latest joint sample (torque just before its stamp)
@@ -215,7 +215,6 @@ class EnergyBook:
         if last is not None and t < last:
             return False
         self._commands[t] = u
-        self._commands_seen = True
         self._newest_command = t if self._newest_command is None else max(t, self._newest_command)
         self._settle()
         return True
@@ -232,10 +231,11 @@ class EnergyBook:
             else:
                 u_k = self._commands.pop(integral.t_last, None)
                 waiting = self.command_wait is None or len(self._pending) <= self.command_wait
-                # A command for a later state has come: the one answering t_last never will (a state
+                # Once a command for a later state has come, the one answering t_last never will (a state
                 # the controller never got, or one before its first command).
-                superseded = self._newest_command is not None and self._newest_command > integral.t_last
-                if u_k is None and (self._commands_seen or self.commands_expected) and waiting and not superseded:
+                newest = self._newest_command
+                may_come = self.commands_expected if newest is None else newest <= integral.t_last
+                if u_k is None and waiting and may_come:
                     break  # the command answering t_last may still be on its way
                 start = None if u_k is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)
@@ -250,7 +250,7 @@ class EnergyBook:
 
     @property
     def commands_seen(self) -> bool:
-        return self._commands_seen
+        return self._newest_command is not None
 
     def energy_at(self, t: float) -> float:
         """Energy at stamp t: at the newest integrated joint stamp not after t (0 before the first)."""
