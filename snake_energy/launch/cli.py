@@ -36,15 +36,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run(plan, parser.error)
 
 
-def join_a_domain(plan: SwimPlan) -> list[str]:
-    """Choose the swim's domain (snake_energy.launch.domain) and enter it; the observers already there."""
+def join_a_domain(plan: SwimPlan) -> tuple[int, list[str]]:
+    """Choose the swim's domain (snake_energy.launch.domain) and enter it; (it, the observers there)."""
     from .domain import choose_domain
 
     domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     joined = f", joining {', '.join(observers)}" if observers else ""
     print(f"swim: ROS domain {domain} (ROS_DOMAIN_ID={domain} to watch it){joined}", file=sys.stderr, flush=True)
-    return observers
+    return domain, observers
 
 
 def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
@@ -71,13 +71,13 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
         for spec in plan.nodes:
             children.spawn(spec, gated=True)
         try:
-            observers = join_a_domain(plan)
+            domain, observers = join_a_domain(plan)
         except LaunchError as exc:
             with signals_deferred():
                 children.stop(interrupted=True)  # at their gates: they leave with nothing done
             remove_custom_data_file(plan)
             refuse(str(exc))
-        children.open_gates(int(os.environ["ROS_DOMAIN_ID"]))
+        children.open_gates(domain)
         if plan.scheduling.other_cpus is not None:
             os.sched_setaffinity(0, plan.scheduling.other_cpus)  # the launcher follows beside the other nodes
         summary = watch(plan, children, observers)
