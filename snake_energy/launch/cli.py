@@ -69,7 +69,7 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
                 raise LaunchError(f"cannot hand the recorder its custom data ({custom_data_file(plan.bag)}): "
                                   f"{exc.strerror or exc}") from None
         for spec in plan.nodes:
-            children.spawn(spec, gated=True)
+            children.spawn(spec)
         try:
             domain, observers = join_a_domain(plan)
         except LaunchError as exc:

@@ -115,9 +115,9 @@ class Children:
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
 
-    def spawn(self, spec: NodeSpec, gated: bool = False) -> subprocess.Popen:
-        """Start ``spec``. ``gated``: it imports its modules, then waits at its start gate until
-        :meth:`open_gates` names the domain (or :meth:`close_gates` sends it away)."""
+    def spawn(self, spec: NodeSpec) -> subprocess.Popen:
+        """Start ``spec``: it imports its modules, then waits at its start gate until :meth:`open_gates`
+        names the domain (or :meth:`close_gates` sends it away)."""
         if spec.records:
             self.recorder = spec.name
         kept = self.log_dir is not None or spec.records
@@ -125,23 +125,18 @@ class Children:
         if kept:
             out = (self.log_dir / f"{spec.name}.log").open("w+") if self.log_dir else tempfile.TemporaryFile("w+")
             self.logs[spec.name] = out
-        env, passed = os.environ.copy(), ()
-        if gated:
-            read_end, write_end = os.pipe()
-            env[GATE_ENV], passed = str(read_end), (read_end,)
+        read_end, write_end = os.pipe()
         try:
             proc = subprocess.Popen(list(spec.argv), stdout=out, stderr=subprocess.STDOUT if kept else None,
-                                    start_new_session=True, env=env, pass_fds=passed,
-                                    preexec_fn=preexec_for(spec.name, self.plan, self.launcher_pid))
+                                    start_new_session=True, env={**os.environ, GATE_ENV: str(read_end)},
+                                    pass_fds=(read_end,), preexec_fn=preexec_for(spec.name, self.plan,
+                                                                                 self.launcher_pid))
         except BaseException:
-            if gated:
-                os.close(write_end)
+            os.close(write_end)
             raise
         finally:
-            for fd in passed:
-                os.close(fd)
-        if gated:
-            self.gates[spec.name] = write_end
+            os.close(read_end)
+        self.gates[spec.name] = write_end
         self.procs[spec.name] = proc
         return proc
 
