@@ -8,8 +8,19 @@ import os
 import subprocess
 import sys
 
+
+def worker_domain(first: int, serial: int) -> int:
+    """The ``serial``-th domain id of this pytest process among the 100 from ``first``. pytest-xdist's
+    workers run ROS tests side by side, so each worker takes every ``count``-th id (gw0 the first, gw1
+    the second, ...): two workers' tests never share a domain; the pid spreads separate runs."""
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    per_worker = 100 // count
+    return first + worker % count + count * ((os.getpid() + serial) % per_worker)
+
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ.setdefault("ROS_DOMAIN_ID", str(worker_domain(1, 0)))
 
 import pytest  # noqa: E402
 
@@ -63,21 +74,3 @@ def unit_tests_start_no_process(request, monkeypatch):
     monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
     if "rclpy" in sys.modules:
         monkeypatch.setattr(sys.modules["rclpy"], "init", refuse)
-
-
-def uses_ros(item) -> bool:
-    """Whether a test starts ROS nodes or contexts: its module imports ros_helpers, or the test does."""
-    module = item.module
-    if any(getattr(module, name, None) is not None for name in ("fresh_domain", "listener", "env_for")):
-        return True
-    code = getattr(getattr(item, "function", None), "__code__", None)
-    return code is not None and "ros_helpers" in code.co_names
-
-
-def pytest_collection_modifyitems(config, items):
-    """With pytest-xdist (``-n 2 --dist loadgroup``, scripts/test.sh): every ROS test in one group, so they
-    run one after another on one worker as they would alone (their realtime loops and domains never
-    meet), while the ROS-free tests fill the other core."""
-    for item in items:
-        if uses_ros(item):
-            item.add_marker(pytest.mark.xdist_group("ros"))

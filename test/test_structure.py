@@ -166,3 +166,16 @@ def test_the_circle_check_finds_a_circle(tmp_path, monkeypatch):
     graph = module_graph()
     assert graph["snake_sim.a"] == {"snake_sim.b"} and graph["snake_sim.b"] == {"snake_sim.a"}
     assert graph["snake_sim.c"] == set()  # an import inside a function runs later: no circle at import
+
+
+def test_each_xdist_worker_takes_its_own_ros_domains(monkeypatch):
+    """ROS tests run on both workers at once: their domain ids never meet, and stay valid ids."""
+    from conftest import worker_domain
+
+    taken = {}
+    for worker in ("gw0", "gw1"):
+        monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
+        monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
+        taken[worker] = {worker_domain(first, serial) for first in (1, 101) for serial in range(300)}
+    assert not taken["gw0"] & taken["gw1"]
+    assert all(1 <= d <= 200 for d in taken["gw0"] | taken["gw1"]) and len(taken["gw0"]) == 100
