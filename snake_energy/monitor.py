@@ -278,6 +278,14 @@ class EnergyBook:
         return ok
 
     @property
+    def newest_stamp(self) -> float | None:
+        """The newest stamp that both of the simulator's streams (energy and odometry) have reached here;
+        None before both have begun. Once it is the loop's last stamp, the figures are final."""
+        if self._newest_pose is None or self._newest_energy is None:
+            return None
+        return min(self._newest_pose, self._newest_energy)
+
+    @property
     def first_stamp(self) -> float | None:
         """Stamp of the first joint state counted: energy, P_avg cycles and COT start there."""
         return self.energy_integral.origin

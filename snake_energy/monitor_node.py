@@ -233,6 +233,9 @@ class EnergyMonitorNode(Node):
             ("refused_foreign", sum(lock.refused for lock in self.inputs.locks.values())),
             ("first_stamp_s", math.nan if b.first_stamp is None else b.first_stamp))]
         st.values.append(KeyValue(key="energy_source", value=b.energy_source))
+        # In full: the launcher compares it with the loop's last odometry stamp to know the figures are final.
+        newest = math.nan if b.newest_stamp is None else b.newest_stamp
+        st.values.append(KeyValue(key=topics.MONITOR_CAUGHT_UP, value=repr(newest)))
         if self.measured is not None:
             st.values.append(KeyValue(key="energy_measured_J", value=f"{self.measured.energy:.6g}"))
         if self.guidance.samples:

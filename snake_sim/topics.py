@@ -64,6 +64,8 @@ SINGLE_PUBLISHER = (*LOOP_INPUTS, APPLIED_WORK, ODOM, GUIDANCE)
 # Names of the nodes' diagnostic statuses on /diagnostics.
 SIMULATOR_STATUS = "underwater_snake/simulator"
 MONITOR_STATUS = "underwater_snake/energy_monitor"
+# The monitor's diagnostics key for the newest stamp both its input streams have reached (repr of seconds).
+MONITOR_CAUGHT_UP = "caught_up_to_s"
 
 
 def subscribers_key(topic: str) -> str:

@@ -257,3 +257,17 @@ def test_a_sample_stamped_far_beyond_the_other_stream_is_refused_and_the_run_goe
     assert book.stamps_ahead == 2
     assert book.add_applied_work(0.06, 0.3, 5.0) and book.add_pose_sample(0.06, 0.03, 0.0, 0.5)
     assert book.energy == pytest.approx(0.3) and book.distance == pytest.approx(0.03)
+
+
+def test_the_newest_stamp_is_where_both_streams_have_reached():
+    from snake_energy.monitor import EnergyBook
+
+    book = EnergyBook(total_mass=1.0, period=1.0, energy_source="applied_work")
+    assert book.newest_stamp is None
+    book.add_applied_work(0.0, 0.0, 0.0)
+    assert book.newest_stamp is None  # no odometry yet
+    book.add_pose_sample(0.0, 0.0, 0.0, 0.0)
+    book.add_applied_work(0.02, 0.1, 1.0)
+    assert book.newest_stamp == 0.0
+    book.add_pose_sample(0.04, 0.01, 0.0, 0.1)
+    assert book.newest_stamp == 0.02

@@ -15,21 +15,56 @@ from snake_energy.launch.progress import (
 from snake_sim import topics
 
 
+def monitor_reports(p: SwimProgress, caught_up_to: float) -> None:
+    p.on_status(topics.MONITOR_STATUS, False, "ok", {topics.MONITOR_CAUGHT_UP: repr(caught_up_to)})
+
+
 def test_a_distance_swim_ends_when_the_monitor_has_caught_up():
     p = SwimProgress(distance=1.0)
+    p.on_odometry(0.48)
     p.on_energy("distance", 0.5, now=0.0)
     assert p.step(0.1) is Next.CONTINUE
+    p.on_odometry(0.98)
     p.on_energy("distance", 1.0, now=1.0)
     assert p.step(1.0) is Next.CONTINUE and p.ended_at == 1.0  # the simulator stops itself: no pause
     p.on_energy("energy", 2.5, now=1.5)
-    assert p.step(2.0) is Next.CONTINUE  # the monitor is still publishing
-    assert p.step(2.6) is Next.DONE
+    monitor_reports(p, 0.98)
+    assert p.step(1.55) is Next.CONTINUE  # caught up, but its last figures may still be on the way
+    assert p.step(1.7) is Next.DONE
     s = p.summary(wall=2.0)
     assert s["reached"] and s["energy"] == 2.5 and math.isnan(s["cot"])
 
 
+def test_a_starved_monitor_is_waited_for_however_long_it_is_silent():
+    """A niced monitor on a busy CPU may say nothing for seconds after the loop stops and still have a
+    queue to work through: the end is its report of the loop's last stamp, not a quiet moment."""
+    p = SwimProgress(distance=1.0)
+    p.on_odometry(4.0)
+    p.on_energy("distance", 1.0, now=0.0)
+    p.step(0.0)
+    monitor_reports(p, 3.5)
+    assert all(p.step(t) is Next.CONTINUE for t in (1.0, 5.0, 20.0))
+    monitor_reports(p, 4.0)
+    assert p.step(20.2) is Next.DONE
+
+
+def test_a_paused_loop_ends_only_after_the_simulator_answered_the_pause():
+    p = SwimProgress(distance=4.0, duration=2.0)
+    p.on_sim_time(2.0)
+    p.on_odometry(2.0)
+    assert p.step(0.0) is Next.PAUSE
+    monitor_reports(p, 2.0)
+    assert p.step(1.0) is Next.CONTINUE  # the loop may still be stepping: more odometry may come
+    p.on_odometry(2.02)
+    p.on_paused(1.1)
+    assert p.step(1.3) is Next.CONTINUE  # the monitor has not reached the last stamp yet
+    monitor_reports(p, 2.02)
+    assert p.step(1.4) is Next.DONE
+
+
 def test_a_lagging_monitor_gets_a_bounded_catch_up():
     p = SwimProgress(distance=1.0)
+    p.on_odometry(1.0)
     p.on_energy("distance", 1.0, now=0.0)
     p.step(0.0)
     for k in range(1, 200):

@@ -15,7 +15,9 @@ from snake_sim import topics
 from snake_sim.publisher_lock import UNKNOWN_NODE
 
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
-MONITOR_QUIET = 1.0  # s without a monitor message after the stop that mean it has caught up
+# s of monitor silence, once its diagnostics say it has reached the loop's last stamp, for the figures it
+# published before them to arrive (they come from other publishers of its process)
+MONITOR_SETTLE = 0.1
 SUMMARY_ENERGY = ("distance", "energy", "cot", "p_avg", "v_bar")  # the monitor's topics the summary reports
 # What the recorder must have subscribed before the simulator is released, so the bag holds t = 0.
 RECORDED_BEFORE_START = (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.GAINS, topics.REFERENCE,
@@ -109,7 +111,10 @@ class SwimProgress:
     simulator_status: dict[str, str] = field(default_factory=dict)
     guidance: dict[str, str] = field(default_factory=dict)
     heard_monitor_at: float = 0.0
-    ended_at: float | None = None
+    ended_at: float | None = None  # when the swim's end was seen
+    stopped_at: float | None = None  # when the loop was known to have stopped (its pause answered)
+    last_odometry: float | None = None  # the newest /snake/odom stamp, s
+    monitor_caught_up: float | None = None  # the newest stamp the monitor has taken both streams to, s
 
     def on_energy(self, name: str, value: float, now: float) -> None:
         self.latest[name] = value
@@ -124,6 +129,19 @@ class SwimProgress:
             self.errors.append(line)
         if name == topics.SIMULATOR_STATUS:
             self.simulator_status.update(values)
+        elif name == topics.MONITOR_STATUS:
+            try:
+                self.monitor_caught_up = float(values[topics.MONITOR_CAUGHT_UP])
+            except (KeyError, ValueError):
+                pass
+
+    def on_odometry(self, t: float) -> None:
+        self.last_odometry = t if self.last_odometry is None else max(t, self.last_odometry)
+
+    def on_paused(self, now: float) -> None:
+        """The simulator answered the launcher's pause: it publishes nothing more."""
+        if self.stopped_at is None:
+            self.stopped_at = now
 
     def on_guidance(self, values: Mapping[str, str], sim_time: float) -> None:
         if self.path_complete:
@@ -149,16 +167,25 @@ class SwimProgress:
                 self.ended_at = now
                 return Next.PAUSE
             if not self.follows_path and self.reached():
-                self.ended_at = now  # the simulator stops itself at its stop distance
+                self.ended_at = self.stopped_at = now  # the simulator stops itself at its stop distance
             elif self.duration is not None and self.sim_time >= self.duration:
                 self.ended_at = now
                 return Next.PAUSE
             return Next.CONTINUE
-        # The simulator has stopped; a monitor that lags the run still works through its queue and
-        # publishes as it goes: wait until it has been quiet a moment (at most MONITOR_CATCH_UP).
-        if now - self.heard_monitor_at > MONITOR_QUIET or now - self.ended_at > MONITOR_CATCH_UP:
+        # The loop has stopped; a monitor that lags it (niced, on a busy machine) still works through its
+        # queue. Its figures are final once its diagnostics say it has reached the last odometry stamp,
+        # however long it was silent on the way (at most MONITOR_CATCH_UP).
+        if now - self.ended_at > MONITOR_CATCH_UP:
             return Next.DONE
-        return Next.CONTINUE
+        if self.stopped_at is None or not self.monitor_has_caught_up():
+            return Next.CONTINUE
+        settled = min(now - self.stopped_at, now - self.heard_monitor_at) > MONITOR_SETTLE
+        return Next.DONE if settled else Next.CONTINUE
+
+    def monitor_has_caught_up(self) -> bool:
+        if self.last_odometry is None:
+            return True  # no odometry to wait for
+        return self.monitor_caught_up is not None and self.monitor_caught_up >= self.last_odometry - 1e-9
 
     def where(self) -> str:
         """One progress line."""

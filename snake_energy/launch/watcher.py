@@ -28,6 +28,7 @@ class Watcher:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
         from std_msgs.msg import Float64
         from std_srvs.srv import SetBool
 
@@ -49,6 +50,9 @@ class Watcher:
         # Progress from the decimated pose (its last one is stamped at the stop), never from /clock.
         self.node.create_subscription(PoseStamped, topics.POSE, functools.partial(
             raw, topics.POSE, cdr.decode_header_stamp, self.on_pose_stamp), 10, raw=True)
+        # The loop's last odometry stamp, to know when the monitor has reached it.
+        self.node.create_subscription(Odometry, topics.ODOM, functools.partial(
+            raw, topics.ODOM, cdr.decode_header_stamp, self.on_odometry_stamp), 10, raw=True)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics, 10)
         if plan.path is not None:
             self.node.create_subscription(DiagnosticArray, topics.GUIDANCE, self.on_guidance, ros.QOS_DEEP)
@@ -72,6 +76,11 @@ class Watcher:
         from snake_sim.stamps import stamp_seconds
 
         self.progress.on_sim_time(stamp_seconds(stamp_ns))
+
+    def on_odometry_stamp(self, stamp_ns: int) -> None:
+        from snake_sim.stamps import stamp_seconds
+
+        self.progress.on_odometry(stamp_seconds(stamp_ns))
 
     def on_diagnostics(self, msg) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
@@ -161,15 +170,18 @@ class Watcher:
         """Release, follow until the swim is over or the wall-time limit; the summary."""
         self.release()
         start = last_print = time.monotonic()
+        pausing = None
         while True:
             self.spin()
             now = time.monotonic()
             self.check_children("before the swim ended")
             if self.progress.errors:
                 raise LaunchError("; ".join(self.progress.errors))
+            if pausing is not None and pausing.done():
+                self.progress.on_paused(now)
             action = self.progress.step(now)
             if action is Next.PAUSE:
-                self.pause.call_async(self.set_bool(data=True))
+                pausing = self.pause.call_async(self.set_bool(data=True))
             if action is Next.DONE or now - start > self.plan.time_limit:
                 break
             if not quiet and now - last_print > PROGRESS_EVERY:
