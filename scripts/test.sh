@@ -7,5 +7,5 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1
 bash scripts/bootstrap.sh
 .venv/bin/ruff check .
-# Two workers (pyproject.toml's addopts), each with its own ROS domains (test/conftest.py).
+# Two workers (pyproject.toml's addopts), each with its own ROS domains (test/domains.py).
 exec .venv/bin/python -m pytest "$@"

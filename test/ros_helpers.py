@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import rclpy
-from conftest import worker_domain
+from domains import worker_domain
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from snake_energy.launch.plan import BACKGROUND_NODES, NODE_MODULES, composed_command, derived_overrides
@@ -27,7 +27,7 @@ _next_domain = [0]
 
 def fresh_domain() -> int:
     """A domain id for this test alone (ids 101-200): the other xdist worker's tests and this process's
-    earlier ones cannot hear it (conftest.worker_domain)."""
+    earlier ones cannot hear it (domains.worker_domain)."""
     _next_domain[0] += 1
     return worker_domain(101, _next_domain[0])
 

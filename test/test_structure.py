@@ -170,7 +170,7 @@ def test_the_circle_check_finds_a_circle(tmp_path, monkeypatch):
 
 def test_each_xdist_worker_takes_its_own_ros_domains(monkeypatch):
     """ROS tests run on both workers at once: their domain ids never meet, and stay valid ids."""
-    from conftest import worker_domain
+    from domains import worker_domain
 
     taken = {}
     for worker in ("gw0", "gw1"):
