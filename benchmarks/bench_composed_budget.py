@@ -42,6 +42,7 @@ PARTS = (
     ("node callbacks", ("snake_sim/simulator_node.py", "snake_control/controller_node.py")),
     ("publications (rclpy, Fast DDS)", ("rclpy/publisher.py", "publish_raw", "publish")),
     ("executor and hand-off", ("rclpy/", "snake_sim/in_process.py", "spin_once", "create_task")),
+    ("recording (the bag writer)", ("snake_sim/bag/", "mcap/", "compress")),
 )
 
 
@@ -72,13 +73,21 @@ def budget(profile: cProfile.Profile) -> dict[str, float]:
     return out
 
 
+def cpu_of(pid: int | None) -> float:
+    """CPU seconds a process has used (/proc; 0 without one)."""
+    if pid is None:
+        return 0.0
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--recorder", choices=("process", "in-process"), default=None,
                         help="with snake-bag record --all in its own process (as swim --composed runs it in "
-                             "realtime) or in this one (as in lockstep)")
+                             "realtime) or in this one, writing through a writer process (as in lockstep)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
@@ -117,30 +126,35 @@ def main() -> None:
         import tempfile
 
         from snake_sim.bag import recorder_node
+        from snake_sim.bag.writer_process import BagWriterProcess
 
         bag_dir = tempfile.TemporaryDirectory()
         record = recorder_node.parse_args(["-o", f"{bag_dir.name}/bag", "--all"])
-        in_process_recorder = recorder_node.RecorderNode(recorder_node.open_writer(record), [], True, None)
+        writer = recorder_node.open_writer(record, BagWriterProcess())  # as swim --composed records
+        in_process_recorder = recorder_node.RecorderNode(writer, [], True, None)
         nodes.append(in_process_recorder)
     nodes += [SimulatorNode(), ControllerNode(), EnergyMonitorNode()]
     executor = ros.make_executor("events")
     for node in nodes:
         executor.add_node(node)
     simulator, controller = nodes[-3], nodes[-2]
-    connect(simulator, controller, executor, in_process_recorder)
+    connect(simulator, controller, executor, in_process_recorder, nodes[-1])
 
-    def run(steps: int, profile: cProfile.Profile | None = None) -> tuple[float, float, float, float]:
-        """(wall s, process CPU s, this thread's CPU s, physics s) over ``steps`` periods."""
+    helper = recorder.pid if recorder is not None else writer.proc.pid if in_process_recorder is not None else None
+
+    def run(steps: int, profile: cProfile.Profile | None = None) -> tuple[float, float, float, float, float]:
+        """(wall s, process CPU s, this thread's CPU s, physics s, the recorder's or writer's process CPU s)
+        over ``steps`` periods."""
         session = simulator.session
         k0, physics0 = session.k, session.physics_seconds
-        wall0, cpu0, thread0 = time.perf_counter(), time.process_time(), time.thread_time()
+        wall0, cpu0, thread0, helper0 = time.perf_counter(), time.process_time(), time.thread_time(), cpu_of(helper)
         if profile is not None:
             profile.enable()
         ros.spin(executor, lambda: session.k < k0 + steps)
         if profile is not None:
             profile.disable()
         return (time.perf_counter() - wall0, time.process_time() - cpu0, time.thread_time() - thread0,
-                session.physics_seconds - physics0)
+                session.physics_seconds - physics0, cpu_of(helper) - helper0)
 
     if recorder is not None:  # the recorder takes both 1 kHz topics before the loop runs
         from snake_sim import topics
@@ -155,7 +169,7 @@ def main() -> None:
             executor.spin_once(timeout_sec=0.1)
         simulator.session.set_paused(False)
     run(1000)  # warm-up: numba's cache, the first allocations
-    wall, cpu, thread, physics = run(args.steps)
+    wall, cpu, thread, physics, helper_cpu = run(args.steps)
     profile = cProfile.Profile()
     run(args.steps, profile)
     parts = budget(profile)
@@ -166,12 +180,16 @@ def main() -> None:
     result = {"steps_per_s": args.steps / wall, "cpu_us_per_step": 1e6 * cpu / args.steps,
               "main_thread_us_per_step": 1e6 * thread / args.steps,
               "dds_threads_us_per_step": 1e6 * (cpu - thread) / args.steps,
-              "physics_us_per_step": 1e6 * physics / args.steps, "budget_us_per_step": per_step}
+              "physics_us_per_step": 1e6 * physics / args.steps, "budget_us_per_step": per_step,
+              "helper_process_us_per_step": 1e6 * helper_cpu / args.steps if helper else None}
     where = {"process": "the recorder beside it", "in-process": "the recorder in it"}.get(args.recorder, "no recorder")
     print(f"composed lockstep, n = 10, {where}: "
           f"{result['steps_per_s']:.0f} steps/s, "
           f"{result['cpu_us_per_step']:.0f} us CPU per step: {result['main_thread_us_per_step']:.0f} us in the "
           f"executor's thread, {result['dds_threads_us_per_step']:.0f} us in Fast DDS's threads")
+    if helper:
+        print(f"  and {result['helper_process_us_per_step']:.0f} us CPU per step in the "
+              f"{'recorder' if recorder is not None else 'bag writer'} process, on the other CPU")
     print(f"  the session's integrator.step: {result['physics_us_per_step']:.0f} us per step (wall)")
     print("  the executor thread's step, by part (cProfile shares of the plain run's time):")
     for part, us in sorted(per_step.items(), key=lambda item: -item[1]):

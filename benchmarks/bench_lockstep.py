@@ -10,10 +10,10 @@ them by default), the same ping-pong with CDR bytes (`--raw`, as the simulator a
 exchange them), the same with the recorder taking both topics (what a recording
 costs the transport itself, before any node does any work), lockstep with the recorder on every
 topic, and the three nodes composed in one process (`swim --composed`) with and without
-recording (the process records itself, as swim --composed does in lockstep), and the main command
-itself (`swim --composed --distance 4`, recording, as scripts/main.sh runs it: its real-time factor
-from the summary). The recorder and the energy monitor yield to the
-loop as `swim` starts them (`--background-nice`). Targets: lockstep with the recorder >= 0.7 of the
+recording (the process records, a child of it writing the file, as swim --composed does in
+lockstep), and the main command itself (`swim --composed --distance 4`, recording, as
+scripts/main.sh runs it: its real-time factor from the summary). The recorder and the energy monitor
+yield to the loop as `swim` starts them (`--background-nice`). Targets: lockstep with the recorder >= 0.7 of the
 ping-pong rate; composed with the recorder >= 1.5 of it, every /joint_states and /joint_command
 period in the main command's bag.
 
@@ -46,6 +46,12 @@ from snake_sim import topics  # noqa: E402
 from snake_sim.bag.reader import BagReader  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
+
+
+def children_of(pid: int) -> list[int]:
+    """The processes ``pid`` has started and that still run."""
+    return [int(child) for task in Path(f"/proc/{pid}/task").iterdir()
+            for child in (task / "children").read_text().split()]
 
 
 def cpu_seconds(pid: int) -> float:
@@ -135,7 +141,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                 if recording:
                     # In the composed process the recorder takes the 1 kHz topics from the nodes.
                     subscribed = [t for t in (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.CLOCK)
-                                  if not (composed and t in topics.HANDED_IN_PROCESS)]
+                                  if not (composed and t in topics.RECORDED_IN_PROCESS)]
 
                     def recorder_listens() -> bool:
                         return all("recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
@@ -144,13 +150,16 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                     spin_until(ex, recorder_listens, timeout=60)
                 unpause(node, ex)
                 spin_until(ex, lambda: int(status.get("steps", 0)) > 500, timeout=60)  # warm-up
-                watched = [*procs, *([recorder] if recorder else [])]
+                watched = [p.pid for p in (*procs, *([recorder] if recorder else []))]
+                # A composed process that records writes its bag from a child (snake_sim.bag.writer_process).
+                writers = children_of(procs[0].pid) if composed and recording else []
+                watched += writers
                 steps0, phys0 = int(status["steps"]), float(status["physics_seconds"])
-                cpu0, steal0 = [cpu_seconds(p.pid) for p in watched], steal_seconds()
+                cpu0, steal0 = [cpu_seconds(pid) for pid in watched], steal_seconds()
                 t0 = time.monotonic()
                 spin_until(ex, lambda: False, timeout=seconds)
                 wall = time.monotonic() - t0
-                cpu1, steal1 = [cpu_seconds(p.pid) for p in watched], steal_seconds()
+                cpu1, steal1 = [cpu_seconds(pid) for pid in watched], steal_seconds()
                 steps1, phys1 = int(status["steps"]), float(status["physics_seconds"])
         finally:
             if recorder is not None:
@@ -158,7 +167,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                 recorder.wait(timeout=60)
     steps = steps1 - steps0  # diagnostics come once a second: a window of whole seconds
     names = [*(["composed"] if composed else ["simulator", "controller", "energy_monitor"]),
-             *(["recorder"] if recorder is not None else [])]
+             *(["recorder"] if recorder is not None else []), *(["bag writer"] * len(writers))]
     return {"steps_per_s": steps / wall, "physics_us": 1e6 * (phys1 - phys0) / steps,
             "steal_fraction": [(b - a) / wall for a, b in zip(steal0, steal1, strict=True)],
             "cpu_us_per_step": {n: 1e6 * (b - a) / steps for n, a, b in zip(names, cpu0, cpu1, strict=True)}}

@@ -76,7 +76,6 @@ class ControllerNode(Node):
         # Composed with the simulator (snake_sim.in_process): where each command goes in the process, as data.
         self.hand_command: Callable | None = None
         self.trampoline = None
-        self.record: Callable[[str, bytes], None] | None = None  # a recorder in the process: /joint_command
         self.offsets = OffsetSchedule(config.joint_offset_sync_period, config.joint_offset_rate)
         self.sync_wait = config.joint_offset_wait
         # The offsets' first publisher is locked in: a stray one is refused (and logged as an ERROR).
@@ -210,8 +209,6 @@ class ControllerNode(Node):
         cmd = self.controller.command(t, phi, phid, phase_offset=self.phase_offset, joint_offset=joint_offset)
         command = self.command_encoder.encode(msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort)
         self.pub_cmd.publish(command)
-        if self.record is not None:
-            self.record(topics.JOINT_COMMAND, command)
         if self.hand_command is not None:
             self.trampoline.post(self.hand_command, msg.stamp_ns, cmd.position, cmd.velocity, cmd.effort)
         self.states_answered += 1

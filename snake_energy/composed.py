@@ -8,7 +8,8 @@ The nodes are the same classes as the separate executables, with the same parame
 each state to the controller and the controller each command to the simulator straight through the
 process (snake_sim.in_process); both still publish them on /joint_states and /joint_command for every
 other subscriber, from Fast DDS's asynchronous publication thread (nothing in the loop waits for a
-send), and a recorder in the process (-o) takes their bytes as they are published. Separate processes
+send), and a recorder in the process (-o) takes their bytes, and those of the nodes' other busy
+topics, as they are published. Separate processes
 stay the default: that is what ``ros2 run`` users get.
 """
 
@@ -24,7 +25,8 @@ from snake_control.controller_node import ControllerNode
 from snake_sim import ros_interface as ros
 from snake_sim import topics
 from snake_sim.bag import recorder_node
-from snake_sim.in_process import Trampoline
+from snake_sim.bag.writer_process import BagWriterProcess
+from snake_sim.in_process import Trampoline, record_as_published
 from snake_sim.launch_gate import wait_for_launcher
 from snake_sim.simulator_node import SimulatorNode
 
@@ -34,16 +36,21 @@ FLUSH_TIMEOUT = 2.0  # s in all for the subscribers to acknowledge the last mess
 
 
 def connect(simulator: SimulatorNode, controller: ControllerNode, executor,
-            recorder: recorder_node.RecorderNode | None = None) -> Trampoline:
+            recorder: recorder_node.RecorderNode | None = None, monitor: EnergyMonitorNode | None = None) -> Trampoline:
     """States and commands between the two straight through the process (snake_sim.in_process), unless
     the simulator takes ros2_control's topic-based commands, which no controller here sends; and with a
-    recorder in the process, their bytes straight to it as they are published."""
+    recorder in the process, the nodes' busy topics (topics.RECORDED_IN_PROCESS) straight to it as they
+    are published."""
     trampoline = Trampoline(executor)
     if simulator.topic_commands is None:
         simulator.connect_in_process(controller.take_state, trampoline)
         controller.connect_in_process(simulator.take_command, trampoline)
         if recorder is not None:
-            simulator.record = controller.record = recorder.take_in_process(list(topics.HANDED_IN_PROCESS))
+            record = recorder.take_in_process(list(topics.RECORDED_IN_PROCESS))
+            for node in (simulator, controller) if monitor is None else (simulator, controller, monitor):
+                for publisher in node.publishers:
+                    if publisher.topic_name in topics.RECORDED_IN_PROCESS:
+                        record_as_published(publisher, record)
     return trampoline
 
 
@@ -71,11 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     record = recorder_node.parse_args(own, prog="composed") if own else None
     ros.ensure_localhost_discovery()
+    # The bag's file is written by a process of its own, on the other CPU (snake_sim.bag.writer_process),
+    # started now so that its imports overlap the launcher's domain check.
+    writer_process = BagWriterProcess() if record is not None else None
     wait_for_launcher()  # started by swim: nothing is created before the swim starts
     writer = None
     if record is not None:
         try:
-            writer = recorder_node.open_writer(record)
+            writer = recorder_node.open_writer(record, writer_process)
         except recorder_node.RecorderStartError as exc:
             print(exc.line, file=sys.stderr)
             return exc.code
@@ -101,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             executor.add_node(node)
         simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
         controller = next(node for node in nodes if isinstance(node, ControllerNode))
-        trampoline = connect(simulator, controller, executor, recorder)
+        monitor = next(node for node in nodes if isinstance(node, EnergyMonitorNode))
+        trampoline = connect(simulator, controller, executor, recorder, monitor)
         ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
                  and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
         trampoline.close()

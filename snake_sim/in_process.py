@@ -7,6 +7,10 @@ a step. Here the simulator hands each state, and the controller each command, st
 node as the arrays the message carries; both still publish the same bytes on their topics for every
 subscriber (the recorder, a viewer, the energy monitor when it reads them).
 
+A recorder in the process takes what the nodes publish on their busy topics the same way
+(:func:`record_as_published`): the same bytes, without a subscription; through Fast DDS each message
+to a reader in the same process cost the loop more than the recorder's own writing.
+
 Handing over inside the publishing callback would run the receiver in the middle of the sender's
 work, and recurse without end in lockstep (a state's answer steps the simulator, which publishes the
 next state, ...). Deliveries therefore go through a :class:`Trampoline`: a queue that a task of the
@@ -66,3 +70,19 @@ class Trampoline:
                 self.scheduled = True
                 self.executor.create_task(self.drain)
                 return
+
+
+def record_as_published(publisher, record: Callable[[str, bytes], None]) -> None:
+    """From now on every message ``publisher`` (an rclpy Publisher) sends also goes to ``record`` as
+    (topic, its CDR bytes), right after it is published."""
+    publish, topic = publisher.publish, publisher.topic_name
+
+    def publish_and_record(msg) -> None:
+        publish(msg)
+        if not isinstance(msg, bytes):
+            from rclpy.serialization import serialize_message
+
+            msg = serialize_message(msg)
+        record(topic, msg)
+
+    publisher.publish = publish_and_record

@@ -101,7 +101,6 @@ class SimulatorNode(Node):
         # Composed with the controller (snake_sim.in_process): where each state goes in the process, as data.
         self.hand_state: Callable[[cdr.JointStateData], None] | None = None
         self.trampoline: Trampoline | None = None
-        self.record: Callable[[str, bytes], None] | None = None  # a recorder in the process: /joint_states
         self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -270,8 +269,6 @@ class SimulatorNode(Node):
         for reading in self.state_readings(resend):
             joint_states = self.joints_encoder.encode(*reading)
             self.pub_joints.publish(joint_states)
-            if self.record is not None:
-                self.record(topics.JOINT_STATES, joint_states)
             if self.topic_commands is not None:
                 self.pub_robot_states.publish(joint_states)
             if self.hand_state is not None:

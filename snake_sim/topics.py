@@ -12,8 +12,6 @@ JOINT_COMMAND = "/joint_command"  # sensor_msgs/JointState: u_k (effort), phi*_k
 GAINS = "/joint_command/gains"  # std_msgs/Float64MultiArray [kp..., kd...], transient local
 EFFORT_COMMANDS = "/effort_controller/commands"  # std_msgs/Float64MultiArray, ros2_control effort form
 CLOCK = "/clock"  # rosgraph_msgs/Clock
-# What the composed process hands from node to node, and to a recorder in it, without Fast DDS.
-HANDED_IN_PROCESS = (JOINT_STATES, JOINT_COMMAND)
 
 # The robot's body and its work, decimated.
 REFERENCE = "/snake/joint_reference"  # sensor_msgs/JointState: phi*, phid*
@@ -48,6 +46,13 @@ ENERGY_MEASURED = "energy_measured"  # with measured_energy: eq. (22) from the p
 def energy(name: str) -> str:
     """The monitor's topic for ``name`` (one of ENERGY_NAMES or PATH_ENERGY_NAMES)."""
     return f"{ENERGY_PREFIX}/{name}"
+
+
+# What a recorder in the composed process takes from its nodes as they publish, not through Fast DDS
+# (snake_sim.in_process): the topics they publish more than once a second that no other node of a swim
+# publishes. /tf, /diagnostics and the latched topics may have other publishers: the recorder subscribes.
+RECORDED_IN_PROCESS = (JOINT_STATES, JOINT_COMMAND, REFERENCE, CLOCK, ODOM, APPLIED_WORK, POSE, LINKS, MARKERS,
+                       *(energy(name) for name in (*ENERGY_NAMES, *PATH_ENERGY_NAMES, ENERGY_MEASURED)))
 
 
 # Services of the simulator node.

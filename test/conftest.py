@@ -65,3 +65,18 @@ def unit_tests_start_no_process(request, monkeypatch):
     monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
     if "rclpy" in sys.modules:
         monkeypatch.setattr(sys.modules["rclpy"], "init", refuse)
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 512 KiB file system of its own (tmpfs; needs root, as CI has), unmounted afterwards."""
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(mount)], capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)

@@ -259,21 +259,6 @@ def test_a_monitor_that_joins_a_running_swim_says_so():
     assert first > 0.5
 
 
-@pytest.fixture
-def tiny_disk(tmp_path):
-    """A 512 KiB file system of its own (tmpfs; needs root, as CI has), unmounted afterwards."""
-    mount = tmp_path / "tiny"
-    mount.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(mount)], capture_output=True,
-                       text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
-
-
 @pytest.mark.parametrize("processes", [[], ["--composed"]], ids=["recorder", "composed_records"])
 def test_a_full_disk_stops_the_swim_with_one_line_and_recover_refuses_cleanly(tiny_disk, processes):
     domain = fresh_domain()

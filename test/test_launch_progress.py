@@ -107,12 +107,13 @@ def test_release_waits_for_every_listener_and_every_match():
     assert f"energy_monitor {topics.APPLIED_WORK}" in missing and not any("guidance" in m for m in missing)
     everyone = {"controller", "energy_monitor", "recorder"}
     assert not not_listening(lambda t: everyone, ["controller"], recording=True, energy_source="joint_states")
-    # A composed process that records takes the 1 kHz topics from its nodes: no subscription to wait for.
-    but_handed = {t: set() if t in topics.HANDED_IN_PROCESS else {"recorder", "energy_monitor"}
+    # A composed process that records takes its nodes' busy topics from them: no subscription to wait for.
+    but_handed = {t: {"energy_monitor"} if t in topics.RECORDED_IN_PROCESS else {"recorder", "energy_monitor"}
                   for t in RECORDED_BEFORE_START}
     assert not not_listening(lambda t: but_handed.get(t, set()), ["composed"], True, "applied_work")
     assert not_listening(lambda t: but_handed.get(t, set()), ["recorder", "composed"], True, "applied_work") == [
-        f"recorder {t}" for t in topics.HANDED_IN_PROCESS]
+        f"recorder {t}" for t in RECORDED_BEFORE_START if t in topics.RECORDED_IN_PROCESS]
+    assert set(RECORDED_BEFORE_START) - set(topics.RECORDED_IN_PROCESS) == {topics.GAINS}  # latched
     key = topics.subscribers_key
     assert unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "1"}) == [topics.ODOM]
     assert not unmatched_by_simulator({topics.ODOM: 2}, {key(topics.ODOM): "2"})

@@ -175,10 +175,10 @@ def test_the_composed_process_can_record_in_process_too(tmp_path):
         with listener(domain) as (node, ex):
             states: list = []
             node.create_subscription(JointState, topics.JOINT_STATES, states.append, DEEP)
-            # /joint_states is handed over in the process, so the recorder's subscription to the odometry
-            # is the sign that it is up.
+            # The busy topics reach the recorder from the nodes in the process (topics.RECORDED_IN_PROCESS);
+            # its subscription to /tf, which other nodes may publish too, is the sign that it is up.
             assert spin_until(ex, lambda: "recorder" in {i.node_name for i in node.get_subscriptions_info_by_topic(
-                topics.ODOM)}, timeout=60)
+                topics.TF)}, timeout=60)
             unpause(node, ex)
             assert spin_until(ex, lambda: len(states) > 2000, timeout=60)
         proc.send_signal(signal.SIGTERM)

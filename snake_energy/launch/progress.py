@@ -64,7 +64,7 @@ def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str]
     if recording:
         # A composed process that records (no recorder process) takes its loop's states and commands
         # from the nodes, not through a subscription.
-        handed = topics.HANDED_IN_PROCESS if "composed" in nodes and "recorder" not in nodes else ()
+        handed = topics.RECORDED_IN_PROCESS if "composed" in nodes and "recorder" not in nodes else ()
         wanted += [("recorder", t) for t in recorded if t not in handed]
     return missing + [f"{node} {topic}" for node, topic in wanted if node not in subscribers(topic)]
 

@@ -36,6 +36,7 @@ from . import msgdefs
 from .errors import BagError
 from .ros_qos import qos_to_profile
 from .writer import DEFAULT_CHUNK_SIZE, STORAGE_PRESETS, BagWriter
+from .writer_process import BagWriterProcess
 
 POLL_INTERVAL = 0.020  # s between looks at the subscriptions when nothing was waiting (50 Hz)
 DRAIN_LIMIT = 30.0  # s: publishers still alive after the signal (a resending simulator) must not hold it forever
@@ -58,7 +59,7 @@ class RecorderNode(Node):
     executor (callbacks and timers: the composed process) or, without one, by :meth:`poll` and
     :meth:`discover` from the recorder's own loop (``polled=True``)."""
 
-    def __init__(self, writer: BagWriter, topics: list[str], record_all: bool, exclude: str | None,
+    def __init__(self, writer: BagWriter | BagWriterProcess, topics: list[str], record_all: bool, exclude: str | None,
                  polled: bool = False, regex: str | None = None, exclude_topics: list[str] | None = None,
                  use_sim_time: bool = False) -> None:
         super().__init__("recorder", parameter_overrides=[Parameter("use_sim_time", value=True)]
@@ -238,13 +239,15 @@ class RecorderStartError(Exception):
         self.line, self.code = line, code
 
 
-def open_writer(args: argparse.Namespace) -> BagWriter:
+def open_writer(args: argparse.Namespace, process: BagWriterProcess | None = None) -> BagWriter | BagWriterProcess:
+    """The bag the arguments ask for, written here or (``process``) by that writer process."""
     try:
         compression, chunks = STORAGE_PRESETS[args.storage_preset_profile]
         chunk_size = args.chunk_size if args.chunk_size is not None else DEFAULT_CHUNK_SIZE * chunks
-        return BagWriter(args.output, chunk_size=chunk_size, max_file_size=args.max_bag_size,
-                         max_file_duration_ns=int(args.max_bag_duration * 1e9),
-                         custom_data=args.custom, compression=compression)
+        bag = {"chunk_size": chunk_size, "max_file_size": args.max_bag_size,
+               "max_file_duration_ns": int(args.max_bag_duration * 1e9), "custom_data": args.custom,
+               "compression": compression}
+        return BagWriter(args.output, **bag) if process is None else process.open(args.output, **bag)
     except BagError as exc:
         raise RecorderStartError(f"recorder: {exc}", 2) from None
     except OSError as exc:  # a full disk or a read-only place before the first message
@@ -280,7 +283,7 @@ def by_executor(executor, node: RecorderNode) -> Callable[[], int]:
     return take
 
 
-def finish(writer: BagWriter, node: RecorderNode) -> int:
+def finish(writer: BagWriter | BagWriterProcess, node: RecorderNode) -> int:
     """Close the bag and say how it went in one line; the exit code (3: it could not be written)."""
     count = sum(t.message_count for t in writer.info.topics.values())
     error = node.write_error

@@ -221,6 +221,25 @@ class McapWriter(_LibraryWriter):
         self._Writer__maybe_finalize_chunk()
 
 
+def describe_topic(name: str, type_name: str, offered_qos_profiles: list[QosProfile], type_hash: str | None = None,
+                   definition: bytes | None = None, schema_encoding: str = "ros2msg",
+                   serialization_format: str = "cdr") -> TopicInfo:
+    """A topic to record, checked (BagError, UnknownTypeError). Without ``definition`` its ros2msg text
+    comes from the installed interface files; without ``type_hash`` the hash does, and with a definition
+    given (a copied bag) a type that is not installed keeps an empty hash, as rosbag2 stores one it
+    cannot know."""
+    msgdefs.split_type(type_name)
+    if type_hash is None:
+        try:
+            type_hash = msgdefs.type_hash(type_name)
+        except (UnknownTypeError, OSError, ValueError, KeyError):
+            if definition is None:
+                raise
+            type_hash = ""
+    return TopicInfo(name, type_name, offered_qos_profiles, type_hash, serialization_format,
+                     definition=definition, schema_encoding=schema_encoding)
+
+
 class BagWriter:
     """A rosbag2 MCAP bag being written. ``close()`` (or the context manager) finalises it."""
 
@@ -296,23 +315,17 @@ class BagWriter:
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[QosProfile],
                   type_hash: str | None = None, definition: bytes | None = None,
                   schema_encoding: str = "ros2msg", serialization_format: str = "cdr") -> None:
-        """A topic to record. Without ``definition`` its ros2msg text comes from the installed interface
-        files; without ``type_hash`` the hash does, and with a definition given (a copied bag) a type
-        that is not installed keeps an empty hash, as rosbag2 stores one it cannot know."""
-        if name in self.info.topics:
+        """A topic to record (:func:`describe_topic`); a topic already added stays as it is."""
+        if name not in self.info.topics:
+            self.add_topic_info(describe_topic(name, type_name, offered_qos_profiles, type_hash, definition,
+                                               schema_encoding, serialization_format))
+
+    def add_topic_info(self, topic: TopicInfo) -> None:
+        """A topic :func:`describe_topic` has checked."""
+        if topic.name in self.info.topics:
             return
-        msgdefs.split_type(type_name)
-        if type_hash is None:
-            try:
-                type_hash = msgdefs.type_hash(type_name)
-            except (UnknownTypeError, OSError, ValueError, KeyError):
-                if definition is None:
-                    raise
-                type_hash = ""
-        topic = TopicInfo(name, type_name, offered_qos_profiles, type_hash, serialization_format,
-                          definition=definition, schema_encoding=schema_encoding)
-        self.info.topics[name] = topic
-        self._sequence[name] = 0
+        self.info.topics[topic.name] = topic
+        self._sequence[topic.name] = 0
         self._register(topic)
 
     def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None) -> None:
