@@ -130,6 +130,10 @@ def unpause(node, ex, timeout: float = 30.0) -> None:
         {t: node.count_subscribers(t) for t in topics.SIMULATOR_STATE}, simulator_status(diags)), timeout), \
         f"the simulator did not match every subscription: {simulator_status(diags)}"
     node.destroy_subscription(watch)
+    # Our own subscriptions have matched every publisher the graph shows (the monitor's, say, not only
+    # the simulator's): a test that listens to them gets their first messages too.
+    assert spin_until(ex, lambda: all(s.get_publisher_count() >= node.count_publishers(s.topic_name)
+                                      for s in node.subscriptions), timeout), "our subscriptions did not match"
     future = client.call_async(SetBool.Request(data=False))
     assert spin_until(ex, future.done, timeout), "pause service did not answer"
 

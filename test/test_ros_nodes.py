@@ -78,10 +78,13 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
     with listener(domain) as (node, ex):
         node.create_subscription(JointState, topics.JOINT_STATES,
                                  lambda m: states.setdefault(stamp_ns(m.header.stamp), m), DEEP)
-        for name, values in energy.items():
+        energy_subscriptions = [
             node.create_subscription(Float64, topics.energy(name), lambda m, v=values: v.append(m.data), DEEP)
+            for name, values in energy.items()]
         overrides = ["start_paused:=true", *(f"{k}:={v!r}" for k, v in imperfect.items())]
         with nodes(domain, {"simulator": overrides, "controller": [], "energy_monitor": ["measured_energy:=true"]}):
+            # The run lasts a second or so: the monitor's figures must reach us from its first.
+            assert spin_until(ex, lambda: all(s.get_publisher_count() for s in energy_subscriptions), timeout=60)
             unpause(node, ex)
             ok = spin_until(ex, lambda: max(states, default=0) >= int(duration * 1e9), timeout=240)
             # Stop the loop, then let the monitor (niced, on a loaded machine, perhaps behind) work through
