@@ -164,3 +164,14 @@ def test_a_short_swims_analysis_prints_after_its_json_round_trip():
                          "max_joint_angle_deg": 20.0, "links_cross_at": None})
     text = format_summary(summary)
     assert "tracking" not in text and "n/a" in text and "energy" in text
+
+
+def test_the_nodes_inside_a_composed_process_are_the_swims_not_observers():
+    """An observer (a node the swim did not start) is waited for before the release; the recorder inside a
+    composed process that records is the swim's own, and waiting for it cost every main command 2 s."""
+    from snake_energy.launch.progress import swim_node_names
+
+    composed = swim_node_names(["composed"], recording=True)
+    assert {"simulator", "controller", "energy_monitor", "recorder"} <= composed
+    assert "recorder" not in swim_node_names(["composed"], recording=False)
+    assert "rviz2" not in composed

@@ -30,6 +30,7 @@ NODE_MODULES = {
     "composed": "snake_energy.composed",  # simulator, controller and monitor in one process
 }
 CLOSED_LOOP = ("simulator", "controller", "energy_monitor")  # what --composed puts in one process
+RECORDER_NODE = "recorder"  # the recorder's node name, in a process of its own or in the composed one
 LOOP_NODES = ("simulator", "controller", "composed")  # --realtime-priority and --cpus apply to these
 BACKGROUND_NODES = ("recorder", "energy_monitor")  # they only watch the loop: --background-nice
 # A third of a nice-0 share: enough to keep the recorder up beside three busy groups (docs/ros.md).

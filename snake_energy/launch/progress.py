@@ -14,6 +14,9 @@ from snake_energy.monitor import whole_number
 from snake_sim import topics
 from snake_sim.publisher_lock import UNKNOWN_NODE
 
+from .domain import DOMAIN_CHECK_NODE
+from .plan import CLOSED_LOOP, RECORDER_NODE
+
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
 # s of monitor silence, once its diagnostics say it has reached the loop's last stamp, for the figures it
 # published before them to arrive (they come from other publishers of its process)
@@ -71,6 +74,14 @@ def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str]
 
 CONTROLLER_OUTPUTS = (topics.JOINT_COMMAND, topics.GAINS, topics.REFERENCE)  # the suite controller's topics
 LAUNCHER_NODE = "swim_launcher"
+
+
+def swim_node_names(processes: Collection[str], recording: bool) -> set[str]:
+    """The names of the swim's own nodes (any other node in the graph is an observer, waited for before
+    the release): its processes', those inside a composed process (its recorder too), the launcher's and
+    the domain check's."""
+    return (set(processes) | set(CLOSED_LOOP) | ({RECORDER_NODE} if recording else set())
+            | {LAUNCHER_NODE, DOMAIN_CHECK_NODE})
 
 
 def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:

@@ -9,10 +9,17 @@ import functools
 import sys
 import time
 
-from .domain import DOMAIN_CHECK_NODE
-from .plan import CLOSED_LOOP, LaunchError, SwimPlan
+from .plan import LaunchError, SwimPlan
 from .processes import Children, exit_description
-from .progress import LAUNCHER_NODE, SUMMARY_ENERGY, Next, SwimProgress, not_listening, unmatched_by_simulator
+from .progress import (
+    LAUNCHER_NODE,
+    SUMMARY_ENERGY,
+    Next,
+    SwimProgress,
+    not_listening,
+    swim_node_names,
+    unmatched_by_simulator,
+)
 
 RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
 # s after the simulator's publishers appear that observers already on the domain get to subscribe:
@@ -116,7 +123,7 @@ class Watcher:
             return False, []
         # Observers: the nodes the domain check saw, and any other node this graph shows by now that is
         # not one of the swim's (the domain check's discovery may have been too short to see them).
-        suite = set(self.children.procs) | set(CLOSED_LOOP) | {self.node.get_name(), DOMAIN_CHECK_NODE}
+        suite = swim_node_names(self.children.procs, self.plan.recording)
         self.observers |= {name for name, _ in self.node.get_node_names_and_namespaces()} - suite
         if self.observers:
             if self.simulator_seen is None and self.node.count_publishers(topics.JOINT_STATES):
