@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Create (or refresh) the project's virtual environment in .venv from the pinned lock file.
-# Idempotent: does nothing when .venv already matches requirements.lock, setup.py and interfaces/.
+# Idempotent: does nothing when .venv already matches requirements.lock, setup.py, interfaces/ and this
+# script.
 # Generates the message packages PyPI lacks (interfaces/) and warms the compiled code
 # (snake_energy.warm_up).
 set -euo pipefail
@@ -8,7 +9,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
 python="${PYTHON:-python3.11}"
 command -v "$python" >/dev/null 2>&1 || python=python3
-stamp_src="$(find "$root/requirements.lock" "$root/setup.py" "$root/setup.cfg" "$root/interfaces" -type f | sort \
+stamp_src="$(find "$root/requirements.lock" "$root/setup.py" "$root/setup.cfg" "$root/interfaces" \
+  "$root/scripts/bootstrap.sh" -type f | sort \
   | xargs cat | sha256sum | cut -d' ' -f1)"
 if [ -x "$venv/bin/python" ] && [ -f "$venv/.bootstrap-stamp" ] && [ "$(cat "$venv/.bootstrap-stamp")" = "$stamp_src" ]; then
   exit 0
@@ -20,7 +22,9 @@ pip_quiet() {
 }
 echo "bootstrap: creating $venv from requirements.lock" >&2
 "$python" -m venv "$venv"
-pip_quiet install --quiet --upgrade "pip==26.3" "setuptools==80.9.0" "wheel==0.45.1"
+# setuptools at the lock's version from the start: a newer one breaks colcon-core's pin (< 80) until
+# the lock's install below brings it back, and pip says so as an ERROR when .venv is being refreshed.
+pip_quiet install --quiet --upgrade "pip==26.3" "$(grep '^setuptools==' "$root/requirements.lock")" "wheel==0.45.1"
 pip_quiet install --quiet -r "$root/requirements.lock"
 pip_quiet install --quiet --no-deps --no-build-isolation -e "$root"
 # The message packages that are not on PyPI (tf2_msgs), generated from their definitions with the
