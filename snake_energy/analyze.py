@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_sim import defaults
+from snake_sim import cdr, defaults
 from snake_sim import topics as names
 from snake_sim.cli_format import DefaultsHelpFormatter
-from snake_sim.stamps import stamp_seconds
+from snake_sim.stamps import stamp_ns, stamp_seconds
 
 from .json_output import json_safe, per_cycle
 from .monitor import COMMAND_WAIT, EnergyBook, GuidanceTrack
@@ -34,6 +34,8 @@ from .monitor import COMMAND_WAIT, EnergyBook, GuidanceTrack
 ENERGY_TOPICS = ("p_avg", "v_bar", "energy", "cot", "distance")
 MIN_GAIT_PERIOD, MAX_GAIT_PERIOD = 1e-3, 3600.0  # s: shorter than a control period or an hour is no gait
 STAMP_ORDER = {names.JOINT_STATES: 0, names.JOINT_COMMAND: 1, names.APPLIED_WORK: 2, names.ODOM: 3}
+JOINT_STATE_TOPICS = (names.JOINT_STATES, names.JOINT_COMMAND, names.APPLIED_WORK)  # sensor_msgs/JointState
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 REORDER_WINDOW = 20_000  # messages held to put the energy topics in stamp order (5 s at 1 kHz)
 MAX_PLOT_POINTS = 20_000  # per plotted series
 VALIDITY_BLOCK = 4096  # states per block of the joint-limit and crossing scan
@@ -94,12 +96,15 @@ class Decoder:
     else the schema the bag itself holds (ros2msg). A topic whose type cannot be resolved either way
     raises AnalysisError when it is needed and is skipped (one warning) when it is not."""
 
-    def __init__(self, topics: dict) -> None:
+    def __init__(self, topics: dict, names_expected: dict[str, tuple[str, ...]] | None = None) -> None:
+        """``names_expected``: per JointState topic, the names its messages usually carry (read faster)."""
         from rosbags.typesys import Stores, get_typestore
 
         self.store = get_typestore(Stores.ROS2_JAZZY)
         self.topics = topics
         self.types: dict[str, str | None] = {}
+        self.joint_decoders: dict[str, cdr.JointStateDecoder] = {}
+        self.names_expected = names_expected or {}
 
     def type_of(self, topic: str) -> str | None:
         if topic not in self.types:
@@ -118,6 +123,24 @@ class Decoder:
             except Exception:  # noqa: BLE001 - rosbags' parser raises its own and generic types
                 return None
         return None
+
+    def joint_state(self, topic: str, data: bytes) -> cdr.JointStateData:
+        """A sensor_msgs/JointState topic's message: read by snake_sim.cdr, as the live monitor reads it
+        (the same floats as rosbags', several times faster); rosbags' reading for CDR it does not take."""
+        if self.topics[topic].type == JOINT_STATE_TYPE:
+            decoder = self.joint_decoders.get(topic)
+            if decoder is None:
+                decoder = self.joint_decoders[topic] = cdr.JointStateDecoder(self.names_expected.get(topic, ()))
+            try:
+                return decoder(data)
+            except cdr.CdrError:
+                pass  # a layout the fast reader refuses (big-endian CDR, say): rosbags decides
+        msg = self.decode(topic, data)
+        try:
+            return cdr.JointStateData(stamp_ns(msg.header.stamp), msg.header.frame_id, tuple(msg.name),
+                                      *(np.asarray(getattr(msg, f), float) for f in ("position", "velocity", "effort")))
+        except AttributeError:
+            raise AnalysisError(f"{topic}: {self.topics[topic].type} is not a sensor_msgs/JointState") from None
 
     def decode(self, topic: str, data: bytes):
         msgtype = self.type_of(topic)
@@ -218,6 +241,7 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
     from snake_sim.bag.errors import BagError
     from snake_sim.params import ParameterError, load_preset
     from snake_sim.progress import progress
+    from snake_sim.robot_description import joint_names
 
     reader = open_bag(bag)
     topics = reader.topics
@@ -251,7 +275,9 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
         raise AnalysisError(f"bad custom_data command_wait or energy_source: {exc}") from None
     if book.energy_source == "applied_work" and names.APPLIED_WORK not in topics:
         raise AnalysisError(f"{bag}: its monitor counted /snake/applied_work, which was not recorded")
-    decoder = Decoder(topics)
+    joints = tuple(joint_names(n))
+    decoder = Decoder(topics, {names.JOINT_STATES: joints, names.JOINT_COMMAND: joints,
+                               names.APPLIED_WORK: (names.APPLIED_WORK_NAME,)})
     count = {name: t.message_count for name, t in topics.items()}
     states = count[names.JOINT_STATES]
     series = {"phi": Decimated(states), "power": Decimated(states), "energy": Decimated(states),
@@ -271,11 +297,12 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
     first_t: float | None = None
     last_t = 0.0
 
-    def consume(topic: str, msg) -> None:
+    def consume(topic: str, msg, stamp: int) -> None:
         nonlocal first_t, last_t
+        t = stamp_seconds(stamp)
         if topic == names.JOINT_STATES:
             full = len(msg.velocity) and len(msg.effort)
-            if full and book.add_joint_sample(t := stamp_seconds(msg.header.stamp), msg.effort, msg.velocity):
+            if full and book.add_joint_sample(t, msg.effort, msg.velocity):
                 first_t = t if first_t is None else first_t
                 last_t = t
                 scan.add(t, msg.position)
@@ -284,22 +311,22 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                 series["energy"].add(t, [book.energy])
                 series["p_avg"].add(t, [book.p_avg])
         elif topic == names.JOINT_COMMAND and len(msg.effort):
-            book.add_command(stamp_seconds(msg.header.stamp), msg.effort)
+            book.add_command(t, msg.effort)
         elif topic == names.APPLIED_WORK and len(msg.position) == 1 and len(msg.velocity) == 1:
-            book.add_applied_work(stamp_seconds(msg.header.stamp), float(msg.position[0]), float(msg.velocity[0]))
+            book.add_applied_work(t, float(msg.position[0]), float(msg.velocity[0]))
         elif topic == names.ODOM:
             p = msg.pose.pose.position
-            if book.add_pose_sample(t := stamp_seconds(msg.header.stamp), p.x, p.y, msg.twist.twist.linear.x):
+            if book.add_pose_sample(t, p.x, p.y, msg.twist.twist.linear.x):
                 series["odom"].add(t, [p.x, p.y])
                 series["v"].add(t, [msg.twist.twist.linear.x])
 
     def release(key: tuple, topic: str, msg) -> None:
         nonlocal last_key
         if last_key is not None and key < last_key:
-            raise AnalysisError(f"{topic} at t = {key[0] + key[1] * 1e-9:.6f} s arrives more than "
+            raise AnalysisError(f"{topic} at t = {stamp_seconds(key[0]):.6f} s arrives more than "
                                 f"{REORDER_WINDOW} messages out of stamp order; the bag cannot be analysed in one pass")
         last_key = key
-        consume(topic, msg)
+        consume(topic, msg, key[0])
 
     guidance = GuidanceTrack()
     cross_track = Decimated(count.get(names.GUIDANCE, 0))
@@ -315,10 +342,15 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                 topic = m.topic
                 msg = None
                 if topic in STAMP_ORDER:
-                    msg = decoder.decode(topic, m.data)
+                    if topic in JOINT_STATE_TOPICS:
+                        msg = decoder.joint_state(topic, m.data)
+                        stamp = msg.stamp_ns
+                    else:
+                        msg = decoder.decode(topic, m.data)
+                        stamp = stamp_ns(msg.header.stamp)
                     # In stamp order, each state before the command answering it: the order the live
                     # monitor sees in lockstep, whatever order the recorder received them in.
-                    key = (msg.header.stamp.sec, msg.header.stamp.nanosec, STAMP_ORDER[topic], sequence)
+                    key = (stamp, STAMP_ORDER[topic], sequence)
                     sequence += 1
                     heapq.heappush(window, (key, topic, msg))
                     if len(window) > REORDER_WINDOW:
@@ -340,8 +372,8 @@ def analyze(bag: Path, gait_period: float | None, preset: str | None, n: int | N
                     guidance.add(stamp_seconds(msg.header.stamp), values)
                     if "cross_track_error" in values:
                         cross_track.add(stamp_seconds(msg.header.stamp), [float(values["cross_track_error"])])
-                if tables is not None:
-                    tables.add(topic, m.log_time, m.data, msg)
+                if tables is not None:  # rosbags' message objects, flattened field by field
+                    tables.add(topic, m.log_time, m.data, None if topic in JOINT_STATE_TOPICS else msg)
             while window:
                 release(*heapq.heappop(window))
     except BagError as exc:

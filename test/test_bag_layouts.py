@@ -332,3 +332,25 @@ def test_unknown_verbs_and_help(tmp_path, snake_bag):
     assert r.returncode == 0 and all(verb in r.stdout for verb in ("record", "play", "info", "recover", "analyze"))
     r = snake_bag("info", tmp_path / "missing")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "does not exist" in r.stderr
+
+
+def test_the_analysis_reads_joint_states_as_the_monitor_does_and_any_cdr_as_rosbags_does():
+    """snake_sim.cdr reads the bag's JointStates (the live monitor's reader, several times faster than
+    rosbags'); CDR it refuses (big endian) is read by rosbags, and a loop topic of another type is a
+    one-line error, never a crash."""
+    from snake_energy.analyze import AnalysisError, Decoder
+    from snake_sim.bag.reader import Topic
+
+    msg = joint_state(7)
+    decoder = Decoder({topics.JOINT_STATES: Topic(topics.JOINT_STATES, JOINT_STATE),
+                       topics.JOINT_COMMAND: Topic(topics.JOINT_COMMAND, "std_msgs/msg/Float64")},
+                      {topics.JOINT_STATES: tuple(msg.name)})
+    little = decoder.joint_state(topics.JOINT_STATES, cdr(msg, JOINT_STATE))
+    big = decoder.joint_state(topics.JOINT_STATES, bytes(STORE.serialize_cdr(msg, JOINT_STATE, little_endian=False)))
+    for got in (little, big):
+        assert got.stamp_ns == 7_000_000 and got.name == tuple(msg.name)
+        for field in ("position", "velocity", "effort"):
+            assert np.array_equal(getattr(got, field), getattr(msg, field))
+    stray = cdr(STORE.types["std_msgs/msg/Float64"](data=1.0), "std_msgs/msg/Float64")
+    with pytest.raises(AnalysisError, match="is not a sensor_msgs/JointState"):
+        decoder.joint_state(topics.JOINT_COMMAND, stray)
