@@ -9,8 +9,8 @@ each state to the controller and the controller each command to the simulator st
 process (snake_sim.in_process); both still publish them on /joint_states and /joint_command for every
 other subscriber, from Fast DDS's asynchronous publication thread (nothing in the loop waits for a
 send), and a recorder in the process (-o) takes their bytes, and those of the nodes' other busy
-topics, as they are published. Separate processes
-stay the default: that is what ``ros2 run`` users get.
+topics, as they are published; a child process writes its file. Separate processes stay the default:
+that is what ``ros2 run`` users get.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def connect(simulator: SimulatorNode, controller: ControllerNode, executor,
         controller.connect_in_process(simulator.take_command, trampoline)
         if recorder is not None:
             record = recorder.take_in_process(list(topics.RECORDED_IN_PROCESS))
-            for node in (simulator, controller) if monitor is None else (simulator, controller, monitor):
+            for node in (n for n in (simulator, controller, monitor) if n is not None):
                 for publisher in node.publishers:
                     if publisher.topic_name in topics.RECORDED_IN_PROCESS:
                         record_as_published(publisher, record)

@@ -65,8 +65,8 @@ def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str]
         wanted += [("guidance", topics.ODOM), ("controller", topics.JOINT_OFFSET),
                    ("controller", topics.JOINT_OFFSET_STAMPED)]
     if recording:
-        # A composed process that records (no recorder process) takes its loop's states and commands
-        # from the nodes, not through a subscription.
+        # A composed process that records (no recorder process) takes its nodes' busy topics from them,
+        # not through a subscription (topics.RECORDED_IN_PROCESS).
         handed = topics.RECORDED_IN_PROCESS if "composed" in nodes and "recorder" not in nodes else ()
         wanted += [("recorder", t) for t in recorded if t not in handed]
     return missing + [f"{node} {topic}" for node, topic in wanted if node not in subscribers(topic)]
