@@ -111,6 +111,11 @@ class Gait:
             raise GaitError(f"omega must be > 0 rad/s (a gait needs a frequency), got {self.omega}")
         object.__setattr__(self, "_g", scaling(self.shape, int(self.n)))
         object.__setattr__(self, "_offsets", np.arange(int(self.n) - 1) * self.delta)
+        # eq. (19) and its two derivatives' amplitudes, once: the reference is taken every control period
+        amplitudes = self.alpha * self._g  # type: ignore[attr-defined]
+        object.__setattr__(self, "_amplitudes", amplitudes)
+        object.__setattr__(self, "_rate_amplitudes", amplitudes * self.omega)
+        object.__setattr__(self, "_acceleration_amplitudes", -amplitudes * self.omega**2)
 
     @classmethod
     def from_degrees(
@@ -144,6 +149,8 @@ class Gait:
         """(phi*, phid*, phidd*) with omega t replaced by ``phase`` (lets a controller retune omega
         without a jump in phi*)."""
         ph = phase + self._offsets  # type: ignore[attr-defined]
-        a = self.amplitudes
-        s, c = np.sin(ph), np.cos(ph)
-        return a * s + self.gamma, a * self.omega * c, -a * self.omega**2 * s
+        s = np.sin(ph)
+        phi = self._amplitudes * s  # type: ignore[attr-defined]
+        phi += self.gamma
+        return (phi, self._rate_amplitudes * np.cos(ph),  # type: ignore[attr-defined]
+                self._acceleration_amplitudes * s)  # type: ignore[attr-defined]
