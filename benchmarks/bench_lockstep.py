@@ -139,7 +139,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
                        composed=composed, background_nice=nice,
                        record_to=Path(tmp) / "bag" if recording and composed else None) as procs:
                 if recording:
-                    # In the composed process the recorder takes the 1 kHz topics from the nodes.
+                    # In the composed process the recorder takes the busy topics from the nodes.
                     subscribed = [t for t in (topics.JOINT_STATES, topics.JOINT_COMMAND, topics.CLOCK)
                                   if not (composed and t in topics.RECORDED_IN_PROCESS)]
 

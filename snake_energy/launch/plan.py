@@ -408,10 +408,10 @@ def make_plan(args: argparse.Namespace, allowed_cpus: set[int]) -> SwimPlan:
             overrides["controller"].append(f"joint_offset_sync_period:={odometry_period(params_file)!r}")
     bag = None if args.no_bag else checked_bag(args.bag or Path("bags") / time.strftime("swim_%Y%m%d_%H%M%S"))
     custom = custom_data(params_file, args, overrides, mode, energy_source, path) if bag is not None else {}
-    # Composed in lockstep, the process records too: it hands the 1 kHz states and commands to its
-    # recorder as arrays' bytes, so nothing leaves the process through Fast DDS, and nothing waits for
-    # the bag (the loop waits for nobody in lockstep). In real time a separate recorder keeps the file's
-    # writes off the loop's thread.
+    # Composed in lockstep, the process records too: its nodes hand their busy topics' bytes to its
+    # recorder (topics.RECORDED_IN_PROCESS) and a child process writes the file, so nothing of the loop
+    # leaves the process through Fast DDS (the loop waits for nobody in lockstep). In real time a
+    # separate recorder keeps the file's writes off the loop's thread.
     records_in_process = args.composed and bag is not None and mode == "lockstep"
     nodes = ([NodeSpec("recorder", tuple(recorder_command(bag, custom)), records=True)]
              if bag is not None and not records_in_process else [])
