@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "underwater_snake"
 HERE = Path(__file__).resolve().parent
@@ -21,8 +21,7 @@ def config_files() -> list[tuple[str, list[str]]]:
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["snake_sim", "snake_sim.bag", "snake_control", "snake_energy", "snake_energy.launch",
-              "snake_energy.study"],
+    packages=find_packages(include=["snake_sim*", "snake_control*", "snake_energy*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -36,18 +35,18 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "snake-swim = snake_energy.swim_cli:main",
-            "simulator = snake_sim.simulator_node:main",
-            "controller = snake_control.controller_node:main",
-            "guidance = snake_control.guidance_node:main",
-            "energy_monitor = snake_energy.monitor_node:main",
+            "snake-swim = snake_energy.experiments.swim_cli:main",
+            "simulator = snake_sim.ros.simulator_node:main",
+            "controller = snake_control.ros.controller_node:main",
+            "guidance = snake_control.ros.guidance_node:main",
+            "energy_monitor = snake_energy.ros.monitor_node:main",
             "swim = snake_energy.launch.cli:main",
-            "composed = snake_energy.composed:main",
-            "recorder = snake_sim.bag.recorder_node:main",
-            "player = snake_sim.bag.player_node:main",
-            "snake-bag = snake_energy.bag_cli:main",
-            "snake-study = snake_energy.study.cli:main",
-            "snake-optimize = snake_energy.optimize_cli:main",
+            "composed = snake_energy.launch.ros.composed:main",
+            "recorder = snake_sim.bag.ros.recorder_node:main",
+            "player = snake_sim.bag.ros.player_node:main",
+            "snake-bag = snake_energy.analysis.bag_cli:main",
+            "snake-study = snake_energy.experiments.study.cli:main",
+            "snake-optimize = snake_energy.experiments.optimize_cli:main",
         ],
     },
 )

@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from snake_sim import topics  # noqa: E402
 from snake_sim.bag.qos import QosProfile  # noqa: E402
 from snake_sim.bag.writer import DEFAULT_CHUNK_SIZE, STORAGE_PRESETS, BagWriter  # noqa: E402
-from snake_sim.cdr import JointStateEncoder  # noqa: E402
-from snake_sim.robot_description import joint_names  # noqa: E402
+from snake_sim.robot.robot_description import joint_names  # noqa: E402
+from snake_sim.ros.cdr import JointStateEncoder  # noqa: E402
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 

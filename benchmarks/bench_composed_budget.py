@@ -29,19 +29,21 @@ sys.path.insert(0, str(ROOT))
 
 # The budget's parts, by the file (and for rclpy's wrappers, the function) that spends the time.
 PARTS = (
-    ("physics (integrator period)", ("snake_sim/fast.py", "snake_sim/fixed_step.py", "snake_sim/model.py",
-                                     "snake_sim/state.py", "snake_sim/servo.py")),
-    ("session bookkeeping", ("snake_sim/session.py", "snake_sim/lateness.py", "snake_sim/imperfections.py",
+    ("physics (integrator period)", ("snake_sim/physics/fast.py", "snake_sim/physics/fixed_step.py",
+                                     "snake_sim/physics/model.py",
+                                     "snake_sim/robot/state.py", "snake_sim/physics/servo.py")),
+    ("session bookkeeping", ("snake_sim/engine/session.py", "snake_sim/engine/lateness.py",
+                             "snake_sim/engine/imperfections.py",
                              "snake_sim/stamps.py")),
     ("control law (gait, PD)", ("snake_control/controller.py", "snake_control/gait.py", "snake_control/pd.py",
                                 "snake_control/offset_schedule.py")),
-    ("encode / decode / check", ("snake_sim/cdr.py", "snake_sim/ros_interface.py")),
-    ("pose, links, markers, tf, odometry", ("snake_sim/body_messages.py", "snake_sim/geometry.py")),
-    ("energy monitor", ("snake_energy/monitor.py", "snake_energy/monitor_node.py", "snake_energy/metrics.py",
-                        "snake_sim/publisher_lock.py")),
-    ("node callbacks", ("snake_sim/simulator_node.py", "snake_control/controller_node.py")),
+    ("encode / decode / check", ("snake_sim/ros/cdr.py", "snake_sim/ros/interface.py")),
+    ("pose, links, markers, tf, odometry", ("snake_sim/ros/body_messages.py", "snake_sim/robot/geometry.py")),
+    ("energy monitor", ("snake_energy/monitor.py", "snake_energy/ros/monitor_node.py", "snake_energy/metrics.py",
+                        "snake_sim/ros/publisher_lock.py")),
+    ("node callbacks", ("snake_sim/ros/simulator_node.py", "snake_control/ros/controller_node.py")),
     ("publications (rclpy, Fast DDS)", ("rclpy/publisher.py", "publish_raw", "publish")),
-    ("executor and hand-off", ("rclpy/", "snake_sim/in_process.py", "spin_once", "create_task")),
+    ("executor and hand-off", ("rclpy/", "snake_sim/ros/in_process.py", "spin_once", "create_task")),
     ("recording (the bag writer)", ("snake_sim/bag/", "mcap/", "compress")),
 )
 
@@ -94,12 +96,12 @@ def main() -> None:
 
     import rclpy
 
-    from snake_control.controller_node import ControllerNode
-    from snake_energy.composed import connect
+    from snake_control.ros.controller_node import ControllerNode
     from snake_energy.launch.plan import derived_overrides
-    from snake_energy.monitor_node import EnergyMonitorNode
-    from snake_sim import ros_interface as ros
-    from snake_sim.simulator_node import SimulatorNode
+    from snake_energy.launch.ros.composed import connect
+    from snake_energy.ros.monitor_node import EnergyMonitorNode
+    from snake_sim.ros import interface as ros
+    from snake_sim.ros.simulator_node import SimulatorNode
 
     params = ROOT / "config" / "swim.yaml"
     overrides = derived_overrides(params, 1000.0, "lockstep")  # as swim starts them, never reaching the end
@@ -116,7 +118,7 @@ def main() -> None:
         from snake_energy.launch.processes import lower_priority
 
         process_bag_dir = tempfile.TemporaryDirectory()
-        recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o",
+        recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.ros.recorder_node", "-o",
                                      f"{process_bag_dir.name}/bag", "--all"], stderr=subprocess.DEVNULL,
                                     preexec_fn=lambda: lower_priority(BACKGROUND_NICE))
     os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")  # as composed runs
@@ -125,7 +127,7 @@ def main() -> None:
     if args.recorder == "in-process":
         import tempfile
 
-        from snake_sim.bag import recorder_node
+        from snake_sim.bag.ros import recorder_node
         from snake_sim.bag.writer_process import BagWriterProcess
 
         bag_dir = tempfile.TemporaryDirectory()

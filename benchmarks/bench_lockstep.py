@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT))
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_helpers import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
+from support.ros import env_for, fresh_domain, listener, nodes, spin_until, unpause  # noqa: E402
 
 from snake_energy.launch.plan import BACKGROUND_NICE  # noqa: E402
 from snake_energy.launch.processes import lower_priority  # noqa: E402
@@ -91,7 +91,7 @@ def pingpong(domain: int, seconds: float, raw: bool = False, recorded: bool = Fa
     with tempfile.TemporaryDirectory() as tmp:
         recorder = None
         if recorded:
-            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
+            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.ros.recorder_node", "-o", f"{tmp}/bag",
                                          "/bench/ping", "/bench/pong"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
         pong = subprocess.Popen([*script, "pong", *flags], env=env_for(domain), start_new_session=True)
@@ -129,7 +129,7 @@ def lockstep(domain: int, seconds: float, recording: bool, composed: bool = Fals
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         recorder = None
         if recording and not composed:
-            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", f"{tmp}/bag",
+            recorder = subprocess.Popen([sys.executable, "-m", "snake_sim.bag.ros.recorder_node", "-o", f"{tmp}/bag",
                                          "--all"], env=env_for(domain), start_new_session=True,
                                         stderr=subprocess.DEVNULL, preexec_fn=functools.partial(lower_priority, nice))
         try:
@@ -182,7 +182,7 @@ def main_command_run(domain: int) -> dict:
                               "--bag", str(bag), "--no-plots", "--json", "--domain-id", str(domain)],
                              env=env_for(domain), capture_output=True, text=True, timeout=600, check=True).stdout
         summary = json.loads(out.strip().splitlines()[-1])
-        from snake_sim.cdr import decode_header_stamp
+        from snake_sim.ros.cdr import decode_header_stamp
 
         expected = set(range(0, round(summary["sim_time"] * 1000) * 1_000_000 + 1, 1_000_000))
         with BagReader(bag) as reader:

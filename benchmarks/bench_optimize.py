@@ -19,9 +19,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from snake_energy import optimize as opt  # noqa: E402
-from snake_energy.study.grid import figure_cases  # noqa: E402
-from snake_energy.study.runner import run_cases, warm_up  # noqa: E402
+from snake_energy.experiments import optimize as opt  # noqa: E402
+from snake_energy.experiments.study.grid import figure_cases  # noqa: E402
+from snake_energy.experiments.study.runner import run_cases, warm_up  # noqa: E402
 
 
 def main() -> None:

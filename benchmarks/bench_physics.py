@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from snake_control import Gait, GaitController, JointPD  # noqa: E402
-from snake_energy.swim import initial_state  # noqa: E402
+from snake_energy.experiments.swim import initial_state  # noqa: E402
 from snake_sim import FixedStepIntegrator, SnakeModel, load_preset  # noqa: E402
 
 INTEGRATORS = ("rosenbrock", "rosenbrock/2", "rk4")  # rosenbrock/2: two substeps (substeps: 2), for n = 20

@@ -11,7 +11,7 @@ the end must be there.
 
 ``--topic-based`` runs the simulator as ros2_control's hardware instead (hardware_interface topic_based,
 pinned alone on the last CPU), driven by the stand-in for the controller manager publishing position
-commands at 1 kHz (snake_control/topic_based_stand_in.py), and prints the same timing and what the
+commands at 1 kHz (snake_control/ros/topic_based_stand_in.py), and prints the same timing and what the
 recording of both robot topics lost.
 
 It also prints the share of each CPU the host stole from this VM over the same window (/proc/stat):
@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT))
 
 from bench_lockstep import cpu_seconds, steal_seconds  # noqa: E402
-from ros_helpers import env_for, fresh_domain  # noqa: E402
+from support.ros import env_for, fresh_domain  # noqa: E402
 
 from snake_sim.bag.reader import BagReader  # noqa: E402
 
@@ -112,11 +112,11 @@ def topic_based(duration: float, as_json: bool) -> None:
             return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                     preexec_fn=lambda: os.sched_setaffinity(0, where))
 
-        procs = [start([sys.executable, "-m", "snake_sim.simulator_node", "--ros-args", "--params-file", params,
+        procs = [start([sys.executable, "-m", "snake_sim.ros.simulator_node", "--ros-args", "--params-file", params,
                         "-p", "simulator:hardware_interface:=topic_based", "-p", "simulator:mode:=realtime",
                         "-p", "simulator:start_paused:=true"], simulator_cpu),
-                 start([sys.executable, "-m", "snake_control.topic_based_stand_in", "--rate", "1000"], others),
-                 start([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", str(bag), "/robot_joint_states",
+                 start([sys.executable, "-m", "snake_control.ros.topic_based_stand_in", "--rate", "1000"], others),
+                 start([sys.executable, "-m", "snake_sim.bag.ros.recorder_node", "-o", str(bag), "/robot_joint_states",
                         "/robot_joint_commands", topics.DIAGNOSTICS], others)]
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)

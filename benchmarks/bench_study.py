@@ -26,8 +26,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from snake_energy.study.grid import study_cases, variant_cases  # noqa: E402
-from snake_energy.study.runner import run_case, warm_up  # noqa: E402
+from snake_energy.experiments.study.grid import study_cases, variant_cases  # noqa: E402
+from snake_energy.experiments.study.runner import run_case, warm_up  # noqa: E402
 
 
 def main() -> None:
@@ -66,7 +66,8 @@ def main() -> None:
     if args.all:
         with tempfile.TemporaryDirectory() as out:
             start = time.monotonic()
-            subprocess.run([sys.executable, "-m", "snake_energy.study.cli", "all", "--out", out, "--no-progress"],
+            subprocess.run([sys.executable, "-m", "snake_energy.experiments.study.cli", "all", "--out", out,
+                            "--no-progress"],
                            check=True)
             print(f"measured `snake-study all`: {time.monotonic() - start:.1f} s (target <= 40 s)")
 

@@ -17,9 +17,9 @@ from scipy.integrate import solve_ivp
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
-from snake_energy.swim import SwimOptions, closed_loop_rhs, initial_state, swim
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
+from snake_energy.experiments.swim import SwimOptions, closed_loop_rhs, initial_state, swim
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
 
 
 def main() -> None:

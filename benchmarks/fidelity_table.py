@@ -22,13 +22,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from snake_control.controller import GaitController  # noqa: E402
 from snake_control.gait import Gait  # noqa: E402
 from snake_control.pd import JointPD  # noqa: E402
+from snake_energy.experiments.swim import SwimOptions, initial_state, swim  # noqa: E402
 from snake_energy.monitor import EnergyBook  # noqa: E402
-from snake_energy.swim import SwimOptions, initial_state, swim  # noqa: E402
-from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged  # noqa: E402
-from snake_sim.methods import INTEGRATORS  # noqa: E402
-from snake_sim.model import SnakeModel  # noqa: E402
-from snake_sim.params import load_preset  # noqa: E402
-from snake_sim.session import run_sampled  # noqa: E402
+from snake_sim.engine.session import run_sampled  # noqa: E402
+from snake_sim.physics.fixed_step import FixedStepIntegrator, SimulationDiverged  # noqa: E402
+from snake_sim.physics.methods import INTEGRATORS  # noqa: E402
+from snake_sim.physics.model import SnakeModel  # noqa: E402
+from snake_sim.robot.params import load_preset  # noqa: E402
 
 
 def cycle_metrics(model, run, period: float, cycle: int, dt: float, total_mass: float) -> dict[str, float]:

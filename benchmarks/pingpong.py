@@ -7,7 +7,7 @@ Both sides use what the nodes use: the stream QoS, ros_interface.make_executor()
 messages. No physics, no control law: what is left is rclpy's executor and Fast DDS, which is what a
 lockstep step (state out, command back) cannot go below. Plain, each side takes and publishes
 message objects, as an rclpy node does by default; ``--raw``, CDR bytes (raw subscriptions, bytes
-published, snake_sim.cdr), as the simulator and the controller do. ``--subscribers 2``: ping starts
+published, snake_sim.ros.cdr), as the simulator and the controller do. ``--subscribers 2``: ping starts
 once a second subscriber (a recorder of both topics) listens to /bench/ping and /bench/pong.
 """
 
@@ -25,8 +25,8 @@ import rclpy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from snake_sim import cdr  # noqa: E402
-from snake_sim import ros_interface as ros  # noqa: E402
+from snake_sim.ros import cdr  # noqa: E402
+from snake_sim.ros import interface as ros  # noqa: E402
 
 JOINTS = 9
 ENCODER = cdr.JointStateEncoder(ros.joint_names(JOINTS + 1), JOINTS, JOINTS, JOINTS)

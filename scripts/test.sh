@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The test suite: bootstraps .venv from the pinned lock file, then runs ruff and pytest.
+# The test suite: bootstraps .venv from the pinned lock file, then runs ruff, mypy and pytest.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -7,5 +7,6 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1
 bash scripts/bootstrap.sh
 .venv/bin/ruff check .
-# Two workers (pyproject.toml's addopts), each with its own ROS domains (test/domains.py).
+.venv/bin/mypy  # packages and settings: pyproject.toml [tool.mypy]
+# Two workers (pyproject.toml's addopts), each with its own ROS domains (test/support/domains.py).
 exec .venv/bin/python -m pytest "$@"

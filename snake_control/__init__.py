@@ -5,8 +5,8 @@ controller that combines them, and the controller node.
     controller = GaitController(Gait.from_degrees(10, 20, 70, 20), JointPD.create(9))
 """
 
-from .controller import GaitController
-from .gait import GAIT_SHAPES, Gait, GaitError
-from .pd import FEEDFORWARDS, ControllerError, JointPD
+from snake_control.controller import GaitController
+from snake_control.gait import GAIT_SHAPES, Gait, GaitError
+from snake_control.pd import FEEDFORWARDS, ControllerError, JointPD
 
 __all__ = ["FEEDFORWARDS", "GAIT_SHAPES", "ControllerError", "Gait", "GaitController", "GaitError", "JointPD"]

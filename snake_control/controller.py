@@ -7,10 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from snake_sim.servo import JointCommand
-
-from .gait import Gait
-from .pd import JointPD, initial_joint_state
+from snake_control.gait import Gait
+from snake_control.pd import JointPD, initial_joint_state
+from snake_sim.physics.servo import JointCommand
 
 Array = NDArray[np.float64]
 

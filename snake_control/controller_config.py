@@ -6,12 +6,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from snake_control.gait import GAIT_FAMILIES
+from snake_control.guidance import JOINT_OFFSET_RATE
+from snake_control.pd import FEEDFORWARDS
 from snake_sim import defaults
 from snake_sim.node_params import param
-
-from .gait import GAIT_FAMILIES
-from .guidance import JOINT_OFFSET_RATE
-from .pd import FEEDFORWARDS
 
 # The parameters that define the gait and the PD law: they may change at runtime (phase-continuously).
 GAIT_KEYS = ("gait", "envelope", "alpha", "omega", "delta", "gamma", "kp", "kd", "feedforward")

@@ -26,6 +26,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
+
+Floats = Sequence[float] | NDArray[np.float64]  # a message's array field or an array
 
 GUIDANCE_LAWS = ("los", "ilos")
 JOINT_OFFSET_RATE = math.radians(40.0)  # rad/s: the joint offset's default slew limit (guidance and controller)
@@ -140,13 +143,13 @@ class PathFollower:
         d = b - a
         return a, math.atan2(d[1], d[0]), float(np.hypot(*d))
 
-    def errors(self, position: Sequence[float], k: int) -> tuple[float, float]:
+    def errors(self, position: Floats, k: int) -> tuple[float, float]:
         """(along-track, cross-track) of ``position`` for segment k."""
         a, chi, _ = self.segment_frame(k)
         dx, dy = position[0] - a[0], position[1] - a[1]
         return math.cos(chi) * dx + math.sin(chi) * dy, -math.sin(chi) * dx + math.cos(chi) * dy
 
-    def update(self, t: float, position: Sequence[float], heading: float) -> GuidanceState:
+    def update(self, t: float, position: Floats, heading: float) -> GuidanceState:
         """Advance the guidance to time t (s) for the CM ``position`` (m) and heading theta_bar (rad)."""
         s = self.state
         dt = 0.0 if self.last_t is None else max(0.0, t - self.last_t)

@@ -6,9 +6,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from snake_control.guidance import GUIDANCE_LAWS, PathSpec
 from snake_sim.node_params import param
-
-from .guidance import GUIDANCE_LAWS, PathSpec
 
 DEFAULTS = PathSpec(waypoints=((0.0, 0.0), (1.0, 0.0)))
 MAX_WAYPOINTS = 10000  # a longer path belongs in a path file, not a parameter

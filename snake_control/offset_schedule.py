@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from .guidance import JOINT_OFFSET_RATE, slew
+from snake_control.guidance import JOINT_OFFSET_RATE, slew
 
 
 class OffsetSchedule:

@@ -3,7 +3,7 @@ them (continuous-time reference and compiled fast path), the energy monitor, bag
 paper's study and the ``swim`` launcher of the node suite.
 
 The names a researcher needs are importable from here (loaded on first use; the swim functions
-themselves are ``snake_energy.swim.swim`` and ``snake_energy.fast_swim.fast_swim``)::
+themselves are ``snake_energy.experiments.swim.swim`` and ``snake_energy.experiments.fast_swim.fast_swim``)::
 
     from snake_energy import simulate_swim
     result = simulate_swim(n=10, gait="eel_like", alpha=30, omega=90, delta=20, distance=2.0)
@@ -15,7 +15,8 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "simulate_swim": "swim", "SwimOptions": "swim", "SwimResult": "swim", "SwimError": "swim",
+    "simulate_swim": "experiments.swim", "SwimOptions": "experiments.swim", "SwimResult": "experiments.swim",
+        "SwimError": "experiments.swim",
     "SwimMetrics": "metrics", "joint_power": "metrics", "cost_of_transportation": "metrics", "EnergyBook": "monitor",
 }
 __all__ = sorted(_EXPORTS)

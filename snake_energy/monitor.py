@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from numpy.typing import ArrayLike
 
-from .metrics import GRAVITY, cost_of_transportation, joint_power
+from snake_energy.metrics import GRAVITY, cost_of_transportation, joint_power
 
 # Joint states an interval may wait for the command answering its start when commands may be missing
 # (real time). An executor serves ready subscriptions in its own order, so a busy monitor can take
@@ -109,8 +109,10 @@ class CycleIntegral:
     def _advance(self, t: float, y: float, total: float, integral_at) -> None:
         t_prev = self.t_last
         self.total, self.t_last, self.y_last = total, t, y
+        origin = self.origin
+        assert origin is not None and t_prev is not None, "the first sample sets both"
         while True:
-            boundary = self.origin + (len(self.completed) + 1) * self.period
+            boundary = origin + (len(self.completed) + 1) * self.period
             if t + 1e-12 < boundary or boundary < t_prev:
                 break
             at = integral_at(boundary)
@@ -237,7 +239,7 @@ class EnergyBook:
                 may_come = self.commands_expected if newest is None else newest <= integral.t_last
                 if u_k is None and waiting and may_come:
                     break  # the command answering t_last may still be on its way
-                start = None if u_k is None else float(joint_power(u_k, self._phid_last))
+                start = None if u_k is None or self._phid_last is None else float(joint_power(u_k, self._phid_last))
                 integral.add(t, p_before, y_start=start)
             self._phid_last = phid
             self._pending.popleft()

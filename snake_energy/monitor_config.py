@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from snake_energy.monitor import COMMAND_WAIT, ENERGY_SOURCES
 from snake_sim import defaults
 from snake_sim.node_params import param
-
-from .monitor import COMMAND_WAIT, ENERGY_SOURCES
 
 # The longest gait period the monitor accepts: a cycle longer than an hour is no gait.
 MAX_GAIT_PERIOD = 3600.0

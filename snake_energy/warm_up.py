@@ -15,14 +15,14 @@ from concurrent.futures import ProcessPoolExecutor
 
 
 def continuous_swims() -> str:
-    """The study's compiled closed loop (snake_energy.fast_swim), with both of its methods."""
+    """The study's compiled closed loop (snake_energy.experiments.fast_swim), with both of its methods."""
     from snake_control.controller import GaitController
     from snake_control.gait import Gait
     from snake_control.pd import JointPD
-    from snake_energy.fast_swim import fast_swim
-    from snake_energy.swim import SwimOptions
-    from snake_sim.model import SnakeModel
-    from snake_sim.params import load_preset
+    from snake_energy.experiments.fast_swim import fast_swim
+    from snake_energy.experiments.swim import SwimOptions
+    from snake_sim.physics.model import SnakeModel
+    from snake_sim.robot.params import load_preset
 
     for current in (None, (0.02, 0.01)):
         model = SnakeModel(load_preset("paper", n=3, current=current))
@@ -33,13 +33,13 @@ def continuous_swims() -> str:
 
 
 def fixed_step_and_plots() -> str:
-    """The simulator's compiled periods (snake_sim.fast: rosenbrock and rk4) and matplotlib's font cache."""
+    """The simulator's compiled periods (snake_sim.physics.fast: rosenbrock and rk4) and matplotlib's font cache."""
     import matplotlib
 
     from snake_control.controller import GaitController
     from snake_control.gait import Gait
     from snake_control.pd import JointPD
-    from snake_sim.simulator_config import SimulatorConfig
+    from snake_sim.engine.simulator_config import SimulatorConfig
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

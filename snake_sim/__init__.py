@@ -13,10 +13,13 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "RobotParams": "params", "Geometry": "params", "load_preset": "params", "preset_names": "params",
-    "params_from_geometry": "params", "SnakeModel": "model", "StateLayout": "state",
-    "JointCommand": "servo", "FixedStepIntegrator": "fixed_step", "SimulationDiverged": "fixed_step",
-    "SimulationSession": "session", "run_sampled": "session", "SimulatorConfig": "simulator_config",
+    "RobotParams": "robot.params", "Geometry": "robot.params", "load_preset": "robot.params",
+        "preset_names": "robot.params",
+    "params_from_geometry": "robot.params", "SnakeModel": "physics.model", "StateLayout": "robot.state",
+    "JointCommand": "physics.servo", "FixedStepIntegrator": "physics.fixed_step",
+        "SimulationDiverged": "physics.fixed_step",
+    "SimulationSession": "engine.session", "run_sampled": "engine.session",
+        "SimulatorConfig": "engine.simulator_config",
 }
 __all__ = sorted(_EXPORTS)
 

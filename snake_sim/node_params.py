@@ -1,6 +1,6 @@
 """A node's ROS parameters as a frozen dataclass: each field is one parameter with its default, unit,
 description and range, so the node, its ``--help``, its ParameterDescriptors, the launcher and the docs
-read one definition. ROS-free: the ROS side (:func:`snake_sim.ros_interface.declare_fields`) turns a
+read one definition. ROS-free: the ROS side (:func:`snake_sim.ros.interface.declare_fields`) turns a
 field into a declared parameter.
 
     @dataclass(frozen=True)

@@ -24,7 +24,7 @@ MARKERS = "/snake/markers"  # visualization_msgs/MarkerArray
 APPLIED_WORK = "/snake/applied_work"
 APPLIED_WORK_NAME = "applied_work"
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray, once a second
-TF = "/tf"  # tf2_msgs/TFMessage: odom -> base_link -> link_1 -> ... -> link_n (snake_sim.robot_description)
+TF = "/tf"  # tf2_msgs/TFMessage: odom -> base_link -> link_1 -> ... -> link_n (snake_sim.robot.robot_description)
 ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String: the URDF, transient local
 
 # Steering.
@@ -49,7 +49,7 @@ def energy(name: str) -> str:
 
 
 # What a recorder in the composed process takes from its nodes as they publish, not through Fast DDS
-# (snake_sim.in_process): the topics they publish more than once a second that no other node of a swim
+# (snake_sim.ros.in_process): the topics they publish more than once a second that no other node of a swim
 # publishes. /tf, /diagnostics and the latched topics may have other publishers: the recorder subscribes.
 RECORDED_IN_PROCESS = (JOINT_STATES, JOINT_COMMAND, REFERENCE, CLOCK, ODOM, APPLIED_WORK, POSE, LINKS, MARKERS,
                        *(energy(name) for name in (*ENERGY_NAMES, *PATH_ENERGY_NAMES, ENERGY_MEASURED)))

@@ -8,44 +8,13 @@ import os
 import subprocess
 import sys
 
-from domains import worker_domain
+from support.domains import worker_domain
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(worker_domain(1, 0)))
 
 import pytest  # noqa: E402
-
-from snake_control.controller import GaitController  # noqa: E402
-from snake_control.gait import Gait  # noqa: E402
-from snake_control.pd import JointPD  # noqa: E402
-from snake_sim.model import SnakeModel  # noqa: E402
-from snake_sim.params import load_preset  # noqa: E402
-
-
-def make(n: int = 10, alpha: float = 20.0, omega: float = 70.0, delta: float = 20.0, shape: str = "lateral_undulation",
-         preset: str = "paper", current=(0.0, 0.0), feedforward: str = "acceleration"):
-    model = SnakeModel(load_preset(preset, n=n, current=current))
-    gait = Gait.from_degrees(n, alpha, omega, delta, shape=shape)
-    ctrl = GaitController(gait, JointPD.create(n - 1, feedforward=feedforward))
-    return model, ctrl
-
-
-def read_all(bag) -> dict[str, list]:
-    """topic -> [(log time, message)] of a bag, read with rosbags (strict CDR sizes)."""
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list] = {}
-    with AnyReader([bag]) as reader:
-        for conn, log_time, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((log_time, reader.deserialize(raw, conn.msgtype)))
-    return out
-
-
-def ns(msg) -> int:
-    """A recorded message's header stamp in integer nanoseconds."""
-    from snake_sim.stamps import stamp_ns
-
-    return stamp_ns(msg.header.stamp)
+from support.robots import make  # noqa: E402
 
 
 @pytest.fixture

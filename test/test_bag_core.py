@@ -128,7 +128,7 @@ def test_qos_profiles_are_plain_data_in_rosbag2_form():
 
 
 def test_ros_qos_conversion_round_trips():
-    from snake_sim.bag.ros_qos import profile_to_qos, qos_to_profile
+    from snake_sim.bag.ros.ros_qos import profile_to_qos, qos_to_profile
 
     profile = QosProfile(depth=7, reliability="best_effort", durability="transient_local",
                          deadline=QosDuration(0, 500))
@@ -335,7 +335,7 @@ def test_a_chunk_index_that_points_nowhere_is_refused_even_without_a_summary_crc
 def test_storage_presets_choose_the_chunk_compression_and_size(tmp_path, preset, compression, chunk_factor):
     from mcap.reader import make_reader
 
-    from snake_sim.bag.recorder_node import open_writer, parse_args
+    from snake_sim.bag.ros.recorder_node import open_writer, parse_args
     from snake_sim.bag.writer import DEFAULT_CHUNK_SIZE
 
     writer = open_writer(parse_args(["-o", str(tmp_path / "bag"), "/a", "--storage-preset-profile", preset]))

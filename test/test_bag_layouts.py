@@ -190,7 +190,7 @@ LAYOUTS = ("split", "no_metadata", "old_metadata", "alien_type", "service_event"
 
 
 def snake_bag_process(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "snake_energy.bag_cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "snake_energy.analysis.bag_cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout, env=env)
 
 
@@ -201,7 +201,7 @@ class Verbs:
         self.capsys = capsys
 
     def __call__(self, *args) -> subprocess.CompletedProcess:
-        from snake_energy.bag_cli import main
+        from snake_energy.analysis.bag_cli import main
 
         self.capsys.readouterr()
         code = main([str(a) for a in args])
@@ -223,7 +223,7 @@ def layouts(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def reference(layouts) -> dict:
     """The analysis of the plainest layout: every other one must give the same numbers."""
-    from snake_energy.analyze import analyze
+    from snake_energy.analysis.analyze import analyze
 
     return analyze(layouts["split"], None, None, None)[0]
 
@@ -306,7 +306,7 @@ def test_recover_rebuilds_an_unfinished_file_with_the_schemas_it_holds(layouts, 
 @pytest.mark.slow
 @pytest.mark.parametrize("layout", ["alien_type", "service_event", "split", "no_metadata"])
 def test_play_skips_what_it_cannot_publish_and_plays_the_rest(layouts, layout):
-    from ros_helpers import env_for, fresh_domain
+    from support.ros import env_for, fresh_domain
 
     r = snake_bag_process("play", layouts[layout], "--rate", "10", env=env_for(fresh_domain()))
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
@@ -319,7 +319,7 @@ def test_play_skips_what_it_cannot_publish_and_plays_the_rest(layouts, layout):
 
 @pytest.mark.slow
 def test_play_with_only_an_uninstalled_topic_says_so(layouts):
-    from ros_helpers import env_for, fresh_domain
+    from support.ros import env_for, fresh_domain
 
     r = snake_bag_process("play", layouts["alien_type"], "--topics", "/alien", env=env_for(fresh_domain()))
     assert r.returncode == 2 and "ignoring /alien" in r.stderr and "nothing to play" in r.stderr
@@ -335,10 +335,10 @@ def test_unknown_verbs_and_help(tmp_path, snake_bag):
 
 
 def test_the_analysis_reads_joint_states_as_the_monitor_does_and_any_cdr_as_rosbags_does():
-    """snake_sim.cdr reads the bag's JointStates (the live monitor's reader, several times faster than
+    """snake_sim.ros.cdr reads the bag's JointStates (the live monitor's reader, several times faster than
     rosbags'); CDR it refuses (big endian) is read by rosbags, and a loop topic of another type is a
     one-line error, never a crash."""
-    from snake_energy.analyze import AnalysisError, Decoder
+    from snake_energy.analysis.analyze import AnalysisError, Decoder
     from snake_sim.bag.reader import Topic
 
     msg = joint_state(7)

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import ns, read_all
-from ros_helpers import env_for, fresh_domain, listener, spin_until
 from std_msgs.msg import Float64
+from support.bags import ns, read_all
+from support.ros import env_for, fresh_domain, listener, spin_until
 
 from snake_sim import topics
 from snake_sim.bag import msgdefs
@@ -104,7 +104,8 @@ def test_schemas_contain_every_dependent_type():
 @pytest.mark.slow
 def test_analysis_matches_the_live_monitor(swim_bag, tmp_path):
     bag, summary = swim_bag
-    r = subprocess.run([sys.executable, "-m", "snake_energy.analyze", str(bag), "--out", str(tmp_path), "--csv",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.analysis.analyze", str(bag), "--out", str(tmp_path),
+                        "--csv",
                         "--json"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
@@ -127,7 +128,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
     latest: dict[str, float] = {}
     env = env_for(domain)
     custom = meta["custom_data"]
-    monitor = subprocess.Popen([sys.executable, "-m", "snake_energy.monitor_node", "--ros-args", "-p",
+    monitor = subprocess.Popen([sys.executable, "-m", "snake_energy.ros.monitor_node", "--ros-args", "-p",
                                 f"gait_period:={custom['gait_period']}", "-p", "use_sim_time:=true",
                                 "-p", f"command_wait:={custom['command_wait']}",
                                 "-p", f"energy_source:={custom['energy_source']}"],
@@ -139,7 +140,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
             for k in ("p_avg", "cot", "energy"):
                 node.create_subscription(Float64, topics.energy(k), lambda m, k=k: latest.__setitem__(k, m.data),
                                          100)
-            player = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag), "--rate", "1",
+            player = subprocess.run([sys.executable, "-m", "snake_sim.bag.ros.player_node", str(bag), "--rate", "1",
                                      "--clock", "--topics", *inputs, "--wait-for-subscriber", *inputs],
                                     env=env, capture_output=True, text=True, timeout=300)
             assert player.returncode == 0, player.stderr.read()
@@ -153,7 +154,7 @@ def test_replay_into_a_fresh_monitor_reproduces_the_live_values(swim_bag):
 
 
 def _start_recorder(bag, domain, *extra):
-    return subprocess.Popen([sys.executable, "-m", "snake_sim.bag.recorder_node", "-o", str(bag), "/counter",
+    return subprocess.Popen([sys.executable, "-m", "snake_sim.bag.ros.recorder_node", "-o", str(bag), "/counter",
                              *extra], env=env_for(domain), start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
 
@@ -201,7 +202,8 @@ def test_sigkill_then_recover_keeps_all_but_the_last_chunk_and_the_custom_data(t
         os.killpg(recorder.pid, signal.SIGKILL)
         recorder.wait(timeout=30)
     assert not (bag / "metadata.yaml").exists()
-    bad = subprocess.run([sys.executable, "-m", "snake_energy.analyze", str(bag)], capture_output=True, text=True,
+    bad = subprocess.run([sys.executable, "-m", "snake_energy.analysis.analyze", str(bag)], capture_output=True,
+                         text=True,
                          timeout=60)
     assert bad.returncode != 0 and "recover" in bad.stderr and "Traceback" not in bad.stderr
     r = subprocess.run([sys.executable, "-m", "snake_sim.bag.recover", str(bag)], capture_output=True, text=True,
@@ -272,17 +274,18 @@ def test_bad_bags_give_clear_errors(tmp_path, swim_bag):
     raw = bytearray((damaged / "damaged_0.mcap").read_bytes())
     raw[_middle_of_a_chunk(damaged / "damaged_0.mcap")] ^= 0xFF
     (damaged / "damaged_0.mcap").write_bytes(bytes(raw))
-    for tool, path in (("snake_energy.analyze", damaged), ("snake_sim.bag.player_node", damaged)):
+    for tool, path in (("snake_energy.analysis.analyze", damaged), ("snake_sim.bag.ros.player_node", damaged)):
         r = subprocess.run([sys.executable, "-m", tool, str(path), *(["--rate", "100"] if "player" in tool else [])],
                            capture_output=True, text=True, timeout=120, env=env_for(fresh_domain()))
         assert r.returncode == 2 and "is damaged" in r.stderr and "Traceback" not in r.stderr, (tool, r.stderr)
-    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(damaged), "--rate", "100",
+    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.ros.player_node", str(damaged), "--rate", "100",
                         "--skip-damaged"], capture_output=True, text=True, timeout=120, env=env_for(fresh_domain()))
     assert r.returncode == 0 and "player: skipped damaged_0.mcap: chunk at byte" in r.stderr, r.stderr
     assert "skipped 1 damaged chunk(s)" in r.stderr and "Traceback" not in r.stderr
-    for tool, path in (("snake_energy.analyze", text), ("snake_energy.analyze", truncated),
-                       ("snake_energy.analyze", empty_dir), ("snake_energy.analyze", tmp_path / "missing"),
-                       ("snake_sim.bag.player_node", text), ("snake_sim.bag.player_node", truncated),
+    for tool, path in (("snake_energy.analysis.analyze", text), ("snake_energy.analysis.analyze", truncated),
+                       ("snake_energy.analysis.analyze", empty_dir), ("snake_energy.analysis.analyze",
+                                                                      tmp_path / "missing"),
+                       ("snake_sim.bag.ros.player_node", text), ("snake_sim.bag.ros.player_node", truncated),
                        ("snake_sim.bag.recover", text), ("snake_sim.bag.recover", empty_dir)):
         r = subprocess.run([sys.executable, "-m", tool, str(path)], capture_output=True, text=True, timeout=60,
                            env=env_for(fresh_domain()))
@@ -299,7 +302,8 @@ def test_unknown_message_type_is_refused_by_the_player(tmp_path):
         writer.add_topic("/alien", "alien_msgs/msg/Probe", [], type_hash="RIHS01_" + "0" * 64,
                          definition=b"float64 x\n")
         writer.write("/alien", 1, b"\x00\x01\x00\x00" + b"\x00" * 8)
-    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.player_node", str(bag)], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "snake_sim.bag.ros.player_node", str(bag)], capture_output=True,
+                       text=True,
                        timeout=60, env=env_for(fresh_domain()))
     assert r.returncode == 2 and "alien_msgs/msg/Probe" in r.stderr and "Traceback" not in r.stderr
 
@@ -327,11 +331,12 @@ def test_split_by_size_writes_several_complete_files(tmp_path):
 @pytest.mark.slow
 def test_a_swim_joins_a_domain_where_a_recorder_already_runs(tmp_path):
     domain = fresh_domain()
-    outside = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "record", "-o", str(tmp_path / "outside"),
+    outside = subprocess.Popen([sys.executable, "-m", "snake_energy.analysis.bag_cli", "record", "-o",
+                                str(tmp_path / "outside"),
                                 "-a"], env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True, start_new_session=True)
     try:
-        from snake_energy.launch.domain import foreign_nodes
+        from snake_energy.launch.ros.domain import foreign_nodes
 
         assert spin_wait(lambda: "/recorder" in foreign_nodes(domain, listen=0.5), 60), "the recorder did not start"
         r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--distance", "0.3", "--no-bag", "--json",
@@ -382,7 +387,7 @@ def test_play_counts_offsets_from_the_bags_start_remaps_and_publishes_one_clock(
         node.create_subscription(Odometry, "/other/odom", lambda m: got.append(ns(m)), 1000)
         node.create_subscription(Clock, topics.CLOCK, lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
-        player = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "play", str(bag), "--clock",
+        player = subprocess.Popen([sys.executable, "-m", "snake_energy.analysis.bag_cli", "play", str(bag), "--clock",
                                    "--topics", topics.ODOM, topics.CLOCK, "--start-offset", repr(offset),
                                    "--playback-duration", "0.5", "--remap", f"{topics.ODOM}:=/other/odom",
                                    "--wait-for-subscriber", topics.ODOM],
@@ -413,7 +418,8 @@ def test_play_start_paused_answers_rosbag2s_control_services(tmp_path):
     got: list[float] = []
     with listener(domain) as (node, ex):
         node.create_subscription(Float64, "/counter", lambda m: got.append(m.data), 100)
-        player = subprocess.Popen([sys.executable, "-m", "snake_energy.bag_cli", "play", str(bag), "--start-paused",
+        player = subprocess.Popen([sys.executable, "-m", "snake_energy.analysis.bag_cli", "play", str(bag),
+                                   "--start-paused",
                                    "--wait-for-subscriber", "/counter"],
                                   env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
@@ -443,7 +449,7 @@ def test_play_start_paused_answers_rosbag2s_control_services(tmp_path):
 
 
 def test_the_bag_verbs_take_ros2_bags_flags():
-    from snake_sim.bag import player_node, recorder_node
+    from snake_sim.bag.ros import player_node, recorder_node
 
     rec = recorder_node.parse_args(["-o", "b", "-s", "mcap", "--topics", "/a", "/b", "-b", "1000", "-d", "2",
                                     "--use-sim-time"])
@@ -462,7 +468,7 @@ def test_the_flags_docs_bags_md_lists_are_the_verbs_own():
     import re
     from pathlib import Path
 
-    from snake_energy import bag_cli
+    from snake_energy.analysis import bag_cli
 
     text = Path(__file__).resolve().parent.parent.joinpath("docs", "bags.md").read_text()
     table = text.split("| `ros2 bag` (Jazzy) | `snake-bag` | notes |", 1)[1].split("\n\n", 1)[0]

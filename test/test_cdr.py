@@ -1,4 +1,4 @@
-"""snake_sim.cdr against the bytes Fast DDS itself sends, against rosbags' strict decoder, and against
+"""snake_sim.ros.cdr against the bytes Fast DDS itself sends, against rosbags' strict decoder, and against
 every way a message can be broken."""
 
 import random
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from snake_sim import cdr
-from snake_sim.ros_interface import joint_names
+from snake_sim.ros import cdr
+from snake_sim.ros.interface import joint_names
 
 # Received by a raw rclpy subscription from a typed publisher (rclpy 7.1.6, rmw_fastrtps_cpp 8.4.3):
 # (names, position, velocity, effort, frame_id, stamp_ns) -> bytes.
@@ -255,9 +255,9 @@ def test_a_joint_state_template_is_what_the_joint_state_encoder_writes():
 
 
 def test_the_body_messages_show_the_model_state():
-    from snake_sim.body_messages import BodyMessages
-    from snake_sim.model import SnakeModel
-    from snake_sim.params import load_preset
+    from snake_sim.physics.model import SnakeModel
+    from snake_sim.robot.params import load_preset
+    from snake_sim.ros.body_messages import BodyMessages
 
     model = SnakeModel(load_preset("paper"))
     body = BodyMessages(model)

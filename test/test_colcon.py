@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_helpers import ROOT, env_for, fresh_domain, listener, spin_until
 from sensor_msgs.msg import JointState
+from support.ros import ROOT, env_for, fresh_domain, listener, spin_until
 
 from snake_sim import topics
 

@@ -2,8 +2,9 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make
+from support.robots import make
 
+from snake_energy.experiments.swim import SwimOptions, swim
 from snake_energy.metrics import (
     MetricError,
     cost_of_transportation,
@@ -16,7 +17,6 @@ from snake_energy.metrics import (
     whole_run_window,
     window_average,
 )
-from snake_energy.swim import SwimOptions, swim
 
 
 def test_joint_power_and_trapezoid():

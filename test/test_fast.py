@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from snake_sim import fast
-from snake_sim.fixed_step import FixedStepIntegrator
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
-from snake_sim.servo import CommandAnchor, JointCommand, impedance_torque
-from snake_sim.state import StateLayout, offsets
+from snake_sim.physics import fast
+from snake_sim.physics.fixed_step import FixedStepIntegrator
+from snake_sim.physics.model import SnakeModel
+from snake_sim.physics.servo import CommandAnchor, JointCommand, impedance_torque
+from snake_sim.robot.params import load_preset
+from snake_sim.robot.state import StateLayout, offsets
 
 
 def random_state(model: SnakeModel, rng: np.random.Generator) -> np.ndarray:

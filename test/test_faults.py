@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
+from support.ros import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until
 
 from snake_sim import topics
-from snake_sim.bag.recorder_node import DRAIN_LIMIT
-from snake_sim.ros_interface import QOS_LATCHED, joint_names, to_stamp
+from snake_sim.bag.ros.recorder_node import DRAIN_LIMIT
+from snake_sim.ros.interface import QOS_LATCHED, joint_names, to_stamp
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
@@ -177,7 +177,7 @@ def test_a_second_swim_on_a_busy_domain_is_refused_and_the_first_is_undisturbed(
                               "--domain-id", str(domain)], env=env_for(domain), stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        from snake_energy.launch.domain import foreign_nodes
+        from snake_energy.launch.ros.domain import foreign_nodes
 
         time.sleep(4.0)  # past the first swim's own domain check
         deadline = time.monotonic() + 60

@@ -2,11 +2,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make
+from support.robots import make
 
-from snake_energy.swim import SwimOptions, initial_state, swim
-from snake_sim.fixed_step import FixedStepIntegrator, SimulationDiverged, closed_loop_fastest_rate
-from snake_sim.session import run_sampled
+from snake_energy.experiments.swim import SwimOptions, initial_state, swim
+from snake_sim.engine.session import run_sampled
+from snake_sim.physics.fixed_step import FixedStepIntegrator, SimulationDiverged, closed_loop_fastest_rate
 
 
 @pytest.fixture(scope="module")

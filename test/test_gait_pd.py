@@ -2,12 +2,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make
+from support.robots import make
 
 from snake_control.controller import GaitController
 from snake_control.gait import Gait, GaitError, eel_like, scaling
 from snake_control.pd import ControllerError, JointPD
-from snake_energy.swim import SwimOptions, swim
+from snake_energy.experiments.swim import SwimOptions, swim
 
 
 def test_gait_derivatives_match_finite_differences():
@@ -87,7 +87,7 @@ def test_pd_tracking_error_decays_from_an_offset_start():
     model, ctrl = make(5, omega=60, delta=30)
     from scipy.integrate import solve_ivp
 
-    from snake_energy.swim import closed_loop_rhs, initial_state
+    from snake_energy.experiments.swim import closed_loop_rhs, initial_state
 
     x0 = initial_state(model, ctrl)
     x0[:5] += model.mats.heading_from_joints @ np.append(np.full(4, math.radians(10)), 0.0)

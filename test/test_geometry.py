@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 
-from snake_sim.geometry import crossing_links, first_crossing, max_joint_angle
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.geometry import crossing_links, first_crossing, max_joint_angle
+from snake_sim.robot.params import load_preset
 
 
 def state(model, phi):
@@ -36,7 +36,7 @@ def test_max_joint_angle_over_a_trajectory():
 
 
 def test_a_swim_reports_its_largest_joint_angle_and_when_links_cross():
-    from snake_energy.swim import SwimOptions, simulate_swim
+    from snake_energy.experiments.swim import SwimOptions, simulate_swim
 
     paper = simulate_swim(distance=0.05, options=SwimOptions(t_max=2.0))
     assert paper.first_link_crossing is None and abs(math.degrees(paper.max_joint_angle) - 20.0) < 0.5
@@ -45,7 +45,7 @@ def test_a_swim_reports_its_largest_joint_angle_and_when_links_cross():
 
 
 def test_link_ends_of_many_states_equal_the_model_s_joint_positions():
-    from snake_sim.geometry import link_ends
+    from snake_sim.robot.geometry import link_ends
 
     model = SnakeModel(load_preset("paper", n=6))
     rng = np.random.default_rng(3)
@@ -60,8 +60,8 @@ def test_the_fast_path_reports_the_same_validity_as_the_reference():
     from snake_control.controller import GaitController
     from snake_control.gait import Gait
     from snake_control.pd import JointPD
-    from snake_energy.fast_swim import fast_swim
-    from snake_energy.swim import SwimOptions, swim
+    from snake_energy.experiments.fast_swim import fast_swim
+    from snake_energy.experiments.swim import SwimOptions, swim
 
     for n, alpha in ((10, 20.0), (20, 50.0)):
         model = SnakeModel(load_preset("paper", n=n))
@@ -73,7 +73,7 @@ def test_the_fast_path_reports_the_same_validity_as_the_reference():
 
 
 def test_body_states_have_the_joint_angles_and_the_crossings_of_any_pose_with_them():
-    from snake_sim.geometry import body_states
+    from snake_sim.robot.geometry import body_states
 
     model = SnakeModel(load_preset("paper", n=4))
     phi = np.array([[0.0, 0.0, 0.0], [math.radians(150), math.radians(150), 0.0]])

@@ -74,7 +74,7 @@ def gait_controller(shape: str) -> GaitController:
 
 
 def swim(shape="lateral_undulation", waypoints=STRAIGHT, current=(0.0, 0.0), **kw):
-    from snake_energy.path_swim import path_swim
+    from snake_energy.experiments.path_swim import path_swim
 
     pose = kw.pop("initial_pose", (0.0, 1.0, 0.0))
     t_max = kw.pop("t_max", 300.0)
@@ -116,7 +116,7 @@ def test_a_path_with_turns_is_completed():
 
 @pytest.mark.slow
 def test_snake_swim_follows_a_path_file(tmp_path, capsys):
-    from snake_energy.swim_cli import main
+    from snake_energy.experiments.swim_cli import main
 
     path = tmp_path / "line.yaml"
     path.write_text("waypoints: [[0, 0], [6, 0]]\nguidance: ilos\nlookahead: 3.0\n")
@@ -136,9 +136,9 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     import subprocess
     import sys
 
-    from ros_helpers import cpu_load, env_for, fresh_domain
+    from support.ros import cpu_load, env_for, fresh_domain
 
-    from snake_energy.path_swim import path_swim
+    from snake_energy.experiments.path_swim import path_swim
 
     path = tmp_path / "line.yaml"
     path.write_text("waypoints: [[0, 0], [3, 0]]\nguidance: ilos\nlookahead: 1.5\n")
@@ -168,7 +168,7 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
     assert analysis["path_length"] == pytest.approx(3.0)
     assert analysis["energy_per_meter"] == pytest.approx(analysis["energy"] / 3.0)
     assert (bag / "analysis" / "path_following.png").stat().st_size > 10_000
-    from conftest import read_all
+    from support.bags import read_all
 
     recorded = read_all(bag)  # the live monitor's path figures, as it published them
     assert recorded[topics.energy("energy_per_meter")][-1][1].data == pytest.approx(analysis["energy_per_meter"],
@@ -178,8 +178,8 @@ def test_the_same_path_through_the_nodes_gives_the_ros_free_result(tmp_path):
 
 
 def test_a_custom_study_sweeps_gaits_along_a_path_with_a_current(tmp_path):
-    from snake_energy.study.grid import GridError, custom_cases
-    from snake_energy.study.runner import run_case
+    from snake_energy.experiments.study.grid import GridError, custom_cases
+    from snake_energy.experiments.study.runner import run_case
 
     (tmp_path / "line.yaml").write_text("waypoints: [[0, 0], [3, 0]]\nguidance: ilos\n")
     (tmp_path / "grid.yaml").write_text("n: 5\nalpha: [20, 30]\ncurrent_y: 0.02\npath: line.yaml\nstart_y: 0.3\n")
@@ -198,10 +198,10 @@ def test_a_lockstep_controller_waits_for_the_offset_of_the_last_odometry_and_giv
     import math
     import time
 
-    from ros_helpers import DEEP, fresh_domain, listener, nodes, spin_until
     from sensor_msgs.msg import JointState
+    from support.ros import DEEP, fresh_domain, listener, nodes, spin_until
 
-    from snake_sim import ros_interface as ros
+    from snake_sim.ros import interface as ros
 
     domain = fresh_domain()
     names = ros.joint_names(10)
@@ -253,12 +253,12 @@ def test_a_quiet_loop_gets_the_guidance_answer_again():
     # swim for joint_offset_wait and then give up the deterministic schedule.
     import rclpy
     from nav_msgs.msg import Odometry
-    from ros_helpers import DEEP, fresh_domain, spin_until
     from sensor_msgs.msg import JointState
+    from support.ros import DEEP, fresh_domain, spin_until
 
-    from snake_control.guidance_node import RESEND_AFTER, GuidanceNode
-    from snake_sim import ros_interface as ros
+    from snake_control.ros.guidance_node import RESEND_AFTER, GuidanceNode
     from snake_sim import stamps
+    from snake_sim.ros import interface as ros
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())
@@ -291,13 +291,13 @@ def test_the_guidance_pauses_the_simulator_before_answering_the_odometry_that_co
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
-    from ros_helpers import DEEP, fresh_domain, spin_until
     from sensor_msgs.msg import JointState
     from std_srvs.srv import SetBool
+    from support.ros import DEEP, fresh_domain, spin_until
 
-    from snake_control.guidance_node import GuidanceNode
-    from snake_sim import ros_interface as ros
+    from snake_control.ros.guidance_node import GuidanceNode
     from snake_sim import stamps
+    from snake_sim.ros import interface as ros
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=fresh_domain())

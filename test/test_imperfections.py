@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from snake_sim.imperfections import DelayLine, Imperfections, StateChannel
-from snake_sim.servo import JointCommand
-from snake_sim.simulator_config import SimulatorConfig
+from snake_sim.engine.imperfections import DelayLine, Imperfections, StateChannel
+from snake_sim.engine.simulator_config import SimulatorConfig
+from snake_sim.physics.servo import JointCommand
 
 
 def test_a_delay_line_delivers_after_its_latency_in_order_and_loses_what_it_must():
@@ -96,8 +96,8 @@ def test_when_commands_stop_the_joints_do_what_command_timeout_action_says(actio
 
 def rehearsal_run(seed: int, duration: float = 1.0):
     from snake_control import Gait, GaitController, JointPD
-    from snake_energy.swim import initial_state
-    from snake_sim.session import run_sampled
+    from snake_energy.experiments.swim import initial_state
+    from snake_sim.engine.session import run_sampled
 
     config = SimulatorConfig(encoder_resolution=1e-3, angle_noise=2e-4, rate_noise=5e-3, state_latency=2,
                              state_jitter=1, state_loss=0.02, command_latency=1, command_jitter=1,
@@ -124,7 +124,7 @@ def test_lockstep_with_a_late_lossy_bus_repeats_exactly_from_the_same_seed():
 def test_ros2_control_targets_step_a_lockstep_session_behind_a_late_bus():
     """Joint targets answer whatever state was delivered last (newest_stamp) and act from each period's
     own state, with a bus as without one."""
-    from snake_sim.topic_commands import TopicCommands
+    from snake_sim.ros.topic_commands import TopicCommands
 
     session = SimulatorConfig(hardware_interface="topic_based", state_latency=2, command_latency=1,
                               imperfection_seed=2).session()

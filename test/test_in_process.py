@@ -1,6 +1,6 @@
-"""The composed nodes' hand-off queue (snake_sim.in_process.Trampoline), with a stand-in executor."""
+"""The composed nodes' hand-off queue (snake_sim.ros.in_process.Trampoline), with a stand-in executor."""
 
-from snake_sim.in_process import Trampoline
+from snake_sim.ros.in_process import Trampoline
 
 
 class TaskQueue:

@@ -9,12 +9,12 @@ import pytest
 import yaml
 from scipy.integrate import solve_ivp
 
-from snake_sim.fixed_step import FixedStepIntegrator
-from snake_sim.model import SnakeModel
-from snake_sim.params import ParameterError, config_dir, load_preset, params_from_mapping
-from snake_sim.robot_description import urdf
-from snake_sim.servo import JointCommand, ServoSetpoint, impedance_torque, motor_torque, stop_torque
-from snake_sim.simulator_config import SimulatorConfig
+from snake_sim.engine.simulator_config import SimulatorConfig
+from snake_sim.physics.fixed_step import FixedStepIntegrator
+from snake_sim.physics.model import SnakeModel
+from snake_sim.physics.servo import JointCommand, ServoSetpoint, impedance_torque, motor_torque, stop_torque
+from snake_sim.robot.params import ParameterError, config_dir, load_preset, params_from_mapping
+from snake_sim.robot.robot_description import urdf
 
 
 def robot_file(tmp_path, limits) -> str:
@@ -133,9 +133,9 @@ def test_a_stiff_stop_holds_the_joint_at_three_substeps_per_period(tmp_path):
 
 def test_the_continuous_engines_refuse_a_robot_whose_joints_saturate(tmp_path):
     from snake_control import Gait, GaitController, JointPD
-    from snake_energy.fast_swim import fast_swim
-    from snake_energy.swim import swim
-    from snake_sim.model import SnakeModel
+    from snake_energy.experiments.fast_swim import fast_swim
+    from snake_energy.experiments.swim import swim
+    from snake_sim.physics.model import SnakeModel
 
     model = SnakeModel(load_preset(robot_file(tmp_path, {"effort": 0.5})))
     controller = GaitController(Gait.from_degrees(model.n, 20.0, 70.0, 20.0, 0.0), JointPD.create(model.n - 1))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from snake_sim.lateness import CEILING, RESOLUTION, LatenessWindow
+from snake_sim.engine.lateness import CEILING, RESOLUTION, LatenessWindow
 
 
 def nearest_rank(values, qs):

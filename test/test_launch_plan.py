@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from snake_energy.launch.domain import choose_domain
 from snake_energy.launch.plan import (
     CLOSED_LOOP,
     LaunchError,
@@ -17,6 +16,7 @@ from snake_energy.launch.plan import (
     node_parameters,
     parse_cpus,
 )
+from snake_energy.launch.ros.domain import choose_domain
 from snake_sim import defaults
 
 ROOT = Path(__file__).resolve().parent.parent

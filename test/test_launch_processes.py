@@ -91,7 +91,7 @@ def test_the_recorder_keeps_its_last_line_for_the_error_report(tmp_path):
 
 
 def test_a_programs_own_arguments_are_split_from_its_ros_arguments():
-    from snake_sim.ros_interface import split_ros_args
+    from snake_sim.ros.interface import split_ros_args
 
     own, ros = split_ros_args(["play", "BAG", "--remap", "/a:=/b", "--ros-args", "-p", "x:=1", "--", "-l"])
     assert own == ["play", "BAG", "--remap", "/a:=/b", "-l"] and ros == ["play", "--ros-args", "-p", "x:=1"]
@@ -104,7 +104,7 @@ def test_a_childs_end_is_described_by_its_code_or_its_signal():
 
 
 def test_a_gated_node_joins_the_domain_the_launcher_names_or_leaves_quietly(monkeypatch):
-    from snake_sim.launch_gate import GATE_ENV, wait_for_launcher
+    from snake_sim.ros.launch_gate import GATE_ENV, wait_for_launcher
 
     def gate(text: str | None) -> None:
         read_end, write_end = os.pipe()

@@ -154,8 +154,8 @@ def test_the_swim_fails_when_its_summary_and_its_bag_disagree():
 
 def test_a_short_swims_analysis_prints_after_its_json_round_trip():
     """A swim shorter than a gait cycle has no tracking error or P_avg: None after json_safe, never a crash."""
-    from snake_energy.analyze import format_summary
-    from snake_energy.json_output import json_safe
+    from snake_energy.analysis.analyze import format_summary
+    from snake_sim.cli.json_output import json_safe
 
     summary = json_safe({"cycles": 0, "gait_period": 5.14, "sim_time": 3.0, "first_stamp": None,
                          "v_bar": math.nan, "p_avg": math.nan, "energy": 1.8, "cot": 0.05, "distance": 0.56,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
-from conftest import make
+from support.robots import make
 
-from snake_sim.model import SnakeModel, closed_form_accelerations, constant_matrices, newton_euler_link_balance
-from snake_sim.params import load_preset
+from snake_sim.physics.model import SnakeModel, closed_form_accelerations, constant_matrices, newton_euler_link_balance
+from snake_sim.robot.params import load_preset
 
 
 @pytest.mark.parametrize("n", [2, 3, 5, 10, 20])

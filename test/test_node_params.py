@@ -8,8 +8,8 @@ import pytest
 from snake_control.controller_config import ControllerConfig
 from snake_control.guidance_config import GuidanceConfig
 from snake_energy.monitor_config import MonitorConfig
+from snake_sim.engine.simulator_config import SimulatorConfig
 from snake_sim.node_params import ParamInfo, check_ranges, help_text, parameters, runtime_names
-from snake_sim.simulator_config import SimulatorConfig
 
 CONFIGS = (SimulatorConfig, ControllerConfig, MonitorConfig, GuidanceConfig)
 
@@ -52,8 +52,8 @@ def test_the_help_text_lists_every_parameter_with_its_facts():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("module", ["snake_sim.simulator_node", "snake_control.controller_node",
-                                    "snake_energy.monitor_node", "snake_control.guidance_node"])
+@pytest.mark.parametrize("module", ["snake_sim.ros.simulator_node", "snake_control.ros.controller_node",
+                                    "snake_energy.ros.monitor_node", "snake_control.ros.guidance_node"])
 def test_every_node_answers_help_without_starting(module):
     r = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.startswith("usage: ") and "parameters" in r.stdout

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from snake_control.gait import GaitError, LinearEnvelope, eel_like, gait_from_parameters, scaling
-from snake_energy import optimize as opt
+from snake_energy.experiments import optimize as opt
 
 SPACE = opt.SearchSpace()
 ROBOT = opt.Robot(n=5)
@@ -99,7 +99,7 @@ def test_the_envelope_family_contains_the_papers_gaits():
 def test_the_params_file_keeps_the_swim_setup_and_sets_the_gait():
     best = opt.Evaluation(params={"alpha": 30.0, "omega": 90.0, "delta": 40.0, "tail": 0.9, "head": 0.3},
                           v_bar=0.1, p_avg=0.05, cot=0.01)
-    from snake_sim.params import config_dir
+    from snake_sim.robot.params import config_dir
 
     text = opt.params_file_text(best, "envelope", opt.Robot(n=5), (config_dir() / "swim.yaml").read_text())
     data = yaml.safe_load(text)
@@ -111,10 +111,10 @@ def test_the_params_file_keeps_the_swim_setup_and_sets_the_gait():
 
 @pytest.mark.slow
 def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
-    from ros_helpers import env_for, fresh_domain
+    from support.ros import env_for, fresh_domain
 
     out = tmp_path / "opt"
-    r = subprocess.run([sys.executable, "-m", "snake_energy.optimize_cli", "--n", "5", "--gait", "envelope",
+    r = subprocess.run([sys.executable, "-m", "snake_energy.experiments.optimize_cli", "--n", "5", "--gait", "envelope",
                         "--evaluations", "40", "--seed", "2", "--out", str(out), "--json", "--no-progress",
                         "--min-speed", "0.15"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -145,7 +145,7 @@ def test_cli_writes_every_output_and_best_yaml_runs_through_the_nodes(tmp_path):
     (["--preset", "/nonexistent/robot.yaml"], "robot file not found"),
 ])
 def test_impossible_search_settings_are_one_line_errors(argv, message, capsys):
-    from snake_energy.optimize_cli import main
+    from snake_energy.experiments.optimize_cli import main
 
     assert main(argv) == 2
     err = capsys.readouterr().err
@@ -153,7 +153,7 @@ def test_impossible_search_settings_are_one_line_errors(argv, message, capsys):
 
 
 def test_best_yaml_is_the_least_power_gait_fast_enough_else_the_fastest():
-    from snake_energy.optimize import Evaluation, choose_best
+    from snake_energy.experiments.optimize import Evaluation, choose_best
 
     def gait(v: float, p: float) -> Evaluation:
         return Evaluation(params={"alpha": 20.0, "omega": 70.0, "delta": 20.0}, v_bar=v, p_avg=p, cot=p / v)

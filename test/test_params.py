@@ -3,7 +3,14 @@ from pathlib import Path
 
 import pytest
 
-from snake_sim.params import Geometry, ParameterError, RobotParams, load_preset, params_from_geometry, preset_names
+from snake_sim.robot.params import (
+    Geometry,
+    ParameterError,
+    RobotParams,
+    load_preset,
+    params_from_geometry,
+    preset_names,
+)
 
 BASE = dict(n=10, l=0.07, m=0.6597, c_t=0.2639, c_n=8.4, mu_n=0.3958, lambda1=2.2988e-7, lambda2=4.3103e-4,
             lambda3=2.2629e-5)
@@ -93,7 +100,7 @@ def test_a_bad_robot_file_is_one_clear_parameter_error(tmp_path, monkeypatch, te
 
 
 def test_a_robot_files_own_n_and_current_are_used_unless_overridden(tmp_path, monkeypatch):
-    from snake_energy.swim import SwimOptions, simulate_swim
+    from snake_energy.experiments.swim import SwimOptions, simulate_swim
 
     _robot_dir(tmp_path, monkeypatch, {"five": "n: 5\ncurrent: [0.1, 0.0]\ngeometry:\n  l: 0.07\n"})
     result = simulate_swim(preset="five", distance=0.01, options=SwimOptions(t_max=2.0))

@@ -11,11 +11,11 @@ import pytest
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
-from snake_energy.fast_swim import fast_swim
-from snake_energy.periodic import SteadyCycle
-from snake_energy.swim import SwimOptions, swim
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
+from snake_energy.experiments.fast_swim import fast_swim
+from snake_energy.experiments.periodic import SteadyCycle
+from snake_energy.experiments.swim import SwimOptions, swim
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
 
 TIGHT = 1e-7
 

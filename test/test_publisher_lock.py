@@ -1,6 +1,6 @@
 """The first publisher of an input is locked in; another one makes the node refuse and report."""
 
-from snake_sim.publisher_lock import PublisherLock
+from snake_sim.ros.publisher_lock import PublisherLock
 
 SIM, STRAY, RESTARTED = b"\x01" * 16, b"\x02" * 16, b"\x03" * 16
 

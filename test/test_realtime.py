@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ns, read_all
-from ros_helpers import env_for, fresh_domain
+from support.bags import ns, read_all
+from support.ros import env_for, fresh_domain
 
 from snake_sim import topics
 

@@ -7,9 +7,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
-from snake_sim.robot_description import BASE_FRAME, ODOM_FRAME, frames, joint_names, link_names, link_radius, urdf
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
+from snake_sim.robot.robot_description import BASE_FRAME, ODOM_FRAME, frames, joint_names, link_names, link_radius, urdf
 
 
 def compose(a, b):

@@ -7,15 +7,15 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import DEEP, fresh_domain, listener, nodes, simulator_status, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+from support.ros import DEEP, fresh_domain, listener, nodes, simulator_status, spin_until
 
 from snake_control.gait import Gait
 from snake_sim import topics
-from snake_sim.cdr import JointStateEncoder, decode_joint_state
-from snake_sim.ros_interface import joint_names, to_stamp
+from snake_sim.ros.cdr import JointStateEncoder, decode_joint_state
+from snake_sim.ros.interface import joint_names, to_stamp
 from snake_sim.stamps import stamp_ns
 
 pytestmark = pytest.mark.slow  # every test here starts processes
@@ -226,8 +226,8 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
     stand-in for the controller manager with TopicBasedSystem and a forward position controller."""
     from std_msgs.msg import String
 
-    from snake_control.topic_based_stand_in import COMMANDS_QOS, TopicBasedStandIn
-    from snake_sim.ros_interface import QOS_LATCHED
+    from snake_control.ros.topic_based_stand_in import COMMANDS_QOS, TopicBasedStandIn
+    from snake_sim.ros.interface import QOS_LATCHED
 
     gait = Gait.from_degrees(N, 20.0, 70.0, 20.0, 0.0)
     domain = fresh_domain()
@@ -262,11 +262,11 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
     assert max(error) < math.radians(3.0)
     # The same commands on the ROS-free session give the same states: the node only converts messages.
     import yaml
-    from ros_helpers import PARAMS
+    from support.ros import PARAMS
 
     from snake_energy.launch.plan import derived_overrides
-    from snake_sim.simulator_config import SimulatorConfig
-    from snake_sim.topic_commands import TopicCommands
+    from snake_sim.engine.simulator_config import SimulatorConfig
+    from snake_sim.ros.topic_commands import TopicCommands
 
     values = yaml.safe_load(PARAMS.read_text())["simulator"]["ros__parameters"]
     overrides = (o.split(":=") for o in derived_overrides(PARAMS, 0.0)["simulator"])

@@ -6,22 +6,22 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_helpers import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until, unpause
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from support.ros import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until, unpause
 
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
-from snake_energy.swim import SwimOptions, initial_state, swim
+from snake_energy.experiments.swim import SwimOptions, initial_state, swim
 from snake_sim import topics
-from snake_sim.cdr import JointStateEncoder
-from snake_sim.fixed_step import FixedStepIntegrator
-from snake_sim.imperfections import StateChannel
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
-from snake_sim.ros_interface import joint_names, to_stamp
-from snake_sim.session import run_sampled
+from snake_sim.engine.imperfections import StateChannel
+from snake_sim.engine.session import run_sampled
+from snake_sim.physics.fixed_step import FixedStepIntegrator
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
+from snake_sim.ros.cdr import JointStateEncoder
+from snake_sim.ros.interface import joint_names, to_stamp
 from snake_sim.stamps import stamp_ns
 
 pytestmark = pytest.mark.slow  # every test here starts processes
@@ -68,8 +68,8 @@ LATE_AND_LOSSY = {**NOISY, "state_latency": 2, "state_jitter": 1, "state_loss": 
 def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from_the_same_seed(imperfect):
     """The imperfections are seeded draws in a fixed order: the nodes' run is the ROS-free run with the
     same sensors and bus, to rounding, so a rehearsal repeats exactly."""
-    from snake_sim.imperfections import DelayLine
-    from snake_sim.simulator_config import SimulatorConfig
+    from snake_sim.engine.imperfections import DelayLine
+    from snake_sim.engine.simulator_config import SimulatorConfig
 
     duration = 2.0
     domain = fresh_domain()
@@ -129,7 +129,7 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
 def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
     import json
 
-    from conftest import ns, read_all
+    from support.bags import ns, read_all
 
     domain = fresh_domain()
     bag = tmp_path / "bag"
@@ -168,9 +168,9 @@ def test_composed_swim_is_the_same_lockstep_in_one_process(tmp_path):
 def test_the_composed_process_can_record_in_process_too(tmp_path):
     import signal
 
-    from conftest import ns, read_all
+    from support.bags import ns, read_all
 
-    from snake_sim.bag.recorder_node import DRAIN_LIMIT
+    from snake_sim.bag.ros.recorder_node import DRAIN_LIMIT
 
     domain = fresh_domain()
     with nodes(domain, {"simulator": ["start_paused:=true"]}, distance=1000.0, composed=True,
@@ -282,15 +282,18 @@ def test_bad_commands_are_rejected_and_the_simulation_continues():
 
 def test_invalid_parameters_are_refused_with_a_reason():
     domain = fresh_domain()
-    for module, param, needle in (("snake_sim.simulator_node", "simulator:control_period:=-0.001", "control_period"),
-                                  ("snake_sim.simulator_node", "preset:=nope", "unknown robot preset"),
-                                  ("snake_control.controller_node", "controller:omega:=-1.0", "omega must be > 0"),
-                                  ("snake_control.controller_node", "controller:gait:=crawl", "gait must be one of"),
-                                  ("snake_sim.simulator_node", "simulator:substeps:=1000000000", "substeps must be"),
-                                  ("snake_sim.simulator_node", "simulator:n:=2.5", "n"),
-                                  ("snake_energy.monitor_node", "energy_monitor:energy_source:=bogus",
+    for module, param, needle in (("snake_sim.ros.simulator_node", "simulator:control_period:=-0.001",
+                                   "control_period"),
+                                  ("snake_sim.ros.simulator_node", "preset:=nope", "unknown robot preset"),
+                                  ("snake_control.ros.controller_node", "controller:omega:=-1.0", "omega must be > 0"),
+                                  ("snake_control.ros.controller_node", "controller:gait:=crawl",
+                                   "gait must be one of"),
+                                  ("snake_sim.ros.simulator_node", "simulator:substeps:=1000000000",
+                                   "substeps must be"),
+                                  ("snake_sim.ros.simulator_node", "simulator:n:=2.5", "n"),
+                                  ("snake_energy.ros.monitor_node", "energy_monitor:energy_source:=bogus",
                                    "energy_source must be one of"),
-                                  ("snake_control.controller_node", "controller:delta:=1e308", "delta must be")):
+                                  ("snake_control.ros.controller_node", "controller:delta:=1e308", "delta must be")):
         r = subprocess.run([sys.executable, "-m", module, "--ros-args", "--params-file", str(PARAMS), "-p", param],
                            env=env_for(domain), capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (param, r.stderr)
@@ -300,7 +303,7 @@ def test_invalid_parameters_are_refused_with_a_reason():
 def test_the_hil_rehearsal_repeats_from_its_seed_in_lockstep():
     import json
 
-    from ros_helpers import ROOT
+    from support.ros import ROOT
 
     def rehearse() -> dict:
         domain = fresh_domain()
@@ -324,7 +327,7 @@ def test_swim_runs_the_simulator_as_hardware_for_a_ros2_control_style_controller
     import json
 
     import yaml
-    from ros_helpers import ROOT
+    from support.ros import ROOT
 
     from snake_sim.bag.reader import BagReader
 
@@ -333,7 +336,7 @@ def test_swim_runs_the_simulator_as_hardware_for_a_ros2_control_style_controller
     params_file = tmp_path / "topic_based.yaml"
     params_file.write_text(yaml.safe_dump(params))
     domain = fresh_domain()
-    stand_in = subprocess.Popen([sys.executable, "-m", "snake_control.topic_based_stand_in", "--rate", "0"],
+    stand_in = subprocess.Popen([sys.executable, "-m", "snake_control.ros.topic_based_stand_in", "--rate", "0"],
                                 env=env_for(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         r = subprocess.run([sys.executable, "-m", "snake_energy.launch", "--params-file", str(params_file),

@@ -3,13 +3,13 @@ anchored at the state they answer, stop at distance, pause and reset."""
 
 import numpy as np
 import pytest
-from conftest import make
+from support.robots import make
 
-from snake_energy.swim import initial_state
-from snake_sim.fixed_step import FixedStepIntegrator
-from snake_sim.servo import CommandAnchor, JointCommand
-from snake_sim.session import MAX_BEHIND, MAX_CATCH_UP, Event, SimulationSession, run_sampled
-from snake_sim.simulator_config import SimulatorConfig
+from snake_energy.experiments.swim import initial_state
+from snake_sim.engine.session import MAX_BEHIND, MAX_CATCH_UP, Event, SimulationSession, run_sampled
+from snake_sim.engine.simulator_config import SimulatorConfig
+from snake_sim.physics.fixed_step import FixedStepIntegrator
+from snake_sim.physics.servo import CommandAnchor, JointCommand
 
 DT_NS = 1_000_000
 
@@ -275,7 +275,7 @@ def test_only_runtime_parameters_change_while_the_simulator_runs():
 def test_realtime_deadlines_drive_the_spin_loop_on_schedule(robot):
     # ros_interface.spin runs the ticks at their deadlines (no 1 kHz rclpy timer) and waits no longer
     # than until the next one.
-    from snake_sim.ros_interface import Ticks, spin
+    from snake_sim.ros.interface import Ticks, spin
 
     s, _, clock = session_for(robot, mode="realtime")
     lockstep, _, _ = session_for(robot)

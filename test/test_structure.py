@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from snake_sim import defaults
-from snake_sim.simulator_config import SimulatorConfig
+from snake_sim.engine.simulator_config import SimulatorConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("snake_sim", "snake_control", "snake_energy")
@@ -53,8 +53,8 @@ def test_the_three_packages_import_each_other_in_one_direction_only():
 
 
 def test_the_cycle_check_finds_a_cycle(tmp_path, monkeypatch):
-    for package, imports in (("snake_sim", "snake_control.gait"), ("snake_control", "snake_sim.model"),
-                             ("snake_energy", "snake_sim.model")):
+    for package, imports in (("snake_sim", "snake_control.gait"), ("snake_control", "snake_sim.physics.model"),
+                             ("snake_energy", "snake_sim.physics.model")):
         (tmp_path / package).mkdir()
         (tmp_path / package / "m.py").write_text(f"import {imports}\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
@@ -69,29 +69,70 @@ def run_isolated(code: str) -> str:
     return r.stdout.strip()
 
 
-# The ROS glue and the nodes (docs/architecture.md); every other module is a ROS-free core.
-ROS_MODULES = {"snake_sim.ros_interface", "snake_sim.body_messages", "snake_sim.bag.ros_qos",
-               "snake_energy.composed", "snake_energy.launch.watcher", "snake_control.topic_based_stand_in"}
+ROS_FOLDER = "ros"  # docs/architecture.md: only modules in a folder of this name may import rclpy
+ROS_PACKAGES = ("rclpy", "rosidl_runtime_py", "rosgraph_msgs", "sensor_msgs", "std_msgs", "geometry_msgs",
+                "nav_msgs", "visualization_msgs", "diagnostic_msgs", "tf2_msgs", "rosbag2_interfaces",
+                "rcl_interfaces", "builtin_interfaces", "std_srvs")
+
+
+def in_ros_folder(path: Path) -> bool:
+    return ROS_FOLDER in path.relative_to(ROOT).parts[:-1]
+
+
+def module_files() -> list[Path]:
+    return [path for package in PACKAGES for path in sorted((ROOT / package).rglob("*.py"))]
 
 
 def project_modules() -> list[str]:
+    """Every module outside a ``ros`` folder: the ROS-free cores."""
     names = []
-    for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
-            names.append(module.removesuffix(".__init__").removesuffix(".__main__"))
-    return sorted({m for m in names if not (m.endswith("_node") or m in ROS_MODULES or m.endswith("__main__"))})
+    for path in module_files():
+        if in_ros_folder(path):
+            continue
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        names.append(module.removesuffix(".__init__"))
+    return sorted({m for m in names if not m.endswith("__main__")})
 
 
-def test_every_module_outside_the_ros_glue_is_a_core():
+def ros_imports(path: Path) -> list[str]:
+    """The ROS packages a module imports anywhere (also inside functions)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        found += [name for name in names if name.split(".")[0] in ROS_PACKAGES]
+    return found
+
+
+def test_only_modules_in_a_ros_folder_import_ros():
+    offenders = {str(p.relative_to(ROOT)): ros_imports(p) for p in module_files()
+                 if not in_ros_folder(p) and ros_imports(p)}
+    assert not offenders, f"ROS imported outside a ros/ folder: {offenders}"
+    nodes = [p for p in module_files() if p.stem.endswith("_node")]
+    assert nodes and all(in_ros_folder(p) for p in nodes), [str(p) for p in nodes if not in_ros_folder(p)]
+
+
+def test_the_folder_rule_sees_an_import_inside_a_function(tmp_path, monkeypatch):
+    (tmp_path / "snake_sim" / "ros").mkdir(parents=True)
+    core, glue = tmp_path / "snake_sim" / "core.py", tmp_path / "snake_sim" / "ros" / "glue.py"
+    core.write_text("def f():\n    from rclpy.node import Node\n")
+    glue.write_text("import rclpy\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    assert ros_imports(core) == ["rclpy.node"] and not in_ros_folder(core) and in_ros_folder(glue)
+
+
+def test_every_module_outside_a_ros_folder_is_a_core():
     cores = project_modules()
-    assert "snake_sim.session" in cores and "snake_energy.launch.plan" in cores and "snake_sim.topics" in cores
-    assert not any(m.endswith("_node") for m in cores)
+    assert "snake_sim.engine.session" in cores and "snake_energy.launch.plan" in cores and "snake_sim.topics" in cores
+    assert not any(m.endswith("_node") or ".ros." in m for m in cores)
 
 
 @pytest.mark.slow
 def test_the_ros_free_cores_do_not_load_rclpy():
-    modules = [m for m in project_modules() if not m.endswith(".__main__")]
+    modules = project_modules()
     code = (f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')))")
     assert run_isolated(code) == "[]"
@@ -170,7 +211,7 @@ def test_the_circle_check_finds_a_circle(tmp_path, monkeypatch):
 
 def test_each_xdist_worker_takes_its_own_ros_domains(monkeypatch):
     """ROS tests run on both workers at once: their domain ids never meet, and stay valid ids."""
-    from domains import worker_domain
+    from support.domains import worker_domain
 
     taken = {}
     for worker in ("gw0", "gw1"):

@@ -9,9 +9,9 @@ import pytest
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
 from snake_control.pd import JointPD
-from snake_energy.fast_swim import fast_swim
-from snake_energy.study.analysis import delta_max, monotone, properties, typical_delta_max, unimodal
-from snake_energy.study.grid import (
+from snake_energy.experiments.fast_swim import fast_swim
+from snake_energy.experiments.study.analysis import delta_max, monotone, properties, typical_delta_max, unimodal
+from snake_energy.experiments.study.grid import (
     DELTAS,
     Case,
     GridError,
@@ -20,10 +20,10 @@ from snake_energy.study.grid import (
     study_cases,
     variant_cases,
 )
-from snake_energy.study.runner import run_case, run_cases
-from snake_energy.swim import SwimOptions, swim
-from snake_sim.model import SnakeModel
-from snake_sim.params import load_preset
+from snake_energy.experiments.study.runner import run_case, run_cases
+from snake_energy.experiments.swim import SwimOptions, swim
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
 
 KEYS = ("v_bar", "p_avg", "v_bar_whole_run", "p_avg_whole_run", "energy", "cot", "time_to_distance", "distance")
 
@@ -68,8 +68,8 @@ def test_fast_path_at_the_paper_tolerance_is_close_and_rejects_bad_input():
 
 def test_the_closed_loop_does_not_depend_on_the_position():
     """The compiled Jacobian skips the CM position's columns: translation invariance, current included."""
-    from snake_energy.fast_swim import FEEDFORWARD_CODES, closed_loop_rhs
-    from snake_sim import fast
+    from snake_energy.experiments.fast_swim import FEEDFORWARD_CODES, closed_loop_rhs
+    from snake_sim.physics import fast
 
     n = 6
     model = SnakeModel(load_preset("paper", n=n, current=(0.07, -0.03)))
@@ -176,7 +176,7 @@ def test_properties_pass_and_fail_on_synthetic_data():
     verdicts = {p.name: p.verdict for p in properties(only_fig3)}
     assert verdicts["Property 1"] == verdicts["Property 2"] == "PASS"
     assert {verdicts[f"Property {k}"] for k in (3, 4, 5, 6)} == {"not computed"}
-    from snake_energy.study.report import delta_max_section
+    from snake_energy.experiments.study.report import delta_max_section
 
     lateral = [line for line in delta_max_section(only_fig3) if line.startswith("| lateral undulation")]
     assert lateral and all(line.endswith("| not computed |") for line in lateral)
@@ -191,7 +191,7 @@ def test_runner_keeps_order_and_reports_failures():
 
 
 def test_rows_flag_folded_bodies_and_joint_angles_beyond_the_limit(tmp_path):
-    from snake_energy.study.report import write_report
+    from snake_energy.experiments.study.report import write_report
 
     fine = run_case(Case("custom", 10, "lateral_undulation", 20.0, 70.0, 20.0, distance=0.05), t_max=2.0)
     assert math.isnan(fine["links_cross_at"]) and not fine["beyond_joint_limit"]
@@ -219,7 +219,7 @@ def test_dask_local_cluster_runs_the_same_rows():
 
 
 def test_snake_study_cli_writes_csv_figures_and_report(tmp_path):
-    from snake_energy.study.cli import main
+    from snake_energy.experiments.study.cli import main
 
     grid = tmp_path / "grid.yaml"
     grid.write_text("n: [5]\ndelta: [20, 40]\ndistance: 0.05\nomega: [90]\n")
@@ -238,7 +238,7 @@ def test_snake_study_cli_writes_csv_figures_and_report(tmp_path):
 
 
 def test_radau_constants_diagonalise_the_radau_iia_matrix():
-    from snake_energy import fast_swim as fs
+    from snake_energy.experiments import fast_swim as fs
 
     s6 = math.sqrt(6.0)
     A = np.array([[(88 - 7 * s6) / 360, (296 - 169 * s6) / 1800, (-2 + 3 * s6) / 225],
@@ -257,8 +257,8 @@ def test_a_custom_study_takes_a_robot_file_anywhere(tmp_path, capsys):
 
     import yaml
 
-    from snake_energy.study.cli import main
-    from snake_sim.params import config_dir
+    from snake_energy.experiments.study.cli import main
+    from snake_sim.robot.params import config_dir
 
     grid = tmp_path / "grid.yaml"
     grid.write_text("n: [5]\ndelta: [20]\nomega: [90]\n")

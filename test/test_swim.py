@@ -2,11 +2,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make
 from scipy.integrate import solve_ivp
+from support.robots import make
 
-from snake_energy.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs, initial_state, swim
-from snake_sim.model import fluid_power
+from snake_energy.experiments.swim import SwimOptions, closed_loop_jacobian, closed_loop_rhs, initial_state, swim
+from snake_sim.physics.model import fluid_power
 
 
 @pytest.mark.slow  # tens of seconds of integration
@@ -79,7 +79,7 @@ def test_simulate_swim_takes_a_robot_as_parameters_a_file_or_a_name(tmp_path):
     import shutil
 
     from snake_energy import simulate_swim
-    from snake_sim.params import config_dir, load_preset
+    from snake_sim.robot.params import config_dir, load_preset
 
     shutil.copy(config_dir() / "robots" / "paper.yaml", tmp_path / "mine.yaml")
     kwargs = dict(n=5, distance=0.05)

@@ -7,7 +7,7 @@ import pytest
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-CLI = [sys.executable, "-m", "snake_energy.swim_cli"]
+CLI = [sys.executable, "-m", "snake_energy.experiments.swim_cli"]
 
 
 def _run(*args):
@@ -54,8 +54,8 @@ def test_bad_arguments_exit_2_with_a_message(args, message):
 
 
 def test_outputs_under_a_file_and_binary_inputs_are_one_line_errors(tmp_path, capsys):
-    from snake_energy.optimize_cli import main as optimize
-    from snake_energy.study.cli import main as study
+    from snake_energy.experiments.optimize_cli import main as optimize
+    from snake_energy.experiments.study.cli import main as study
 
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from snake_sim.robot_description import TopicBasedHardware, urdf
-from snake_sim.servo import ServoSetpoint, impedance_torque
-from snake_sim.topic_commands import CommandRefused, TopicCommands
+from snake_sim.physics.servo import ServoSetpoint, impedance_torque
+from snake_sim.robot.robot_description import TopicBasedHardware, urdf
+from snake_sim.ros.topic_commands import CommandRefused, TopicCommands
 
 NAMES = ["joint_1", "joint_2", "joint_3"]
 KP, KD, KV = np.full(3, 200.0), np.full(3, 5.0), np.full(3, 3.0)
@@ -55,7 +55,7 @@ def test_a_message_that_cannot_be_read_is_refused_whole(names, position, velocit
 
 
 def test_the_urdf_declares_the_topic_based_hardware_with_its_topics_and_interfaces():
-    from snake_sim.params import load_preset
+    from snake_sim.robot.params import load_preset
 
     text = urdf(load_preset("paper", n=4), hardware=TopicBasedHardware("/cmd", "/states", "velocity"))
     assert "<plugin>topic_based_ros2_control/TopicBasedSystem</plugin>" in text
@@ -67,7 +67,7 @@ def test_the_urdf_declares_the_topic_based_hardware_with_its_topics_and_interfac
 
 
 def test_a_velocity_gain_the_integrator_cannot_follow_is_refused_at_start():
-    from snake_sim.simulator_config import SimulatorConfig
+    from snake_sim.engine.simulator_config import SimulatorConfig
 
     with pytest.raises(ValueError, match="velocity_gain 1e[+]09: rosenbrock would need"):
         SimulatorConfig(hardware_interface="topic_based", velocity_gain=1e9).session()
@@ -78,7 +78,7 @@ def test_a_velocity_gain_the_integrator_cannot_follow_is_refused_at_start():
 
 
 def test_realtime_holds_the_targets_and_computes_each_period_from_its_own_state():
-    from snake_sim.simulator_config import SimulatorConfig
+    from snake_sim.engine.simulator_config import SimulatorConfig
 
     clock = [0.0]
     session = SimulatorConfig(hardware_interface="topic_based", mode="realtime").session(clock=lambda: clock[0])

@@ -1,5 +1,5 @@
 import sys
 
-from .cli import main
+from snake_energy.launch.cli import main
 
 sys.exit(main())

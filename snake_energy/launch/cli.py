@@ -16,10 +16,9 @@ from pathlib import Path
 
 import yaml
 
-from snake_energy.json_output import json_safe
-
-from .plan import LaunchError, SwimPlan, build_parser, custom_data_file, make_plan
-from .processes import Children, check_plan_scheduling
+from snake_energy.launch.plan import LaunchError, SwimPlan, build_parser, custom_data_file, make_plan
+from snake_energy.launch.processes import Children, check_plan_scheduling
+from snake_sim.cli.json_output import json_safe
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -37,8 +36,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def join_a_domain(plan: SwimPlan) -> tuple[int, list[str]]:
-    """Choose the swim's domain (snake_energy.launch.domain) and enter it; (it, the observers there)."""
-    from .domain import choose_domain
+    """Choose the swim's domain (snake_energy.launch.ros.domain) and enter it; (it, the observers there)."""
+    from snake_energy.launch.ros.domain import choose_domain
 
     domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -50,9 +49,9 @@ def join_a_domain(plan: SwimPlan) -> tuple[int, list[str]]:
 def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
     """Start the plan's nodes, choose the domain meanwhile, follow the swim, stop them; print the
     summary; the exit code. The nodes import their modules while the domain check listens, and join
-    ROS when it is done (snake_sim.launch_gate); ``refuse`` reports a domain that cannot be used (a
+    ROS when it is done (snake_sim.ros.launch_gate); ``refuse`` reports a domain that cannot be used (a
     usage error: nothing has run) and does not return."""
-    from .watcher import watch
+    from snake_energy.launch.ros.watcher import watch
 
     def on_signal(_signum, _frame):
         raise KeyboardInterrupt
@@ -92,9 +91,11 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
             children.stop(interrupted=True)
         remove_custom_data_file(plan)
         print(f"swim: {exc}", file=sys.stderr)
-        recorder = children.procs.get(plan.recorder) if plan.recorder is not None else None
-        if recorder is not None and recorder.returncode not in (None, 0, -signal.SIGINT, -signal.SIGTERM):
-            print(f"swim: {children.last_line(plan.recorder)}", file=sys.stderr)
+        name = plan.recorder
+        recorder = children.procs.get(name) if name is not None else None
+        if name is not None and recorder is not None and recorder.returncode not in (
+                None, 0, -signal.SIGINT, -signal.SIGTERM):
+            print(f"swim: {children.last_line(name)}", file=sys.stderr)
             if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
                 print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
         return 1
@@ -150,7 +151,8 @@ def disagreements(summary: dict, analysis: dict) -> str:
     out = []
     for key in ("energy", "cot", "p_avg", "v_bar", "distance"):
         live, recorded = summary.get(key), analysis.get(key)
-        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (live, recorded)):
+        if not (isinstance(live, int | float) and isinstance(recorded, int | float)
+                and math.isfinite(live) and math.isfinite(recorded)):
             continue
         if abs(live - recorded) > AGREEMENT * max(abs(live), abs(recorded), 1e-12):
             out.append(f"{key} {live:.6g} against {recorded:.6g}")
@@ -163,7 +165,7 @@ def remove_custom_data_file(plan: SwimPlan) -> None:
 
 
 def print_summary(plan: SwimPlan, summary: dict) -> None:
-    from .progress import format_summary
+    from snake_energy.launch.progress import format_summary
 
     if plan.json:
         print(json.dumps(json_safe(summary)))
@@ -171,7 +173,7 @@ def print_summary(plan: SwimPlan, summary: dict) -> None:
     print(format_summary(summary, plan.distance))
     if plan.bag is None:
         return
-    from snake_energy.analyze import format_summary as format_analysis
+    from snake_energy.analysis.analyze import format_summary as format_analysis
 
     print(f"bag: {plan.bag}")
     analysis = summary["analysis"]
@@ -181,7 +183,7 @@ def print_summary(plan: SwimPlan, summary: dict) -> None:
 
 
 def analyze_bag(bag: Path, plots: bool = True) -> dict:
-    from snake_energy.analyze import AnalysisError, analyze, plot
+    from snake_energy.analysis.analyze import AnalysisError, analyze, plot
 
     try:
         summary, data = analyze(bag, None, None, None)

@@ -17,17 +17,18 @@ from pathlib import Path
 
 import yaml
 
+from snake_control.gait import Gait, gait_from_parameters
 from snake_sim import defaults
-from snake_sim.cli_format import DefaultsHelpFormatter
-from snake_sim.simulator_config import SimulatorConfig
+from snake_sim.cli.help_format import DefaultsHelpFormatter
+from snake_sim.engine.simulator_config import SimulatorConfig
 
 NODE_MODULES = {
-    "simulator": "snake_sim.simulator_node",
-    "controller": "snake_control.controller_node",
-    "energy_monitor": "snake_energy.monitor_node",
-    "guidance": "snake_control.guidance_node",  # with --path
-    "recorder": "snake_sim.bag.recorder_node",
-    "composed": "snake_energy.composed",  # simulator, controller and monitor in one process
+    "simulator": "snake_sim.ros.simulator_node",
+    "controller": "snake_control.ros.controller_node",
+    "energy_monitor": "snake_energy.ros.monitor_node",
+    "guidance": "snake_control.ros.guidance_node",  # with --path
+    "recorder": "snake_sim.bag.ros.recorder_node",
+    "composed": "snake_energy.launch.ros.composed",  # simulator, controller and monitor in one process
 }
 CLOSED_LOOP = ("simulator", "controller", "energy_monitor")  # what --composed puts in one process
 RECORDER_NODE = "recorder"  # the recorder's node name, in a process of its own or in the composed one
@@ -161,6 +162,8 @@ def unknown_parameters(params_file: Path) -> list[str]:
     from snake_sim.node_params import parameters
 
     data = read_params_file(params_file) or {}
+    if not isinstance(data, dict):
+        raise LaunchError(f"{params_file}: not a ROS params file (a mapping of node names)")
     known = {node: {f.name for f, _ in parameters(config)} | ROS_BUILTIN_PARAMETERS
              for node, config in node_configs().items()}
     everyone = set().union(*known.values())
@@ -213,10 +216,8 @@ def monitor_command_wait(mode: str) -> int:
     return -1 if mode == "lockstep" else COMMAND_WAIT
 
 
-def gait_period(params_file: Path) -> tuple[float, object]:
+def gait_period(params_file: Path) -> tuple[float, Gait]:
     """The controller's gait period (s) and gait, from the params file."""
-    from snake_control.gait import gait_from_parameters
-
     c = node_parameters(params_file, "controller")
     n = int(c.get("n", defaults.N_LINKS))
     gait = gait_from_parameters(n, {"gait": defaults.GAIT, "alpha": defaults.ALPHA, "omega": defaults.OMEGA,
@@ -340,7 +341,7 @@ def checked_directory(directory: Path, use: str) -> Path:
     if directory.exists():
         if not directory.is_dir():
             raise LaunchError(f"cannot {use} {directory}: it is a file, not a directory")
-        blocking = directory
+        blocking: Path | None = directory
     else:
         blocking = next((p for p in directory.parents if p.exists()), None)
         if blocking is not None and not blocking.is_dir():
@@ -461,7 +462,7 @@ def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[
 
 
 def default_params_file() -> Path:
-    from snake_sim.params import config_dir
+    from snake_sim.robot.params import config_dir
 
     return config_dir() / "swim.yaml"
 

@@ -13,9 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
-from snake_sim.launch_gate import GATE_ENV
-
-from .plan import LOOP_NODES, LaunchError, NodeSpec, Scheduling
+from snake_energy.launch.plan import LOOP_NODES, LaunchError, NodeSpec, Scheduling
+from snake_sim.ros.launch_gate import GATE_ENV
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 AUTOGROUP = Path("/proc/self/autogroup")
@@ -110,7 +109,7 @@ class Children:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, IO[str]] = {}
         self.recorder: str | None = None  # the process that writes the bag (NodeSpec.records)
-        self.gates: dict[str, int] = {}  # write ends of the start gates still closed (snake_sim.launch_gate)
+        self.gates: dict[str, int] = {}  # write ends of the start gates still closed (snake_sim.ros.launch_gate)
         self.launcher_pid = os.getpid()
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -163,6 +162,8 @@ class Children:
     def last_line(self, name: str) -> str:
         """The last non-empty line ``name`` wrote, or a placeholder."""
         log = self.logs.get(name)
+        if log is None:
+            return f"(the {name} said nothing)"
         try:
             log.flush()
             log.seek(0)
@@ -184,7 +185,7 @@ class Children:
         if interrupted:
             stop_processes(others)
         recorder = self.procs.get(name) if name is not None else None
-        if recorder is not None:
+        if name is not None and recorder is not None:
             # A recorder in the loop's own process has written each of the loop's messages as it was
             # published: there is no backlog to wait for.
             if bag is not None and recorder.poll() is None and name not in LOOP_NODES:

@@ -9,13 +9,12 @@ import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
-from snake_energy.json_output import per_cycle
+from snake_energy.launch.plan import CLOSED_LOOP, RECORDER_NODE
+from snake_energy.launch.ros.domain import DOMAIN_CHECK_NODE
 from snake_energy.monitor import whole_number
 from snake_sim import topics
-from snake_sim.publisher_lock import UNKNOWN_NODE
-
-from .domain import DOMAIN_CHECK_NODE
-from .plan import CLOSED_LOOP, RECORDER_NODE
+from snake_sim.cli.json_output import per_cycle
+from snake_sim.ros.publisher_lock import UNKNOWN_NODE
 
 MONITOR_CATCH_UP = 60.0  # s after the stop that a lagging energy monitor may take to finish
 # s of monitor silence, once its diagnostics say it has reached the loop's last stamp, for the figures it
@@ -52,7 +51,7 @@ def not_listening(subscribers: Callable[[str], set[str]], nodes: Collection[str]
     missing = []
     recorded = RECORDED_BEFORE_START
     if external_controller is None:
-        # Composed, the controller takes each state from the simulator in the process (snake_sim.in_process).
+        # Composed, the controller takes each state from the simulator in the process (snake_sim.ros.in_process).
         wanted = [] if "composed" in nodes else [("controller", topics.JOINT_STATES)]
     else:
         commands, states = external_controller

@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import BagError
-from .metadata import BagMetadata
-from .reader import SERVICE_EVENT_SUFFIX, BagReader
+from snake_sim.bag.errors import BagError
+from snake_sim.bag.metadata import BagMetadata
+from snake_sim.bag.reader import SERVICE_EVENT_SUFFIX, BagReader
 
 INDENT = " " * 19  # rosbag2 aligns every value after "Topic information: "
 

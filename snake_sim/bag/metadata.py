@@ -14,8 +14,8 @@ from typing import Any
 
 import yaml
 
-from .errors import NotABagError
-from .qos import QosProfile, load_qos_list
+from snake_sim.bag.errors import NotABagError
+from snake_sim.bag.qos import QosProfile, load_qos_list
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 STORAGE = "mcap"

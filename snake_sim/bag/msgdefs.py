@@ -17,7 +17,7 @@ import re
 import sys
 from pathlib import Path
 
-from .errors import UnknownTypeError
+from snake_sim.bag.errors import UnknownTypeError
 
 # A field's type at the start of a line ("geometry_msgs/Point position", "float64[] x").
 _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")

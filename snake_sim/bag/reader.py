@@ -28,9 +28,16 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from .errors import BagError, CorruptBagError, NotABagError
-from .metadata import MCAP_MAGIC, BagMetadata, FileInformation, TopicInformation, TopicMetadata, read_metadata
-from .qos import QosProfile, load_qos_list
+from snake_sim.bag.errors import BagError, CorruptBagError, NotABagError
+from snake_sim.bag.metadata import (
+    MCAP_MAGIC,
+    BagMetadata,
+    FileInformation,
+    TopicInformation,
+    TopicMetadata,
+    read_metadata,
+)
+from snake_sim.bag.qos import QosProfile, load_qos_list
 
 SERVICE_EVENT_SUFFIX = "/_service_event"  # rosbag2 >= Jazzy records service introspection topics
 
@@ -110,8 +117,8 @@ class BagReader:
         self.topics = {}
         self._file_stats = []
         counts: dict[str, int] = {}
-        for f in self.files:
-            summary = self._summary(f)
+        for file in self.files:
+            summary = self._summary(file)
             stats = summary.statistics
             self._file_stats.append(stats)
             for channel_id, channel in summary.channels.items():

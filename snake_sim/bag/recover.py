@@ -25,13 +25,12 @@ import yaml
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from snake_sim.progress import progress
-
-from .errors import BagError, CorruptBagError, NotABagError
-from .metadata import MCAP_MAGIC, BagMetadata, read_metadata, write_metadata
-from .qos import load_qos_list
-from .reader import BagReader, DamagedChunk, mcap_files
-from .writer import BagWriter
+from snake_sim.bag.errors import BagError, CorruptBagError, NotABagError
+from snake_sim.bag.metadata import MCAP_MAGIC, BagMetadata, read_metadata, write_metadata
+from snake_sim.bag.qos import load_qos_list
+from snake_sim.bag.reader import BagReader, DamagedChunk, mcap_files
+from snake_sim.bag.writer import BagWriter
+from snake_sim.cli.progress import progress
 
 READY = "READY"  # in the scratch directory: the rebuilt files are complete, one name per line
 

@@ -23,10 +23,10 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType
 from mcap.writer import Writer as _LibraryWriter
 
-from . import msgdefs
-from .errors import BagError, UnknownTypeError
-from .metadata import BagMetadata, FileInformation, TopicInformation, TopicMetadata, write_metadata
-from .qos import QosProfile, dump_qos_list
+from snake_sim.bag import msgdefs
+from snake_sim.bag.errors import BagError, UnknownTypeError
+from snake_sim.bag.metadata import BagMetadata, FileInformation, TopicInformation, TopicMetadata, write_metadata
+from snake_sim.bag.qos import QosProfile, dump_qos_list
 
 DEFAULT_CHUNK_SIZE = 64 * 1024
 # rosbag2's MCAP storage presets (--storage-preset-profile), as far as the mcap Python writer goes: it
@@ -198,14 +198,14 @@ class McapWriter(_LibraryWriter):
         if not self._fast:
             return super().add_message(channel_id=channel_id, log_time=log_time, data=data,
                                        publish_time=publish_time, sequence=sequence)
-        stats = self._Writer__statistics
+        stats = self._Writer__statistics  # type: ignore[attr-defined]  # mcap's private state
         if stats.message_count == 0 or log_time < stats.message_start_time:
             stats.message_start_time = log_time
         if log_time > stats.message_end_time:
             stats.message_end_time = log_time
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
-        chunk = self._Writer__chunk_builder
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
         if chunk.num_messages == 0 or log_time < chunk.message_start_time:
             chunk.message_start_time = log_time
         if log_time > chunk.message_end_time:
@@ -218,7 +218,7 @@ class McapWriter(_LibraryWriter):
         chunk.num_messages += 1
         buffer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
         buffer.write(data)
-        self._Writer__maybe_finalize_chunk()
+        self._Writer__maybe_finalize_chunk()  # type: ignore[attr-defined]
 
 
 def describe_topic(name: str, type_name: str, offered_qos_profiles: list[QosProfile], type_hash: str | None = None,
@@ -263,7 +263,7 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
-        self._stream = None
+        self._stream: _UnbufferedFile | None = None
         self._mcap: McapWriter | None = None
         self._written = 0
         try:
@@ -278,8 +278,8 @@ class BagWriter:
     # --- files ------------------------------------------------------------------------------------
     def _open_file(self) -> None:
         name = f"{self.dir.name}_{len(self.info.files)}.mcap"
-        self._stream = _UnbufferedFile(self.dir / name)
-        self._mcap = McapWriter(self._stream, chunk_size=self.chunk_size, compression=self.compression,
+        self._stream = stream = _UnbufferedFile(self.dir / name)
+        self._mcap = McapWriter(stream, chunk_size=self.chunk_size, compression=self.compression,
                                 spill_dir=self.dir)
         self._mcap.start(profile="ros2", library="underwater_snake rosbag2-compatible writer")
         self.info.files.append(FileInfo(path=name))
@@ -290,23 +290,29 @@ class BagWriter:
             self._register(topic)
         self._write_bag_information()
 
+    def _writer(self) -> McapWriter:
+        if self._mcap is None:
+            raise BagError("bag is closed")
+        return self._mcap
+
     def _write_bag_information(self) -> None:
-        self._mcap.add_metadata("rosbag2", {"serialized_metadata": self.info.metadata().yaml_text(outer_key=False)})
+        self._writer().add_metadata("rosbag2", {"serialized_metadata": self.info.metadata().yaml_text(outer_key=False)})
 
     def _close_file(self) -> None:
         if self._mcap is None:
             return
         self._write_bag_information()
         self._mcap.finish()
-        self._stream.close()
+        if self._stream is not None:
+            self._stream.close()
         self._mcap = self._stream = None
 
     def _register(self, topic: TopicInfo) -> None:
         if topic.type not in self._schemas:
             data = topic.definition if topic.definition is not None else msgdefs.full_definition(topic.type).encode()
-            self._schemas[topic.type] = self._mcap.register_schema(name=topic.type, encoding=topic.schema_encoding,
+            self._schemas[topic.type] = self._writer().register_schema(name=topic.type, encoding=topic.schema_encoding,
                                                                    data=data)
-        self._channels[topic.name] = self._mcap.register_channel(
+        self._channels[topic.name] = self._writer().register_channel(
             topic=topic.name, message_encoding=topic.serialization_format, schema_id=self._schemas[topic.type],
             metadata={"offered_qos_profiles": dump_qos_list(topic.offered_qos_profiles),
                       "topic_type_hash": topic.type_description_hash})
@@ -334,7 +340,8 @@ class BagWriter:
         current = self.info.files[-1]
         if current.message_count and (
                 (self.max_file_size and self._written >= self.max_file_size)
-                or (self.max_file_duration_ns and log_time - current.starting_time >= self.max_file_duration_ns)):
+                or (self.max_file_duration_ns and current.starting_time is not None
+                    and log_time - current.starting_time >= self.max_file_duration_ns)):
             self._close_file()
             self._open_file()
             current = self.info.files[-1]

@@ -25,9 +25,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .errors import BagError
-from .qos import QosProfile
-from .writer import BagInfo, BagWriter, describe_topic
+from snake_sim.bag.errors import BagError
+from snake_sim.bag.qos import QosProfile
+from snake_sim.bag.writer import BagInfo, BagWriter, describe_topic
 
 FLUSH_BYTES = 64 * 1024  # what the parent collects before one write to the pipe
 PIPE_BYTES = 1 << 20  # the pipe's capacity: the child may take a moment over a chunk's compression
@@ -45,17 +45,19 @@ class BagWriterProcess:
 
     def __init__(self) -> None:
         self.proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self._pipe = self.proc.stdin.fileno()
+        assert self.proc.stdin is not None and self.proc.stdout is not None  # both are pipes
+        self._to_child, self._from_child = self.proc.stdin, self.proc.stdout
+        self._pipe = self._to_child.fileno()
         try:
             fcntl.fcntl(self._pipe, _F_SETPIPE_SZ, PIPE_BYTES)
         except OSError:
             pass  # above /proc/sys/fs/pipe-max-size: the default capacity only makes the parent wait sooner
-        self._status = self.proc.stdout.fileno()
+        self._status = self._from_child.fileno()
         self.buffer = bytearray()
         self.info = BagInfo()
         self.dir: Path | None = None
         self._numbers: dict[str, int] = {}
-        self.failed: OSError | None = None
+        self.failed: Exception | None = None
 
     def open(self, bag_dir: Path | str, **bag_writer_args) -> BagWriterProcess:
         self.dir = Path(bag_dir)
@@ -95,6 +97,8 @@ class BagWriterProcess:
         answer = self._end_child()
         if answer != ("closed",):
             raise _as_exception(answer)
+        if self.dir is None:
+            raise BagError("the bag was never opened")
         return self.dir
 
     # --- the pipe ---------------------------------------------------------------------------------
@@ -118,7 +122,7 @@ class BagWriterProcess:
                     self.failed = error if isinstance(error, OSError) else OSError(errno.EIO, str(error))
         self.buffer.clear()
         if self.failed is not None:
-            if not self.proc.stdin.closed:
+            if not self._to_child.closed:
                 self._end_child()  # it reads on to the end of its input and exits
             raise self.failed
 
@@ -144,12 +148,12 @@ class BagWriterProcess:
     def _end_child(self):
         """Close the pipe; the child's last word (what it said, or how it ended) once it has exited."""
         try:
-            self.proc.stdin.close()
+            self._to_child.close()
         except BrokenPipeError:
             pass
-        answer = self._read_status() if not self.proc.stdout.closed else ("ended", self.proc.poll())
+        answer = self._read_status() if not self._from_child.closed else ("ended", self.proc.poll())
         self.proc.wait()
-        self.proc.stdout.close()
+        self._from_child.close()
         return answer
 
 def _read_exactly(fd: int, count: int) -> bytes:

@@ -1,0 +1,1 @@
+"""What every command-line tool shares: the help formatter, progress bars, JSON output. ROS-free."""
