@@ -17,17 +17,20 @@ PACKAGES = ("snake_sim", "snake_control", "snake_energy")
 LAYER = {"snake_sim": 0, "snake_control": 1, "snake_energy": 2}  # docs/architecture.md
 
 
+def absolute_imports(path: Path) -> list[str]:
+    """The modules a module imports by absolute name anywhere (also inside functions)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.append(node.module)
+    return found
+
+
 def imported_packages(path: Path) -> set[str]:
     """The project packages a module imports anywhere (also inside functions)."""
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        names = []
-        if isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names = [node.module]
-        out.update(name.split(".")[0] for name in names if name.split(".")[0] in PACKAGES)
-    return out
+    return {name.split(".")[0] for name in absolute_imports(path) if name.split(".")[0] in PACKAGES}
 
 
 def package_graph() -> dict[str, dict[str, list[str]]]:
@@ -96,15 +99,7 @@ def project_modules() -> list[str]:
 
 def ros_imports(path: Path) -> list[str]:
     """The ROS packages a module imports anywhere (also inside functions)."""
-    found = []
-    for node in ast.walk(ast.parse(path.read_text())):
-        names = []
-        if isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names = [node.module]
-        found += [name for name in names if name.split(".")[0] in ROS_PACKAGES]
-    return found
+    return [name for name in absolute_imports(path) if name.split(".")[0] in ROS_PACKAGES]
 
 
 def test_only_modules_in_a_ros_folder_import_ros():
