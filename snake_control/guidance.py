@@ -22,13 +22,11 @@ through the gait's joint offset (docs/guidance.md has the laws, their sources an
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-Floats = Sequence[float] | NDArray[np.float64]  # a message's array field or an array
+from snake_sim.arrays import Floats
 
 GUIDANCE_LAWS = ("los", "ilos")
 JOINT_OFFSET_RATE = math.radians(40.0)  # rad/s: the joint offset's default slew limit (guidance and controller)

@@ -148,7 +148,7 @@ NEWTON_CAP_GROWTH = 1.2  # after a Newton failure the step may grow back by this
 # settle_tolerance (atol + CYCLE_RTOL_FACTOR rtol |value|): the cycle start's state alone let slow swimmers
 # (v_bar ~ 0.004 m/s, a per-cycle displacement near atol) settle early by 7e-3 in v_bar.
 CYCLE_RTOL_FACTOR = 10.0
-METHODS = {"Radau": 1, "TR-BDF2": 0}  # the compiled methods; Radau IIA 5 is the default (measured: docs/study.md)
+METHODS = {"Radau": 1, "TR-BDF2": 0}  # the compiled methods; Radau IIA 5 is the default (benchmarks/bench_study.py)
 
 
 @njit(cache=True)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-Floats = Sequence[float] | NDArray[np.float64]  # a message's array field or an array
+from snake_sim.arrays import Floats
 
 ENCAPSULATION_LE = b"\x00\x01\x00\x00"
 ENCAPSULATION_BE = b"\x00\x00\x00\x00"

@@ -12,14 +12,12 @@ from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from numpy.typing import NDArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from snake_sim import topics
+from snake_sim.arrays import Floats
 from snake_sim.robot.robot_description import joint_names  # noqa: F401 - the nodes call it ros.joint_names
 from snake_sim.ros.publisher_lock import PublisherLock
-
-Floats = Sequence[float] | NDArray[np.float64]  # a message's array field or an array
 
 SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
 

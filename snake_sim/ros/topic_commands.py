@@ -21,11 +21,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from snake_sim.arrays import Floats
 from snake_sim.physics.servo import ServoSetpoint
-
-Floats = Sequence[float] | NDArray[np.float64]  # a message's array field or an array
 
 COMMAND_INTERFACES = ("position", "velocity", "effort")
 

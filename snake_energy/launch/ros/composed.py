@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                     executor.remove_node(node)
             recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
     finally:
+        # The exit status: the recorder's (3: the bag could not be written), else 0.
         recorded = recorder_node.finish(writer, recorder) if writer is not None and recorder is not None else 0
         if writer is not None and recorder is None:
             writer.close()

@@ -40,7 +40,7 @@ def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], 
                             f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                             for i in node.get_publishers_info_by_topic(topic)}
             # Nodes and their endpoints arrive one participant at a time, some only at the others' next
-            # periodic announcement (measured up to 3 s): only the whole listen can say that none loops.
+            # periodic announcement (docs/ros.md: the domain check): only the whole listen can say that none loops.
             if looping:
                 break
             time.sleep(0.1)
