@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
+
+INT64_MAX = 2**63 - 1  # rcl's IntegerRange holds int64
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,22 @@ class ParamInfo:
         parts = ([f"{'>' if self.low_open else '>='} {low}"] if low is not None else []) + (
             [f"<= {high}"] if high is not None else [])
         return ", ".join(parts)
+
+    def bounds(self, kind: type) -> tuple[float, float] | tuple[int, int] | None:
+        """The range as the inclusive (from, to) of rcl's FloatingPointRange (``kind`` float) or
+        IntegerRange (int), so that rcl refuses what this declaration refuses; None without a bound.
+
+        rcl's ranges are closed: an open lower bound becomes the next value above it (the next double,
+        or the next integer), and a missing bound the type's extreme, so infinities stay refused."""
+        if self.low is None and self.high is None:
+            return None
+        if kind is int:
+            low = -INT64_MAX - 1 if self.low is None else math.floor(self.low) + 1 if self.low_open else math.ceil(
+                self.low)
+            return low, INT64_MAX if self.high is None else math.floor(self.high)
+        low_f = -sys.float_info.max if self.low is None else (
+            math.nextafter(self.low, math.inf) if self.low_open else float(self.low))
+        return low_f, sys.float_info.max if self.high is None else float(self.high)
 
     def check(self, name: str, value: Any) -> None:
         """ValueError naming ``name`` if ``value`` is out of range (every element of a list)."""

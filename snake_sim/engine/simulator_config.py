@@ -7,7 +7,6 @@ raises ValueError naming the first impossible value.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
@@ -114,49 +113,16 @@ class SimulatorConfig:
                                  f"state or its clock): restart the simulator; at runtime only "
                                  f"{', '.join(RUNTIME_PARAMETERS)} can change")
         new = replace(self, **{k: v for k, v in changes.items() if k in ours})
-        check_ranges(new)
-        if not (math.isfinite(new.stop_distance) and new.stop_distance >= 0):
-            raise ValueError(f"stop_distance must be >= 0 m, got {new.stop_distance}")
-        if not (math.isfinite(new.stall_error_after) and 0 < new.command_timeout <= new.stall_error_after):
-            raise ValueError(f"need 0 < command_timeout <= stall_error_after, got {new.command_timeout}, "
-                             f"{new.stall_error_after}")
-        for name in ("publish_decimation", "clock_decimation", "marker_decimation"):
-            if getattr(new, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(new, name)}")
+        new.check()
         return new
 
-    def session(self, listener: Callable[[Event], None] | None = None,
-                clock: Callable[[], float] = time.monotonic) -> SimulationSession:
-        """The session these parameters describe; ValueError if any is impossible."""
+    def check(self) -> None:
+        """ValueError naming the first impossible value: each field against its declaration, then the
+        rules that tie fields together (the only ones written here)."""
         check_ranges(self)
-        current = finite_floats(self.current, "current")
-        if len(current) != 2:
-            raise ValueError(f"current must be [V_x, V_y], got {current}")
-        try:
-            robot = load_preset(self.preset, n=self.n, current=(current[0], current[1]))
-        except (ParameterError, ValueError) as exc:
-            raise ValueError(f"invalid robot parameters: {exc}") from None
-        for name, value, choices in (("mode", self.mode, MODES), ("command_mode", self.command_mode, COMMAND_MODES),
-                                     ("integrator", self.integrator, INTEGRATORS)):
-            if value not in choices:
-                raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-        if not (self.control_period > 0 and math.isfinite(self.control_period)):
-            raise ValueError(f"control_period must be > 0 s, got {self.control_period}")
-        if (self.substeps < 0 or min(self.publish_decimation, self.clock_decimation, self.marker_decimation) < 1
-                or not self.command_timeout > 0):
-            raise ValueError("substeps must be >= 0 (0 = auto), publish_decimation, clock_decimation and "
-                             "marker_decimation >= 1, command_timeout > 0")
-        pose = finite_floats(self.initial_pose, "initial_pose")
-        if len(pose) != 3:
-            raise ValueError(f"initial_pose must be [x, y, yaw], got {pose}")
-        joints = robot.n - 1
-        phi0, phid0 = (np.zeros(joints) if len(v) == 0 else np.asarray(v, float)
-                       for v in (self.initial_joint_positions, self.initial_joint_velocities))
-        for name, arr in (("initial_joint_positions", phi0), ("initial_joint_velocities", phid0)):
-            if arr.shape != (joints,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be {joints} finite values, got {arr.tolist()}")
-        if not (self.default_kp > 0 and self.default_kd > 0):
-            raise ValueError("default_kp and default_kd must be > 0")
+        if self.command_timeout > self.stall_error_after:
+            raise ValueError(f"need command_timeout <= stall_error_after, got {self.command_timeout}, "
+                             f"{self.stall_error_after}")
         if self.hardware_interface == "topic_based" and self.command_mode != "impedance":
             raise ValueError("hardware_interface topic_based needs command_mode impedance: position and velocity "
                              "commands run through the joint servo inside each period")
@@ -166,6 +132,27 @@ class SimulatorConfig:
                 raise ValueError(f"{name} must be an absolute topic name such as /robot_joint_states, got {topic!r}")
         if self.joint_commands_topic == self.joint_states_topic:
             raise ValueError("joint_commands_topic and joint_states_topic must differ")
+
+    def session(self, listener: Callable[[Event], None] | None = None,
+                clock: Callable[[], float] = time.monotonic) -> SimulationSession:
+        """The session these parameters describe; ValueError if any is impossible."""
+        self.check()
+        current = finite_floats(self.current, "current")
+        if len(current) != 2:
+            raise ValueError(f"current must be [V_x, V_y], got {current}")
+        try:
+            robot = load_preset(self.preset, n=self.n, current=(current[0], current[1]))
+        except (ParameterError, ValueError) as exc:
+            raise ValueError(f"invalid robot parameters: {exc}") from None
+        pose = finite_floats(self.initial_pose, "initial_pose")
+        if len(pose) != 3:
+            raise ValueError(f"initial_pose must be [x, y, yaw], got {pose}")
+        joints = robot.n - 1
+        phi0, phid0 = (np.zeros(joints) if len(v) == 0 else np.asarray(v, float)
+                       for v in (self.initial_joint_positions, self.initial_joint_velocities))
+        for name, arr in (("initial_joint_positions", phi0), ("initial_joint_velocities", phid0)):
+            if arr.shape != (joints,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be {joints} finite values, got {arr.tolist()}")
         model = SnakeModel(robot)
         integrator = FixedStepIntegrator(model, integrator=self.integrator, mode=self.command_mode,
                                          substeps="auto" if self.substeps == 0 else int(self.substeps),

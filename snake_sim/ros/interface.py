@@ -12,10 +12,14 @@ from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from snake_sim import topics
 from snake_sim.arrays import Floats
+from snake_sim.node_params import ParamInfo, parameters
 from snake_sim.robot.robot_description import joint_names  # noqa: F401 - the nodes call it ros.joint_names
 from snake_sim.ros.publisher_lock import PublisherLock
 
@@ -81,22 +85,37 @@ def declare_fields(node, config_class) -> dict:
     the field's default and a ParameterDescriptor carrying its description, unit, range and whether it
     may change at runtime; the values given (params file, -p) as a dict for the dataclass. Tuples become
     lists; an empty list, which has no ROS type of its own, is declared as a double array; a per-joint
-    field takes a number or a list."""
-    from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.parameter import Parameter
-
-    from snake_sim.node_params import parameters
-
+    field takes a number or a list. A number field's range is rcl's FloatingPointRange or IntegerRange,
+    so rcl refuses an out-of-range ``ros2 param set`` by itself; a value given at start-up that is out
+    of range is a ValueError saying the declared rule."""
     values = {}
     for f, info in parameters(config_class):
         default = list(f.default) if isinstance(f.default, tuple) else f.default
-        descriptor = ParameterDescriptor(
-            name=f.name, description=f"{info.description}{f' [{info.unit}]' if info.unit else ''}",
-            additional_constraints=info.constraint(), read_only=not info.runtime, dynamic_typing=info.per_joint)
         kind = Parameter.Type.DOUBLE_ARRAY if default == [] else default
-        value = node.declare_parameter(f.name, kind, descriptor).value
+        try:
+            value = node.declare_parameter(f.name, kind, descriptor(f.name, info, default)).value
+        except InvalidParameterValueException:
+            # rcl's own words name neither the rule nor the unit: take the value without the range and
+            # let the declaration say what it needs.
+            value = node.declare_parameter(f.name, kind, descriptor(f.name, info, default, ranged=False)).value
+            info.check(f.name, value)
+            raise
         values[f.name] = () if value is None else value
     return values
+
+
+def descriptor(name: str, info: ParamInfo, default: object, ranged: bool = True) -> ParameterDescriptor:
+    """The ParameterDescriptor of a declared field (its range for a float or int default)."""
+    out = ParameterDescriptor(
+        name=name, description=f"{info.description}{f' [{info.unit}]' if info.unit else ''}",
+        additional_constraints=info.constraint(), read_only=not info.runtime, dynamic_typing=info.per_joint)
+    kind = None if isinstance(default, bool) else type(default) if isinstance(default, int | float) else None
+    bounds = info.bounds(kind) if ranged and kind is not None else None
+    if bounds is not None and kind is float:
+        out.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+    elif bounds is not None:
+        out.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=0)]
+    return out
 
 
 def domain_conflict(node) -> str | None:
