@@ -6,9 +6,21 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from support.ros import DEEP, PARAMS, env_for, fresh_domain, listener, nodes, simulator_status, spin_until, unpause
+from support.ros import (
+    DEEP,
+    PARAMS,
+    env_for,
+    fresh_domain,
+    listener,
+    monitor_caught_up,
+    nodes,
+    simulator_status,
+    spin_until,
+    unpause,
+)
 
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
@@ -16,13 +28,13 @@ from snake_control.pd import JointPD
 from snake_energy.experiments.swim import SwimOptions, initial_state, swim
 from snake_sim import topics
 from snake_sim.engine.imperfections import StateChannel
-from snake_sim.engine.session import run_sampled
+from snake_sim.engine.sampled import run_sampled
 from snake_sim.physics.fixed_step import FixedStepIntegrator
 from snake_sim.physics.model import SnakeModel
 from snake_sim.robot.params import load_preset
 from snake_sim.ros.cdr import JointStateEncoder
 from snake_sim.ros.interface import joint_names, to_stamp
-from snake_sim.stamps import stamp_ns
+from snake_sim.stamps import stamp_ns, stamp_seconds
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
@@ -81,6 +93,11 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
         energy_subscriptions = [
             node.create_subscription(Float64, topics.energy(name), lambda m, v=values: v.append(m.data), DEEP)
             for name, values in energy.items()]
+        diags: list[DiagnosticArray] = []
+        odometry: list[float] = [0.0]
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, DEEP)
+        node.create_subscription(Odometry, topics.ODOM, lambda m: odometry.append(stamp_seconds(m.header.stamp)),
+                                 DEEP)
         overrides = ["start_paused:=true", *(f"{k}:={v!r}" for k, v in imperfect.items())]
         with nodes(domain, {"simulator": overrides, "controller": [], "energy_monitor": ["measured_energy:=true"]}):
             # The run lasts a second or so: the monitor's figures must reach us from its first.
@@ -93,6 +110,10 @@ def test_lockstep_with_imperfect_sensors_and_bus_equals_the_ros_free_engine_from
 
             pause = node.create_client(SetBool, topics.SIMULATOR_PAUSE).call_async(SetBool.Request(data=True))
             assert spin_until(ex, pause.done, timeout=30)
+            # A niced monitor beside the other worker's swim can be silent for longer than a second: first
+            # its diagnostics say it has taken the loop's last odometry (as the launcher waits for).
+            assert spin_until(ex, lambda: (monitor_caught_up(diags) or 0.0) >= odometry[-1] - 1e-9, timeout=60), \
+                f"the monitor did not catch up with t = {odometry[-1]} s: {monitor_caught_up(diags)}"
             heard = [sum(map(len, energy.values())), time.monotonic()]
 
             def monitor_quiet() -> bool:

@@ -145,3 +145,15 @@ def simulator_status(diags) -> dict:
             if st.name == topics.SIMULATOR_STATUS:
                 return {kv.key: kv.value for kv in st.values}
     return {}
+
+
+def monitor_caught_up(diags: list) -> float | None:
+    """The newest stamp the energy monitor says it has taken both its input streams to (s), from the
+    received DiagnosticArrays; None before it says."""
+    for m in reversed(diags):
+        for st in m.status:
+            if st.name == topics.MONITOR_STATUS:
+                values = {kv.key: kv.value for kv in st.values}
+                if topics.MONITOR_CAUGHT_UP in values:
+                    return float(values[topics.MONITOR_CAUGHT_UP])
+    return None
