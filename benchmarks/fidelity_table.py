@@ -24,7 +24,7 @@ from snake_control.gait import Gait  # noqa: E402
 from snake_control.pd import JointPD  # noqa: E402
 from snake_energy.experiments.swim import SwimOptions, initial_state, swim  # noqa: E402
 from snake_energy.monitor import EnergyBook  # noqa: E402
-from snake_sim.engine.session import run_sampled  # noqa: E402
+from snake_sim.engine.sampled import run_sampled  # noqa: E402
 from snake_sim.physics.fixed_step import FixedStepIntegrator, SimulationDiverged  # noqa: E402
 from snake_sim.physics.methods import INTEGRATORS  # noqa: E402
 from snake_sim.physics.model import SnakeModel  # noqa: E402

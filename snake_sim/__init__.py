@@ -18,7 +18,7 @@ _EXPORTS = {
     "params_from_geometry": "robot.params", "SnakeModel": "physics.model", "StateLayout": "robot.state",
     "JointCommand": "physics.servo", "FixedStepIntegrator": "physics.fixed_step",
         "SimulationDiverged": "physics.fixed_step",
-    "SimulationSession": "engine.session", "run_sampled": "engine.session",
+    "SimulationSession": "engine.session", "run_sampled": "engine.sampled",
         "SimulatorConfig": "engine.simulator_config",
 }
 __all__ = sorted(_EXPORTS)

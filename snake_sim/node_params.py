@@ -82,6 +82,13 @@ def param(default: Any, description: str, unit: str = "", **info: Any) -> Any:
     return field(default=default, metadata={"param": ParamInfo(description, unit, **info)})
 
 
+def same_as(config_class: type, name: str) -> Any:
+    """A config field declared as field ``name`` of ``config_class`` is: one declaration for both (its
+    default, description, unit, range and whether it changes at runtime)."""
+    declared = {f.name: f for f in dataclasses.fields(config_class)}[name]
+    return field(default=declared.default, metadata=declared.metadata)
+
+
 def parameters(config_class: type) -> Iterator[tuple[dataclasses.Field, ParamInfo]]:
     """Each parameter field of a config dataclass with its :class:`ParamInfo`."""
     for f in dataclasses.fields(config_class):

@@ -5,7 +5,7 @@ import pytest
 from support.robots import make
 
 from snake_energy.experiments.swim import SwimOptions, initial_state, swim
-from snake_sim.engine.session import run_sampled
+from snake_sim.engine.sampled import run_sampled
 from snake_sim.physics.fixed_step import FixedStepIntegrator, SimulationDiverged, closed_loop_fastest_rate
 
 

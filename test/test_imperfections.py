@@ -97,7 +97,7 @@ def test_when_commands_stop_the_joints_do_what_command_timeout_action_says(actio
 def rehearsal_run(seed: int, duration: float = 1.0):
     from snake_control import Gait, GaitController, JointPD
     from snake_energy.experiments.swim import initial_state
-    from snake_sim.engine.session import run_sampled
+    from snake_sim.engine.sampled import run_sampled
 
     config = SimulatorConfig(encoder_resolution=1e-3, angle_noise=2e-4, rate_noise=5e-3, state_latency=2,
                              state_jitter=1, state_loss=0.02, command_latency=1, command_jitter=1,
@@ -134,7 +134,7 @@ def test_ros2_control_targets_step_a_lockstep_session_behind_a_late_bus():
     kv = np.full(len(names), 5.0)
     while session.k < 1000:
         session.take_outbox()
-        if session.unanswered:
+        if session.bus.unanswered:
             session.offer(commands.setpoint(session.kp, session.kd, kv), session.newest_stamp)
         else:
             session.watchdog()

@@ -6,7 +6,8 @@ import pytest
 from support.robots import make
 
 from snake_energy.experiments.swim import initial_state
-from snake_sim.engine.session import MAX_BEHIND, MAX_CATCH_UP, Event, SimulationSession, run_sampled
+from snake_sim.engine.sampled import run_sampled
+from snake_sim.engine.session import MAX_BEHIND, MAX_CATCH_UP, Event, SimulationSession
 from snake_sim.engine.simulator_config import SimulatorConfig
 from snake_sim.physics.fixed_step import FixedStepIntegrator
 from snake_sim.physics.servo import CommandAnchor, JointCommand
@@ -32,8 +33,8 @@ def session_for(robot, **kwargs):
     model, _, x0 = robot
     events: list[Event] = []
     clock = FakeClock()
-    s = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, listener=events.append, clock=clock,
-                          kp=np.full(model.n - 1, 200.0), kd=np.full(model.n - 1, 5.0), **kwargs)
+    s = SimulationSession.create(model, FixedStepIntegrator(model), x0, DT_NS, listener=events.append, clock=clock,
+                                 kp=np.full(model.n - 1, 200.0), kd=np.full(model.n - 1, 5.0), **kwargs)
     return s, events, clock
 
 
@@ -159,11 +160,11 @@ def test_a_late_realtime_command_is_anchored_at_the_state_it_answers(robot):
 
 def test_realtime_history_is_bounded(robot):
     model, _, x0 = robot
-    s = SimulationSession(model, FixedStepIntegrator(model), x0, DT_NS, mode="realtime", history_periods=5,
-                          clock=FakeClock())
+    s = SimulationSession.create(model, FixedStepIntegrator(model), x0, DT_NS, mode="realtime", history_periods=5,
+                                 clock=FakeClock())
     for _ in range(20):
         s.step(s.zero_command)
-    assert list(s.history) == [k * DT_NS for k in range(16, 21)]
+    assert list(s.plant.history) == [k * DT_NS for k in range(16, 21)]
 
 
 def test_stop_at_distance_pauses_and_reports_reached(robot):
@@ -181,7 +182,7 @@ def test_stop_at_distance_pauses_and_reports_reached(robot):
     s.offer(answer(robot, s), s.stamp_ns)
     assert s.k == k
     # ... until the stop distance is raised.
-    s.stop_distance = 1.0
+    s.change_rules(stop_distance=1.0)
     assert s.set_paused(False) is True and not s.paused
 
 
@@ -191,8 +192,8 @@ def test_reset_returns_to_the_initial_state_and_keeps_time(robot):
         s.step(answer(robot, s))
     s.offer(answer(robot, s), s.stamp_ns)
     s.reset()
-    np.testing.assert_array_equal(s.x, s.x0)
-    assert s.k == 3 and s.held is None and list(s.history) == [3 * DT_NS] and events[-1] is Event.RESEND
+    np.testing.assert_array_equal(s.x, s.plant.x0)
+    assert s.k == 3 and s.held is None and list(s.plant.history) == [3 * DT_NS] and events[-1] is Event.RESEND
 
 
 def test_divergence_stops_the_session_with_a_reason(robot):

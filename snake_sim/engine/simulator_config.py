@@ -14,9 +14,11 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from snake_sim import defaults
+from snake_sim.engine.bus import Bus
 from snake_sim.engine.imperfections import MAX_DELAY_PERIODS, DelayLine, Imperfections, StateChannel
-from snake_sim.engine.session import MODES, TIMEOUT_ACTIONS, Event, SimulationSession
-from snake_sim.node_params import check_ranges, param, runtime_names
+from snake_sim.engine.rules import SessionRules
+from snake_sim.engine.session import Event, SimulationSession
+from snake_sim.node_params import check_ranges, param, runtime_names, same_as
 from snake_sim.physics.fixed_step import FixedStepIntegrator
 from snake_sim.physics.methods import COMMAND_MODES, INTEGRATORS, MAX_SUBSTEPS
 from snake_sim.physics.model import SnakeModel
@@ -39,8 +41,7 @@ class SimulatorConfig:
                           "the closed loop's stiffness)", low=0, high=MAX_SUBSTEPS)
     control_period: float = param(defaults.CONTROL_PERIOD, "control period: one state out, one command in", "s",
                                   low=0, low_open=True, high=1.0)
-    mode: str = param("lockstep", "lockstep: step when the command arrives; realtime: step on the wall clock",
-                      choices=MODES)
+    mode: str = same_as(SessionRules, "mode")
     command_mode: str = param("impedance", "impedance: the joint servo runs its PD law at every internal step; "
                               "effort: the torque is held over the period", choices=COMMAND_MODES)
     publish_decimation: int = param(defaults.TOPIC_DECIMATION, "pose, odometry, links, applied work: every k-th "
@@ -49,19 +50,14 @@ class SimulatorConfig:
                                   low=1, runtime=True)
     marker_decimation: int = param(defaults.MARKER_DECIMATION, "/snake/markers: with every k-th pose", low=1,
                                    runtime=True)
-    command_timeout: float = param(1.0, "wall time without a command before a warning (lockstep) or "
-                                   "command_timeout_action (realtime)", "s", low=0, low_open=True, runtime=True)
-    command_timeout_action: str = param("hold", "realtime, after command_timeout without a command: hold (the last "
-                                        "command stays), hold_position (the servos keep the angles), zero_torque",
-                                        choices=TIMEOUT_ACTIONS)
-    stall_error_after: float = param(10.0, "lockstep: wall time without a command before an ERROR (stalled)", "s",
-                                     low=0, low_open=True, runtime=True)
+    command_timeout: float = same_as(SessionRules, "command_timeout")
+    command_timeout_action: str = same_as(SessionRules, "timeout_action")
+    stall_error_after: float = same_as(SessionRules, "stall_error_after")
     default_kp: float = param(defaults.KP, "servo stiffness until /joint_command/gains says otherwise", "N m/rad",
                               low=0, low_open=True)
     default_kd: float = param(defaults.KD, "servo damping until /joint_command/gains says otherwise", "N m s/rad",
                               low=0, low_open=True)
-    stop_distance: float = param(0.0, "stop (pause) when the CM is this far from its start; 0: never", "m", low=0,
-                                 runtime=True)
+    stop_distance: float = same_as(SessionRules, "stop_distance")
     hardware_interface: str = param("native", "native: /joint_command from the controller node; topic_based: "
                                     "ros2_control's topic-based hardware interface (docs/hil.md)",
                                     choices=HARDWARE_INTERFACES)
@@ -92,7 +88,7 @@ class SimulatorConfig:
     actuator_lag: float = param(0.0, "imperfection: time constant of the motors' first-order lag behind the "
                                 "servo's demand; 0: none (rosenbrock only)", "s", low=0, high=1.0)
     imperfection_seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
-    start_paused: bool = param(False, "hold t = 0 until ~/pause false")
+    start_paused: bool = same_as(SessionRules, "start_paused")
     allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
                               "from one run", runtime=True)
 
@@ -120,9 +116,7 @@ class SimulatorConfig:
         """ValueError naming the first impossible value: each field against its declaration, then the
         rules that tie fields together (the only ones written here)."""
         check_ranges(self)
-        if self.command_timeout > self.stall_error_after:
-            raise ValueError(f"need command_timeout <= stall_error_after, got {self.command_timeout}, "
-                             f"{self.stall_error_after}")
+        self.rules()  # the session's own rule: command_timeout <= stall_error_after
         if self.hardware_interface == "topic_based" and self.command_mode != "impedance":
             raise ValueError("hardware_interface topic_based needs command_mode impedance: position and velocity "
                              "commands run through the joint servo inside each period")
@@ -172,12 +166,16 @@ class SimulatorConfig:
             command_delay = DelayLine(imperfections.command_latency, imperfections.command_jitter,
                                       imperfections.command_loss, command_rng)
         return SimulationSession(
-            model, integrator, x0, int(round(self.control_period * 1e9)), mode=self.mode,
-            command_delay=command_delay, timeout_action=self.command_timeout_action, sensors=sensors,
-            kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)),
-            stop_distance=float(self.stop_distance), start_paused=bool(self.start_paused),
-            command_timeout=float(self.command_timeout), stall_error_after=float(self.stall_error_after),
-            listener=listener, clock=clock)
+            model, integrator, x0, int(round(self.control_period * 1e9)), self.rules(),
+            Bus(sensors, command_delay, lockstep=self.mode == "lockstep"), listener=listener, clock=clock,
+            kp=np.full(joints, float(self.default_kp)), kd=np.full(joints, float(self.default_kd)))
+
+    def rules(self) -> SessionRules:
+        """The session's rules these parameters give (ValueError naming an impossible one)."""
+        return SessionRules(mode=self.mode, stop_distance=float(self.stop_distance),
+                            start_paused=bool(self.start_paused), command_timeout=float(self.command_timeout),
+                            stall_error_after=float(self.stall_error_after),
+                            timeout_action=self.command_timeout_action)
 
 
 def finite_floats(value, name: str) -> list[float]:

@@ -239,16 +239,15 @@ class SimulatorNode(Node):
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.config = config
-        s = self.session
-        s.stop_distance, s.command_timeout, s.stall_error_after = (
-            config.stop_distance, config.command_timeout, config.stall_error_after)
+        self.session.change_rules(stop_distance=config.stop_distance, command_timeout=config.command_timeout,
+                                  stall_error_after=config.stall_error_after)
         return SetParametersResult(successful=True)
 
     def on_watchdog(self) -> None:
         waited = self.session.watchdog()
         if waited is None:
             return
-        if waited > self.session.stall_error_after:
+        if waited > self.session.rules.stall_error_after:
             self.get_logger().error(f"stalled: no command for t = {self.session.t:.4f} s after {waited:.1f} s",
                                     throttle_duration_sec=5.0)
         else:
@@ -261,7 +260,8 @@ class SimulatorNode(Node):
             self.get_logger().error(f"simulation stopped at t = {self.session.t:.4f} s: {self.session.failed}")
             self.publish_diagnostics()
         elif event is Event.REACHED:
-            self.get_logger().info(f"swam {self.session.stop_distance:g} m at t = {self.session.t:.3f} s; stopped")
+            s = self.session
+            self.get_logger().info(f"swam {s.rules.stop_distance:g} m at t = {s.t:.3f} s; stopped")
             self.publish_state(resend=True)
             self.publish_diagnostics()
         else:
@@ -297,7 +297,7 @@ class SimulatorNode(Node):
         """The /joint_states to publish now as (stamp ns, phi, phid, effort): the true state, or what the
         sensors and the bus deliver."""
         s = self.session
-        if s.sensors is None:
+        if s.bus.sensors is None:
             phi, phid = s.joints()
             return [(s.stamp_ns, phi, phid, s.effort)]
         out = s.take_outbox()
@@ -327,10 +327,10 @@ class SimulatorNode(Node):
     def publish_diagnostics(self) -> None:
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
-        if self.session.sensors is not None:
-            values["states_lost"] = str(self.session.sensors.line.lost)
-        if self.session.command_delay is not None:
-            values["commands_lost"] = str(self.session.command_delay.lost)
+        if self.session.bus.sensors is not None:
+            values["states_lost"] = str(self.session.bus.sensors.line.lost)
+        if self.session.bus.command_delay is not None:
+            values["commands_lost"] = str(self.session.bus.command_delay.lost)
         values.update({topics.subscribers_key(p.topic_name): str(p.get_subscription_count())
                        for p in self.state_publishers})
         level, message = DIAGNOSTIC_LEVELS[d.level], d.message
