@@ -51,7 +51,7 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
     summary; the exit code. The nodes import their modules while the domain check listens, and join
     ROS when it is done (snake_sim.ros.launch_gate); ``refuse`` reports a domain that cannot be used (a
     usage error: nothing has run) and does not return."""
-    from snake_energy.launch.ros.watcher import watch
+    from snake_energy.launch.ros.watcher import watch  # costly: rclpy
 
     def on_signal(_signum, _frame):
         raise KeyboardInterrupt
@@ -60,21 +60,13 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
     signal.signal(signal.SIGHUP, on_signal)  # a closed terminal stops the swim cleanly, as Ctrl-C does
     children = Children(plan.scheduling, plan.log_dir)
     try:
-        if plan.bag is not None:
-            plan.bag.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                custom_data_file(plan.bag).write_text(yaml.safe_dump(dict(plan.custom_data)))
-            except OSError as exc:
-                raise LaunchError(f"cannot hand the recorder its custom data ({custom_data_file(plan.bag)}): "
-                                  f"{exc.strerror or exc}") from None
+        hand_custom_data(plan)
         for spec in plan.nodes:
             children.spawn(spec)
         try:
             domain, observers = join_a_domain(plan)
         except LaunchError as exc:
-            with signals_deferred():
-                children.stop(interrupted=True)  # at their gates: they leave with nothing done
-            remove_custom_data_file(plan)
+            stop_all(plan, children, interrupted=True)  # at their gates: they leave with nothing done
             refuse(str(exc))
         children.open_gates(domain)
         if plan.scheduling.other_cpus is not None:
@@ -82,26 +74,50 @@ def run(plan: SwimPlan, refuse: Callable[[str], None]) -> int:
         summary = watch(plan, children, observers)
     except KeyboardInterrupt:
         print("swim: interrupted; stopping the nodes", file=sys.stderr)
-        with signals_deferred():
-            children.stop(interrupted=True)  # no waiting for the recorder's backlog
-        remove_custom_data_file(plan)
+        stop_all(plan, children, interrupted=True)  # no waiting for the recorder's backlog
         return 130
     except LaunchError as exc:
-        with signals_deferred():
-            children.stop(interrupted=True)
-        remove_custom_data_file(plan)
-        print(f"swim: {exc}", file=sys.stderr)
-        name = plan.recorder
-        recorder = children.procs.get(name) if name is not None else None
-        if name is not None and recorder is not None and recorder.returncode not in (
-                None, 0, -signal.SIGINT, -signal.SIGTERM):
-            print(f"swim: {children.last_line(name)}", file=sys.stderr)
-            if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
-                print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
+        stop_all(plan, children, interrupted=True)
+        report_failure(plan, children, exc)
         return 1
+    stop_all(plan, children, bag=plan.bag)
+    return finish(plan, summary)
+
+
+def hand_custom_data(plan: SwimPlan) -> None:
+    """Write the bag's custom data where the recorder reads it (LaunchError if it cannot be written)."""
+    if plan.bag is None:
+        return
+    plan.bag.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        custom_data_file(plan.bag).write_text(yaml.safe_dump(dict(plan.custom_data)))
+    except OSError as exc:
+        raise LaunchError(f"cannot hand the recorder its custom data ({custom_data_file(plan.bag)}): "
+                          f"{exc.strerror or exc}") from None
+
+
+def stop_all(plan: SwimPlan, children: Children, interrupted: bool = False, bag: Path | None = None) -> None:
+    """Stop every child (a second signal meanwhile only says so) and remove the custom data file;
+    ``bag``: first let the recorder write its backlog."""
     with signals_deferred():
-        children.stop(plan.bag)
+        children.stop(bag, interrupted=interrupted)
     remove_custom_data_file(plan)
+
+
+def report_failure(plan: SwimPlan, children: Children, exc: LaunchError) -> None:
+    """The failure in one line, and the recorder's last words if it is what failed."""
+    print(f"swim: {exc}", file=sys.stderr)
+    name = plan.recorder
+    recorder = children.procs.get(name) if name is not None else None
+    if name is not None and recorder is not None and recorder.returncode not in (
+            None, 0, -signal.SIGINT, -signal.SIGTERM):
+        print(f"swim: {children.last_line(name)}", file=sys.stderr)
+        if plan.bag is not None and not (plan.bag / "metadata.yaml").is_file():
+            print(f"swim: the bag is unfinished: run snake-bag recover {plan.bag}", file=sys.stderr)
+
+
+def finish(plan: SwimPlan, summary: dict) -> int:
+    """After the nodes stopped: the bag's analysis, the summary, the cross-check; the exit code."""
     summary.update(params_file=str(plan.params_file), mode=plan.mode, composed=plan.composed,
                    gait_period=plan.gait_period)
     if plan.external_controller is not None:
@@ -183,12 +199,14 @@ def print_summary(plan: SwimPlan, summary: dict) -> None:
 
 
 def analyze_bag(bag: Path, plots: bool = True) -> dict:
-    from snake_energy.analysis.analyze import AnalysisError, analyze, plot
+    from snake_energy.analysis.analyze import AnalysisError, analyze  # costly: numba, rosbags
 
     try:
         summary, data = analyze(bag, None, None, None)
         summary["plots"] = []
         if plots:
+            from snake_energy.analysis.plots import plot  # costly: matplotlib
+
             out = bag / "analysis"
             out.mkdir(exist_ok=True)
             summary["plots"] = [str(p) for p in plot(data, out)]

@@ -20,6 +20,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -48,6 +49,8 @@ SUMMARY = ("The simulator: the underwater snake robot (eqs. 1-18) stepped one co
 
 
 class SimulatorNode(Node):
+    """The simulator: states out every period, joint commands in; it wires a SimulationSession."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__("simulator", **kwargs)
         self.config = SimulatorConfig(**ros.declare_fields(self, SimulatorConfig))
@@ -56,20 +59,10 @@ class SimulatorNode(Node):
         self.names = ros.joint_names(self.model.n)
         self.name_tuple = tuple(self.names)
         self.rejected = 0
-        # Who each state topic reaches (this side's matches: a subscriber discovered elsewhere may not be
-        # matched here yet) is in the diagnostics, sent again at each change: a launcher releases the
-        # simulator only once every listener would get t = 0.
-        matched = PublisherEventCallbacks(matched=lambda _status: self.publish_diagnostics())
-        pub = lambda kind, topic, qos: self.create_publisher(kind, topic, qos, event_callbacks=matched)  # noqa: E731
-        self.pub_joints = pub(JointState, topics.JOINT_STATES, ros.QOS_STREAM)
-        self.pub_clock = pub(Clock, topics.CLOCK, ros.QOS_CLOCK)
-        self.pub_pose = pub(PoseStamped, topics.POSE, 10)
-        self.pub_odom = pub(Odometry, topics.ODOM, ros.QOS_STREAM)
-        self.pub_work = pub(JointState, topics.APPLIED_WORK, ros.QOS_STREAM)
-        self.work_encoder = cdr.JointStateEncoder([topics.APPLIED_WORK_NAME], 1, 1, 0)
+        joints = self.model.n - 1
         # Every period's messages go out as CDR bytes and the commands come in as bytes: rclpy's
         # conversion to and from message objects was half the cost of each (snake_sim.ros.cdr).
-        joints = self.model.n - 1
+        self.work_encoder = cdr.JointStateEncoder([topics.APPLIED_WORK_NAME], 1, 1, 0)
         self.joints_encoder = cdr.JointStateEncoder(self.names, joints, joints, joints)
         self.command_decoder = cdr.JointStateDecoder(self.names)
         self.zero_joints = np.zeros(joints)
@@ -77,6 +70,30 @@ class SimulatorNode(Node):
         # What the sensors and the bus deliver (the session's, off by default) is what /joint_states
         # carries; the truth stays in /snake/applied_work and /snake/odom.
         self.last_measured: tuple | None = None  # a resend repeats the last delivery: no new draws
+        self._create_publishers()
+        self._subscribe_commands()
+        self._create_services_and_timers()
+        integrator = self.session.integrator
+        self.get_logger().info(
+            f"simulator: n = {self.model.n}, preset {self.model.params.name}, {self.session.mode}, "
+            f"dt = {self.session.dt * 1e3:g} ms, {integrator.integrator} ({integrator.mode} commands), "
+            f"{integrator.substep_count(self.session.x, self.session.dt, self.session.kd)} substeps")
+        self.publish_state()
+
+    def _publisher(self, kind: type, topic: str, qos: QoSProfile | int) -> Publisher:
+        # Who each state topic reaches (this side's matches: a subscriber discovered elsewhere may not be
+        # matched here yet) is in the diagnostics, sent again at each change: a launcher releases the
+        # simulator only once every listener would get t = 0.
+        matched = PublisherEventCallbacks(matched=lambda _status: self.publish_diagnostics())
+        return self.create_publisher(kind, topic, qos, event_callbacks=matched)
+
+    def _create_publishers(self) -> None:
+        pub = self._publisher
+        self.pub_joints = pub(JointState, topics.JOINT_STATES, ros.QOS_STREAM)
+        self.pub_clock = pub(Clock, topics.CLOCK, ros.QOS_CLOCK)
+        self.pub_pose = pub(PoseStamped, topics.POSE, 10)
+        self.pub_odom = pub(Odometry, topics.ODOM, ros.QOS_STREAM)
+        self.pub_work = pub(JointState, topics.APPLIED_WORK, ros.QOS_STREAM)
         self.pub_links = pub(PoseArray, topics.LINKS, 10)
         self.pub_markers = pub(MarkerArray, topics.MARKERS, 10)
         self.pub_tf = pub(TFMessage, topics.TF, ros.QOS_TF)
@@ -89,13 +106,15 @@ class SimulatorNode(Node):
         self.state_publishers: tuple[Publisher, ...] = (
             self.pub_joints, self.pub_clock, self.pub_pose, self.pub_odom, self.pub_work, self.pub_links,
             self.pub_markers, self.pub_tf)
+
+    def _subscribe_commands(self) -> None:
         self.topic_commands: TopicCommands | None = None
         if self.config.hardware_interface == "topic_based":
             # The robot's hardware for ros2_control: commands by joint name in, states out, and no
             # /joint_command (two command sources would each step a lockstep simulator).
             self.topic_commands = TopicCommands(self.names)
-            self.velocity_gain = np.full(joints, self.config.velocity_gain)
-            self.pub_robot_states = pub(JointState, self.config.joint_states_topic, ros.QOS_STREAM)
+            self.velocity_gain = np.full(self.model.n - 1, self.config.velocity_gain)
+            self.pub_robot_states = self._publisher(JointState, self.config.joint_states_topic, ros.QOS_STREAM)
             self.state_publishers += (self.pub_robot_states,)
             self.create_subscription(JointState, self.config.joint_commands_topic, self.on_robot_command,
                                      ros.QOS_ROBOT_COMMANDS, raw=True)
@@ -106,10 +125,12 @@ class SimulatorNode(Node):
         self.hand_state: Callable[[cdr.JointStateData], None] | None = None
         self.trampoline: Trampoline | None = None
         self.create_subscription(Float64MultiArray, topics.GAINS, self.on_gains, ros.QOS_LATCHED)
-        self.create_service(Trigger, "~/reset", self.on_reset)
-        self.create_service(SetBool, "~/pause", self.on_pause)
         if self.session.mode == "realtime" and self.topic_commands is None:
             self.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS, self.on_effort_array, 10)
+
+    def _create_services_and_timers(self) -> None:
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.create_service(SetBool, "~/pause", self.on_pause)
         if self.session.mode == "realtime":
             self.tick_timer: Timer | None = self.create_timer(self.session.dt, self.session.tick)
         else:
@@ -117,12 +138,6 @@ class SimulatorNode(Node):
             self.create_timer(min(0.1, self.config.command_timeout / 2), self.on_watchdog)
         self.create_timer(1.0, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self.on_set_parameters)
-        integrator = self.session.integrator
-        self.get_logger().info(
-            f"simulator: n = {self.model.n}, preset {self.model.params.name}, {self.session.mode}, "
-            f"dt = {self.session.dt * 1e3:g} ms, {integrator.integrator} ({integrator.mode} commands), "
-            f"{integrator.substep_count(self.session.x, self.session.dt, self.session.kd)} substeps")
-        self.publish_state()
 
     def take_over_ticks(self) -> ros.Ticks | None:
         """Realtime: the periodic stepping for the caller's spin loop to run at its deadlines

@@ -14,9 +14,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from snake_energy.experiments.study.grid import FIGURES, GridError, study_cases, variant_cases
+from snake_energy.experiments.study.grid import FIGURES, Case, GridError, study_cases, variant_cases
 from snake_energy.experiments.study.report import figure, write_csv, write_report
-from snake_energy.experiments.study.runner import T_MAX, dask_executor, run_cases, warm_up
+from snake_energy.experiments.study.runner import T_MAX, dask_executor, run_case, run_cases, warm_up
 from snake_sim import defaults
 from snake_sim.cli.help_format import DefaultsHelpFormatter
 from snake_sim.robot.params import ParameterError, load_preset
@@ -30,14 +30,14 @@ class _Task:
     def __init__(self, engine: str, rtol: float, t_max: float, extrapolate: bool = True, method: str = "Radau") -> None:
         self.engine, self.rtol, self.t_max, self.extrapolate, self.method = engine, rtol, t_max, extrapolate, method
 
-    def __call__(self, case):
-        from snake_energy.experiments.study.runner import run_case
-
+    def __call__(self, case: Case) -> dict:
+        """The case's row."""
         return run_case(case, engine=self.engine, rtol=self.rtol, atol=self.rtol, t_max=self.t_max,
                         extrapolate=self.extrapolate, method=self.method)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """snake-study's arguments."""
     parser = argparse.ArgumentParser(prog="snake-study", formatter_class=DefaultsHelpFormatter,
                                      description="The paper's parameter studies (Figs. 2-7).")
     parser.add_argument("name", choices=STUDIES)
@@ -61,7 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-extrapolate", dest="extrapolate", action="store_false",
                         help="integrate every swim to the distance instead of finishing settled ones in closed form")
     parser.add_argument("--no-progress", action="store_true")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def cases_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list:
+    """The study's swims, the arguments checked (parser.error for an impossible one)."""
     if args.jobs is not None and args.jobs < 1:
         parser.error("--jobs must be >= 1")
     if not (0 < args.rtol < 1) or not args.t_max > 0:
@@ -78,16 +82,14 @@ def main(argv: list[str] | None = None) -> int:
         except ParameterError as exc:
             parser.error(str(exc))
         cases = [replace(c, preset=args.preset) for c in cases]
-    with_variants = args.name == "all" if args.variants is None else args.variants
-    if with_variants:
+    if args.name == "all" if args.variants is None else args.variants:
         cases += variant_cases(cases)
-    out = args.out or Path("out") / f"study_{args.name}"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:  # under a file, or not writable: before any swim runs
-        parser.error(f"cannot write to {out}: {exc.strerror or exc}")
+    return cases
+
+
+def run(cases: list, args: argparse.Namespace) -> tuple[list[dict], int]:
+    """(the rows, the workers that ran them) on the process pool or the Dask cluster."""
     task = _Task(args.engine, args.rtol, args.t_max, args.extrapolate and args.engine == "fast", args.method)
-    start = time.monotonic()
     client = None
     try:
         if args.scheduler:
@@ -98,13 +100,28 @@ def main(argv: list[str] | None = None) -> int:
             workers = args.jobs or os.cpu_count() or 1
             if args.engine == "fast":
                 warm_up()  # compile once here; the workers load numba's cache
-        rows = run_cases(cases, executor=executor, jobs=args.jobs, progress=not args.no_progress, task=task)
-    except (OSError, TimeoutError) as exc:
-        print(f"snake-study: {exc}", file=sys.stderr)
-        return 2
+        return run_cases(cases, executor=executor, jobs=args.jobs, progress=not args.no_progress, task=task), workers
     finally:
         if client is not None:
             client.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """snake-study: the study's swims, then its CSV, figures and report."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    cases = cases_of(parser, args)
+    out = args.out or Path("out") / f"study_{args.name}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # under a file, or not writable: before any swim runs
+        parser.error(f"cannot write to {out}: {exc.strerror or exc}")
+    start = time.monotonic()
+    try:
+        rows, workers = run(cases, args)
+    except (OSError, TimeoutError) as exc:
+        print(f"snake-study: {exc}", file=sys.stderr)
+        return 2
     wall = time.monotonic() - start
     csv_path = write_csv(rows, out / f"{args.name}.csv")
     figs = [p for name in FIGURES if (p := figure(rows, name, out / f"{name}.png")) is not None]
