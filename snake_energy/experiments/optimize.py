@@ -13,13 +13,27 @@ Angles are in degrees and omega in deg/s at this interface, as in every CLI here
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
+import os
+import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import yaml
 
+from snake_control.controller import GaitController
+from snake_control.gait import Gait, GaitError, LinearEnvelope
+from snake_control.pd import JointPD
+from snake_energy.experiments.fast_swim import fast_swim
+from snake_energy.experiments.study.runner import warm_up
+from snake_energy.experiments.swim import SwimError, SwimOptions
 from snake_sim import defaults
+from snake_sim.cli.progress import progress as progress_bar
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
 
 OBJECTIVES = ("power", "cot")
 FAMILIES = ("lateral_undulation", "eel_like", "envelope")
@@ -111,21 +125,11 @@ class Evaluation:
 
 
 def gait_shape(family: str, params: dict):
-    from snake_control.gait import LinearEnvelope
-
     return LinearEnvelope(params["tail"], params["head"]) if family == "envelope" else family
 
 
 def evaluate(params: dict, family: str, robot: Robot) -> Evaluation:
     """One swim of the gait ``params`` (deg, deg/s) on ``robot``: metrics and constraints."""
-    from snake_control.controller import GaitController
-    from snake_control.gait import Gait, GaitError
-    from snake_control.pd import JointPD
-    from snake_energy.experiments.fast_swim import fast_swim
-    from snake_energy.experiments.swim import SwimError, SwimOptions
-    from snake_sim.physics.model import SnakeModel
-    from snake_sim.robot.params import load_preset
-
     params = {k: float(v) for k, v in params.items()}
     ev = Evaluation(params=params)
     try:
@@ -217,37 +221,38 @@ def optimize(space: SearchSpace, robot: Robot, objective: str = "power", evaluat
     Why TPE: on the benchmark robot (n = 10, 200 swims) its front's hypervolume beats the study grid's
     of the same size, which pymoo's NSGA-II and SMS-EMOA did not reliably do (docs/optimize.md;
     benchmarks/bench_optimize.py prints the ratio)."""
-    import concurrent.futures as cf
-    import os
-    import time
-    import warnings
-
-    import optuna
-
-    from snake_sim.cli.progress import progress as progress_bar
-
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
     if evaluations < 10:
         raise ValueError(f"at least 10 evaluations are needed, got {evaluations}")
     task = _Evaluate(space.names, space.family, robot)
     done: list[Evaluation] = []
-    own = executor is None
     workers = jobs or os.cpu_count() or 1
-    if own:
-        from snake_energy.experiments.study.runner import warm_up
-
+    if executor is None:
         warm_up()
-        executor = cf.ProcessPoolExecutor(max_workers=workers)
-    batch = batch or max(BATCH, workers)
+    pool = executor if executor is not None else cf.ProcessPoolExecutor(max_workers=workers)
     start = time.monotonic()
     bar = progress_bar(evaluations, "optimize", unit="swim", enabled=progress)
 
     def run(xs: np.ndarray) -> list[Evaluation]:
-        found = list(executor.map(task, [list(map(float, x)) for x in xs]))
+        found = list(pool.map(task, [list(map(float, x)) for x in xs]))
         done.extend(found)
         bar.update(len(found))
         return found
+
+    try:
+        search(tpe_study(space, evaluations, seed), space, objective, evaluations, batch or max(BATCH, workers), run)
+        refined = refine(space, robot, objective, target_speed, done, run) if target_speed is not None else None
+    finally:
+        bar.close()
+        if executor is None:
+            pool.shutdown()
+    return result_of(done, objective, time.monotonic() - start, refined)
+
+
+def tpe_study(space: SearchSpace, evaluations: int, seed: int):
+    """An optuna study on two objectives with the TPE sampler, the bounds' trials queued first."""
+    import optuna  # costly: optuna and its storage
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     with warnings.catch_warnings():
@@ -257,28 +262,34 @@ def optimize(space: SearchSpace, robot: Robot, objective: str = "power", evaluat
     study = optuna.create_study(directions=["minimize", "minimize"], sampler=sampler)
     for params in boundary_trials(space)[: evaluations // 4]:
         study.enqueue_trial(params)
-    try:
-        while len(done) < evaluations:
-            trials = [study.ask() for _ in range(min(batch, evaluations - len(done)))]
-            xs = np.array([[t.suggest_float(k, lo, hi) for k, lo, hi in zip(space.names, space.lower, space.upper,
-                                                                           strict=True)] for t in trials])
-            for trial, ev in zip(trials, run(xs), strict=True):
-                for k, g in enumerate(ev.constraints):
-                    trial.set_constraint(CONSTRAINT_NAMES[k], g)
-                study.tell(trial, ev.objectives(objective))
-        refined = refine(space, robot, objective, target_speed, done, run) if target_speed is not None else None
-    finally:
-        bar.close()
-        if own:
-            executor.shutdown()
+    return study
+
+
+def search(study, space: SearchSpace, objective: str, evaluations: int, batch: int,
+           run: Callable[[np.ndarray], list[Evaluation]]) -> None:
+    """Ask the study for ``batch`` gaits at a time, ``run`` them, tell it their objectives and
+    constraints, until ``evaluations`` swims have run."""
+    done = 0
+    while done < evaluations:
+        trials = [study.ask() for _ in range(min(batch, evaluations - done))]
+        xs = np.array([[t.suggest_float(k, lo, hi) for k, lo, hi in zip(space.names, space.lower, space.upper,
+                                                                       strict=True)] for t in trials])
+        for trial, ev in zip(trials, run(xs), strict=True):
+            for k, g in enumerate(ev.constraints):
+                trial.set_constraint(CONSTRAINT_NAMES[k], g)
+            study.tell(trial, ev.objectives(objective))
+        done += len(trials)
+
+
+def result_of(done: list[Evaluation], objective: str, wall: float, refined) -> OptimizationResult:
+    """The front of the feasible evaluations (by v_bar) and its hypervolume."""
     feasible = [e for e in done if e.feasible]
     points = np.array([e.objectives(objective) for e in feasible]).reshape(-1, 2)
     front = [feasible[i] for i in non_dominated(points)]
     front.sort(key=lambda e: e.v_bar)
     front_points = np.array([e.objectives(objective) for e in front]).reshape(-1, 2)
     reference = reference_point(front_points)
-    return OptimizationResult(done, front, objective, time.monotonic() - start,
-                              hypervolume(front_points, reference), reference, refined)
+    return OptimizationResult(done, front, objective, wall, hypervolume(front_points, reference), reference, refined)
 
 
 def boundary_trials(space: SearchSpace) -> list[dict]:
@@ -371,7 +382,6 @@ def evaluation_from_row(row: dict, space: SearchSpace) -> Evaluation | None:
 def params_file_text(best: Evaluation, family: str, robot: Robot, base_text: str) -> str:
     """A ROS params file that `swim --params-file` and the controller node take as they are: the given
     base file (config/swim.yaml) with the robot and the controller's gait replaced (SI units)."""
-    import yaml
 
     data = yaml.safe_load(base_text) or {}
     common = data.setdefault("/**", {}).setdefault("ros__parameters", {})

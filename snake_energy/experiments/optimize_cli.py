@@ -41,10 +41,13 @@ from snake_energy.experiments.optimize import (
     reference_point,
     summary_dict,
 )
+from snake_energy.experiments.study.grid import PAPER_DELTA_MAX
 from snake_energy.experiments.study.report import write_csv
+from snake_energy.experiments.study.runner import dask_executor
 from snake_sim import defaults
 from snake_sim.cli.help_format import DefaultsHelpFormatter
 from snake_sim.cli.json_output import json_safe
+from snake_sim.robot.params import ParameterError, config_dir, load_preset
 
 SECOND = {"power": ("p_avg", "P_avg [W]"), "cot": ("cot", "COT")}
 
@@ -127,8 +130,6 @@ def grid_points(path: Path, space: SearchSpace, robot: Robot, n: int) -> list[Ev
 def rule_of_thumb(grid: list[Evaluation], family: str, n: int) -> tuple[float, list[Evaluation]]:
     """The paper's advice applied to the grid: delta = the paper's delta_max for this gait and n, alpha
     20 deg, then omega trades speed against COT (the fig2 sweep at that delta)."""
-    from snake_energy.experiments.study.grid import PAPER_DELTA_MAX
-
     delta = PAPER_DELTA_MAX.get((family, n))
     if delta is None:
         return math.nan, []
@@ -138,7 +139,7 @@ def rule_of_thumb(grid: list[Evaluation], family: str, n: int) -> tuple[float, l
 
 
 def plot(result: OptimizationResult, grid: list[Evaluation], path: Path, thumb: tuple | None = None) -> Path:
-    import matplotlib
+    import matplotlib  # costly
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -174,55 +175,16 @@ def plot(result: OptimizationResult, grid: list[Evaluation], path: Path, thumb: 
 
 def report(result: OptimizationResult, grid: list[Evaluation], args, path: Path, best: Evaluation | None,
            thumb: tuple | None = None, why: str = "") -> dict:
-    key, label = SECOND[result.objective]
+    """Write report.md; the comparison with the study's grid (empty without one)."""
+    label = SECOND[result.objective][1]
     lines = [f"# snake-optimize: {args.gait}, preset {args.preset}, n = {args.n or 'preset'}", "",
              f"Multi-objective TPE (optuna), {len(result.evaluations)} swims, seed {args.seed}, "
              f"{result.wall_time:.1f} s; "
              f"objectives: maximize v_bar, minimize {label}; constraints v_bar > 0, joint angles <= "
              f"{args.joint_limit:g} deg, no intersecting links"
              + (f", |u| <= {args.max_torque:g} N m" if args.max_torque else "") + ".", ""]
-    comparison: dict = {}
-    front_points = np.array([e.objectives(result.objective) for e in result.front]).reshape(-1, 2)
-    if grid:
-        feasible_grid = [e for e in grid if e.feasible]
-        grid_points_ = np.array([e.objectives(result.objective) for e in feasible_grid]).reshape(-1, 2)
-        grid_front = grid_points_[non_dominated(grid_points_)] if len(grid_points_) else grid_points_
-        ref = reference_point(front_points, grid_front)
-        hv_front, hv_grid = hypervolume(front_points, ref), hypervolume(grid_front, ref)
-        comparison = {"hypervolume_front": hv_front, "hypervolume_grid": hv_grid, "grid_points": len(grid),
-                      "reference_point": ref.tolist()}
-        lines += ["## Against the study's grid", "",
-                  f"Same bounds and reference point (v_bar = 0, {label} = {ref[1]:.4g}): hypervolume of the front "
-                  f"{hv_front:.6g}, of the {len(grid_front)} non-dominated of the {len(grid)} grid swims in "
-                  f"{args.compare.name} {hv_grid:.6g} ({hv_front / hv_grid:.3f}x).", ""]
-    else:
-        lines += [f"Hypervolume of the front: {result.hypervolume:.6g} (reference point v_bar = 0, {label} = "
-                  f"{result.reference[1]:.4g}).", ""]
-    if thumb and thumb[1]:
-        lines += ["## The paper's rule of thumb against the front", "",
-                  f"delta = delta_max = {thumb[0]:g} deg (the paper's), alpha = 20 deg, omega chosen for speed; the "
-                  f"front's cheapest gait that is at least as fast:", "",
-                  "| omega [deg/s] | rule: v_bar | rule: P_avg [W] | rule: COT | front: P_avg [W] | front: COT "
-                  "| front gait (alpha, omega, delta) |", "| --- | --- | --- | --- | --- | --- | --- |"]
-        for e in thumb[1]:
-            match = best_for_speeds(result.front, result.objective, [e.v_bar])
-            if match:
-                f = match[0][1]
-                gait = f"{f.params['alpha']:.3g}, {f.params['omega']:.4g}, {f.params['delta']:.3g}"
-                lines.append(f"| {e.params['omega']:g} | {e.v_bar:.4g} | {e.p_avg:.4g} | {e.cot:.4g} | "
-                             f"{f.p_avg:.4g} | {f.cot:.4g} | {gait} |")
-            else:
-                lines.append(f"| {e.params['omega']:g} | {e.v_bar:.4g} | {e.p_avg:.4g} | {e.cot:.4g} | - | - | "
-                             "faster than the front |")
-        lines.append("")
-    top = max((e.v_bar for e in result.front), default=0.0)
-    speeds = [v for v in np.round(np.linspace(0, top, 7)[1:], 3) if v > 0]
-    lines += [f"## The cheapest gait ({label}) for each target speed, from the front", "",
-              "| v_bar >= [m/s] | alpha [deg] | omega [deg/s] | delta [deg] | v_bar [m/s] | P_avg [W] | COT |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
-    for v, e in best_for_speeds(result.front, result.objective, speeds):
-        lines.append(f"| {v:g} | {e.params['alpha']:.3g} | {e.params['omega']:.4g} | {e.params['delta']:.3g} | "
-                     f"{e.v_bar:.4g} | {e.p_avg:.4g} | {e.cot:.4g} |")
+    comparison, against_grid = grid_comparison(result, grid, args)
+    lines += against_grid + thumb_lines(result, thumb) + speed_lines(result)
     if result.refined is not None:
         e = result.refined
         lines += ["", f"Refined for v_bar >= {args.target_speed:g} m/s (COBYLA from the front): alpha "
@@ -237,19 +199,91 @@ def report(result: OptimizationResult, grid: list[Evaluation], args, path: Path,
     return comparison
 
 
-def main(argv: list[str] | None = None) -> int:
-    from snake_sim.robot.params import ParameterError, load_preset
+def grid_comparison(result: OptimizationResult, grid: list[Evaluation], args) -> tuple[dict, list[str]]:
+    """(the hypervolumes of the front and the grid under one reference point, the report's lines)."""
+    label = SECOND[result.objective][1]
+    if not grid:
+        return {}, [f"Hypervolume of the front: {result.hypervolume:.6g} (reference point v_bar = 0, {label} = "
+                    f"{result.reference[1]:.4g}).", ""]
+    front_points = np.array([e.objectives(result.objective) for e in result.front]).reshape(-1, 2)
+    feasible_grid = [e for e in grid if e.feasible]
+    grid_points_ = np.array([e.objectives(result.objective) for e in feasible_grid]).reshape(-1, 2)
+    grid_front = grid_points_[non_dominated(grid_points_)] if len(grid_points_) else grid_points_
+    ref = reference_point(front_points, grid_front)
+    hv_front, hv_grid = hypervolume(front_points, ref), hypervolume(grid_front, ref)
+    comparison = {"hypervolume_front": hv_front, "hypervolume_grid": hv_grid, "grid_points": len(grid),
+                  "reference_point": ref.tolist()}
+    return comparison, ["## Against the study's grid", "",
+                        f"Same bounds and reference point (v_bar = 0, {label} = {ref[1]:.4g}): hypervolume of the "
+                        f"front {hv_front:.6g}, of the {len(grid_front)} non-dominated of the {len(grid)} grid swims "
+                        f"in {args.compare.name} {hv_grid:.6g} ({hv_front / hv_grid:.3f}x).", ""]
 
+
+def thumb_lines(result: OptimizationResult, thumb: tuple | None) -> list[str]:
+    """The paper's rule of thumb against the front's cheapest gait at least as fast, as a table."""
+    if not (thumb and thumb[1]):
+        return []
+    lines = ["## The paper's rule of thumb against the front", "",
+             f"delta = delta_max = {thumb[0]:g} deg (the paper's), alpha = 20 deg, omega chosen for speed; the "
+             f"front's cheapest gait that is at least as fast:", "",
+             "| omega [deg/s] | rule: v_bar | rule: P_avg [W] | rule: COT | front: P_avg [W] | front: COT "
+             "| front gait (alpha, omega, delta) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for e in thumb[1]:
+        rule = f"| {e.params['omega']:g} | {e.v_bar:.4g} | {e.p_avg:.4g} | {e.cot:.4g} |"
+        match = best_for_speeds(result.front, result.objective, [e.v_bar])
+        if match:
+            f = match[0][1]
+            gait = f"{f.params['alpha']:.3g}, {f.params['omega']:.4g}, {f.params['delta']:.3g}"
+            lines.append(f"{rule} {f.p_avg:.4g} | {f.cot:.4g} | {gait} |")
+        else:
+            lines.append(f"{rule} - | - | faster than the front |")
+    return [*lines, ""]
+
+
+def speed_lines(result: OptimizationResult) -> list[str]:
+    """The front's cheapest gait for each of six target speeds, as a table."""
+    label = SECOND[result.objective][1]
+    top = max((e.v_bar for e in result.front), default=0.0)
+    speeds = [v for v in np.round(np.linspace(0, top, 7)[1:], 3) if v > 0]
+    lines = [f"## The cheapest gait ({label}) for each target speed, from the front", "",
+             "| v_bar >= [m/s] | alpha [deg] | omega [deg/s] | delta [deg] | v_bar [m/s] | P_avg [W] | COT |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for v, e in best_for_speeds(result.front, result.objective, speeds):
+        lines.append(f"| {v:g} | {e.params['alpha']:.3g} | {e.params['omega']:.4g} | {e.params['delta']:.3g} | "
+                     f"{e.v_bar:.4g} | {e.p_avg:.4g} | {e.cot:.4g} |")
+    return lines
+
+
+def problem(args) -> tuple[SearchSpace, Robot, int]:
+    """(the search space, the robot, its n) from the arguments; ValueError or ParameterError."""
+    if args.current is not None and not all(math.isfinite(v) for v in args.current):
+        raise ValueError(f"--current must be two finite numbers (m/s), got {args.current}")
+    if args.n is not None and not 2 <= args.n <= defaults.MAX_LINKS:
+        raise ValueError(f"--n must be 2..{defaults.MAX_LINKS}, got {args.n}")
+    space = SearchSpace(args.gait, tuple(args.alpha), tuple(args.omega), tuple(args.delta), tuple(args.envelope))
+    robot = Robot(args.preset, args.n, None if args.current is None else tuple(args.current), args.distance,
+                  args.joint_limit, args.max_torque)
+    return space, robot, load_preset(args.preset, n=args.n).n
+
+
+def search_with(args, space: SearchSpace, robot: Robot) -> OptimizationResult:
+    """The search, on the Dask cluster of ``--scheduler`` or the process pool."""
+    client = executor = None
+    try:
+        if args.scheduler:
+            client, executor = dask_executor(args.scheduler)
+        return optimize(space, robot, args.objective, args.evaluations, args.seed, args.batch, executor,
+                        args.jobs, not args.no_progress, args.target_speed)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """snake-optimize: the search, then front.csv, all.csv, front.png, report.md and best.yaml."""
     args = parse_args(argv)
     try:
-        if args.current is not None and not all(math.isfinite(v) for v in args.current):
-            raise ValueError(f"--current must be two finite numbers (m/s), got {args.current}")
-        if args.n is not None and not 2 <= args.n <= defaults.MAX_LINKS:
-            raise ValueError(f"--n must be 2..{defaults.MAX_LINKS}, got {args.n}")
-        space = SearchSpace(args.gait, tuple(args.alpha), tuple(args.omega), tuple(args.delta), tuple(args.envelope))
-        robot = Robot(args.preset, args.n, None if args.current is None else tuple(args.current), args.distance,
-                      args.joint_limit, args.max_torque)
-        n = load_preset(args.preset, n=args.n).n
+        space, robot, n = problem(args)
     except (ValueError, ParameterError) as exc:
         print(f"snake-optimize: {exc}", file=sys.stderr)
         return 2
@@ -259,20 +293,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # under a file, or not writable: before any swim runs
         print(f"snake-optimize: cannot write to {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    client = executor = None
     try:
-        if args.scheduler:
-            from snake_energy.experiments.study.runner import dask_executor
-
-            client, executor = dask_executor(args.scheduler)
-        result = optimize(space, robot, args.objective, args.evaluations, args.seed, args.batch, executor,
-                          args.jobs, not args.no_progress, args.target_speed)
+        result = search_with(args, space, robot)
     except (OSError, TimeoutError, ValueError) as exc:
         print(f"snake-optimize: {exc}", file=sys.stderr)
         return 2
-    finally:
-        if client is not None:
-            client.close()
     if not result.front:
         print("snake-optimize: no feasible gait in the bounds (every swim broke a constraint)", file=sys.stderr)
         return 1
@@ -284,24 +309,24 @@ def main(argv: list[str] | None = None) -> int:
     plot(result, grid, out / "front.png", thumb)
     comparison = report(result, grid, args, out / "report.md", best, thumb, why)
     if best is not None:
-        from snake_sim.robot.params import config_dir
-
         base = config_dir() / "swim.yaml"  # the swim's own file, so the rest of the setup stays as it is
-        text = base.read_text() if base.is_file() else ""
-        (out / "best.yaml").write_text(params_file_text(best, args.gait, robot, text))
+        (out / "best.yaml").write_text(params_file_text(best, args.gait, robot, base.read_text() if base.is_file()
+                                                        else ""))
     summary = {**summary_dict(result), **comparison, "out": str(out),
                "best": None if best is None else {**best.row(), "chosen_as": why}}
-    if args.json:
-        print(json.dumps(json_safe(summary)))
-    else:
-        key, label = SECOND[result.objective]
-        print(f"snake-optimize: {len(result.evaluations)} swims in {result.wall_time:.1f} s; {len(result.front)} "
-              f"gaits on the front (v_bar {result.front[0].v_bar:.4g}..{result.front[-1].v_bar:.4g} m/s), "
-              f"hypervolume {result.hypervolume:.6g}" + (f" (grid {comparison['hypervolume_grid']:.6g})" if comparison
-                                                        else "") + f"; {out}")
-        if best is not None:
-            print(f"best.yaml: {why}: v_bar {best.v_bar:.4g} m/s, P_avg {best.p_avg:.4g} W, COT {best.cot:.4g}")
+    print(json.dumps(json_safe(summary)) if args.json else summary_lines(result, comparison, best, why, out))
     return 0
+
+
+def summary_lines(result: OptimizationResult, comparison: dict, best: Evaluation | None, why: str, out: Path) -> str:
+    """What snake-optimize prints without --json."""
+    text = (f"snake-optimize: {len(result.evaluations)} swims in {result.wall_time:.1f} s; {len(result.front)} "
+            f"gaits on the front (v_bar {result.front[0].v_bar:.4g}..{result.front[-1].v_bar:.4g} m/s), "
+            f"hypervolume {result.hypervolume:.6g}"
+            + (f" (grid {comparison['hypervolume_grid']:.6g})" if comparison else "") + f"; {out}")
+    if best is not None:
+        text += f"\nbest.yaml: {why}: v_bar {best.v_bar:.4g} m/s, P_avg {best.p_avg:.4g} W, COT {best.cot:.4g}"
+    return text
 
 
 if __name__ == "__main__":
