@@ -224,28 +224,8 @@ def recover(bag: Path | str, show_progress: bool = False) -> RecoveryReport:
         meta = _reindex(bag, custom)
         return RecoveryReport(bag, meta.relative_file_paths, meta.message_count, True)
     report = RecoveryReport(bag, [], 0, False)
-    listed = _listed_types(bag)
     try:
-        total = sum(f.stat().st_size for f in broken)
-        done = 0
-        with progress(total, "recover", unit="B", unit_scale=True, enabled=show_progress) as bar:
-            for f in broken:
-                finished, _ = states[f]
-                rebuild = _Rebuild(f, scratch, listed, custom or _custom_data_from_records(f))
-                try:
-                    if finished:
-                        damaged: list[DamagedChunk] = []
-                        rebuild.around_damage(damaged)
-                        report.damaged_chunks += len(damaged)
-                    else:
-                        rebuild.from_stream(bar)
-                finally:
-                    rebuild.close()
-                done += f.stat().st_size
-                bar.update(done - bar.n)
-                report.dropped_topics += sorted(rebuild.dropped)
-                if not rebuild.writer.info.topics:
-                    raise CorruptBagError(f"nothing recoverable in {f}: no channel record could be read")
+        _rebuild_all(broken, states, scratch, _listed_types(bag), custom, report, show_progress)
         (scratch / READY).write_text("".join(f"{f.name}\n" for f in broken))
     except OSError as exc:  # a full disk: nothing of the original has been touched yet
         shutil.rmtree(scratch, ignore_errors=True)
@@ -263,6 +243,32 @@ def recover(bag: Path | str, show_progress: bool = False) -> RecoveryReport:
     meta = _reindex(bag, custom)
     report.files, report.messages = meta.relative_file_paths, meta.message_count
     return report
+
+
+def _rebuild_all(broken: list[Path], states: dict, scratch: Path, listed: dict, custom: dict | None,
+                 report: RecoveryReport, show_progress: bool) -> None:
+    """Rebuild each broken file into ``scratch`` (around damaged chunks, or from the stream of an
+    unfinished one), counting into ``report``; CorruptBagError when a file holds nothing to recover."""
+    done = 0
+    with progress(sum(f.stat().st_size for f in broken), "recover", unit="B", unit_scale=True,
+                  enabled=show_progress) as bar:
+        for f in broken:
+            finished, _ = states[f]
+            rebuild = _Rebuild(f, scratch, listed, custom or _custom_data_from_records(f))
+            try:
+                if finished:
+                    damaged: list[DamagedChunk] = []
+                    rebuild.around_damage(damaged)
+                    report.damaged_chunks += len(damaged)
+                else:
+                    rebuild.from_stream(bar)
+            finally:
+                rebuild.close()
+            done += f.stat().st_size
+            bar.update(done - bar.n)
+            report.dropped_topics += sorted(rebuild.dropped)
+            if not rebuild.writer.info.topics:
+                raise CorruptBagError(f"nothing recoverable in {f}: no channel record could be read")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -194,18 +194,28 @@ def _failure(exc: Exception):
 def serve(source: int, out) -> int:
     """Write what the file descriptor ``source`` (the parent's pipe) carries; answers on ``out``. The exit
     code: 0, or 3 when the bag could not be written."""
-    writer: BagWriter | None = None
-    topics: list[str] = []
-    failed = False
-
-    def fail(exc: Exception) -> None:
-        nonlocal failed
-        failed = True
-        _report(out, _failure(exc))
-
+    server = _Server(out)
     pending = b""
     while chunk := os.read(source, PIPE_BYTES):
         pending += chunk
+        at, code = server.take(pending)
+        if code is not None:
+            return code
+        pending = pending[at:]
+    return server.finish()
+
+
+class _Server:
+    """The child's side: the frames of the pipe applied to a BagWriter in order."""
+
+    def __init__(self, out) -> None:
+        self.out = out
+        self.writer: BagWriter | None = None
+        self.topics: list[str] = []
+        self.failed = False
+
+    def take(self, pending: bytes) -> tuple[int, int | None]:
+        """Apply every whole frame of ``pending``: (the bytes used, an exit code once the bag is done)."""
         at = 0
         while len(pending) - at >= _CONTROL.size:
             kind = pending[at]
@@ -217,11 +227,7 @@ def serve(source: int, out) -> int:
                 if len(pending) < start + length:
                     break
                 at = start + length
-                if writer is not None and not failed:
-                    try:
-                        writer.write(topics[number], log_time, pending[start:at], publish_time)
-                    except (OSError, BagError) as exc:
-                        fail(exc)
+                self.message(number, log_time, pending[start:at], publish_time)
                 continue
             _, length = _CONTROL.unpack_from(pending, at)
             start = at + _CONTROL.size
@@ -229,38 +235,60 @@ def serve(source: int, out) -> int:
                 break
             value = pickle.loads(pending[start:start + length])
             at = start + length
-            if kind == OPEN:
+            code = self.control(kind, value)
+            if code is not None:
+                return at, code
+        return at, None
+
+    def message(self, number: int, log_time: int, data: bytes, publish_time: int) -> None:
+        """One message for topic ``number``, in the order it was sent."""
+        if self.writer is not None and not self.failed:
+            try:
+                self.writer.write(self.topics[number], log_time, data, publish_time)
+            except (OSError, BagError) as exc:
+                self.fail(exc)
+
+    def control(self, kind: int, value) -> int | None:
+        """OPEN, TOPIC or CLOSE; the exit code when the bag is done (closed, or not opened)."""
+        if kind == OPEN:
+            try:
+                self.writer = BagWriter(value[0], **value[1])
+            except (OSError, BagError) as exc:
+                _report(self.out, _failure(exc))
+                return 3
+            _report(self.out, ("open",))
+        elif kind == TOPIC:
+            self.topics.append(value.name)
+            if self.writer is not None and not self.failed:
                 try:
-                    writer = BagWriter(value[0], **value[1])
+                    self.writer.add_topic_info(value)
                 except (OSError, BagError) as exc:
-                    _report(out, _failure(exc))
-                    return 3
-                _report(out, ("open",))
-            elif kind == TOPIC:
-                topics.append(value.name)
-                if writer is not None and not failed:
-                    try:
-                        writer.add_topic_info(value)
-                    except (OSError, BagError) as exc:
-                        fail(exc)
-            elif kind == CLOSE:
-                if writer is None or failed:
-                    return 3
-                try:
-                    writer.close()
-                except (OSError, BagError) as exc:
-                    _report(out, _failure(exc))
-                    return 3
-                _report(out, ("closed",))
-                return 0
-        pending = pending[at:]
-    # The parent ended without closing (killed): finish what arrived, so the bag is whole up to there.
-    if writer is not None and not failed:
-        try:
-            writer.close()
-        except (OSError, BagError):
-            return 3
-    return 3 if failed else 0
+                    self.fail(exc)
+        elif kind == CLOSE:
+            if self.writer is None or self.failed:
+                return 3
+            try:
+                self.writer.close()
+            except (OSError, BagError) as exc:
+                _report(self.out, _failure(exc))
+                return 3
+            _report(self.out, ("closed",))
+            return 0
+        return None
+
+    def fail(self, exc: Exception) -> None:
+        """The first write error: said to the parent, and nothing more is written."""
+        self.failed = True
+        _report(self.out, _failure(exc))
+
+    def finish(self) -> int:
+        """The parent ended without closing (killed): finish what arrived, so the bag is whole up to there."""
+        if self.writer is not None and not self.failed:
+            try:
+                self.writer.close()
+            except (OSError, BagError):
+                return 3
+        return 3 if self.failed else 0
 
 
 def main() -> int:

@@ -69,10 +69,11 @@ def flush(nodes, timeout: float = FLUSH_TIMEOUT) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The composed process: the exit status (2: invalid parameters, 3: the bag could not be written)."""
     argv = list(sys.argv if argv is None else argv)
     own = rclpy.utilities.remove_ros_args(argv)[1:]
     if own and own[0] in ("-h", "--help"):
-        print(__doc__.strip() + "\n\nThe recording options are snake-bag record's; each node's parameters: "
+        print((__doc__ or "").strip() + "\n\nThe recording options are snake-bag record's; each node's parameters: "
               "simulator --help, controller --help, energy_monitor --help.")
         return 0
     record = recorder_node.parse_args(own, prog="composed") if own else None
@@ -106,23 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"composed: invalid parameters: {exc}", file=sys.stderr)
             return 2  # the finally below still closes the bag
-        for node in nodes:
-            executor.add_node(node)
-        simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
-        controller = next(node for node in nodes if isinstance(node, ControllerNode))
-        monitor = next(node for node in nodes if isinstance(node, EnergyMonitorNode))
-        trampoline = connect(simulator, controller, executor, recorder, monitor)
-        ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
-                 and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
-        trampoline.close()
-        flush(nodes)
-        if recorder is not None:
-            # The loop stops first: spinning the simulator while draining would keep it stepping, and
-            # the recorder would chase it until the drain limit.
-            for node in nodes:
-                if node is not recorder:
-                    executor.remove_node(node)
-            recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
+        run_loop(nodes, recorder, executor, stop)
     finally:
         # The exit status: the recorder's (3: the bag could not be written), else 0.
         recorded = recorder_node.finish(writer, recorder) if writer is not None and recorder is not None else 0
@@ -133,6 +118,28 @@ def main(argv: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return recorded
+
+
+def run_loop(nodes: list, recorder: recorder_node.RecorderNode | None, executor, stop: dict) -> None:
+    """Spin the connected nodes until a signal, a shutdown or the recorder's write error; then stop the
+    loop and let the recorder drain what it still holds."""
+    for node in nodes:
+        executor.add_node(node)
+    simulator = next(node for node in nodes if isinstance(node, SimulatorNode))
+    controller = next(node for node in nodes if isinstance(node, ControllerNode))
+    monitor = next(node for node in nodes if isinstance(node, EnergyMonitorNode))
+    trampoline = connect(simulator, controller, executor, recorder, monitor)
+    ros.spin(executor, lambda: stop["signal"] is None and rclpy.ok()
+             and (recorder is None or recorder.write_error is None), simulator.take_over_ticks())
+    trampoline.close()
+    flush(nodes)
+    if recorder is not None:
+        # The loop stops first: spinning the simulator while draining would keep it stepping, and
+        # the recorder would chase it until the drain limit.
+        for node in nodes:
+            if node is not recorder:
+                executor.remove_node(node)
+        recorder_node.drain(recorder, recorder_node.by_executor(executor, recorder))
 
 
 if __name__ == "__main__":
