@@ -97,7 +97,7 @@ def main() -> None:
     import rclpy
 
     from snake_control.ros.controller_node import ControllerNode
-    from snake_energy.launch.plan import derived_overrides
+    from snake_energy.launch.params_file import derived_overrides
     from snake_energy.launch.ros.composed import connect
     from snake_energy.ros.monitor_node import EnergyMonitorNode
     from snake_sim.ros import interface as ros

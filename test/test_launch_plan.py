@@ -7,15 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from snake_energy.launch.plan import (
-    CLOSED_LOOP,
-    LaunchError,
-    build_parser,
-    derived_overrides,
-    make_plan,
-    node_parameters,
-    parse_cpus,
-)
+from snake_energy.launch.params_file import derived_overrides, node_parameters
+from snake_energy.launch.plan import CLOSED_LOOP, LaunchError, build_parser, make_plan, parse_cpus
 from snake_energy.launch.ros.domain import choose_domain
 from snake_sim import defaults
 

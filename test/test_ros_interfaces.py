@@ -264,7 +264,7 @@ def test_the_topic_based_hardware_interface_steps_on_ros2_control_commands_by_jo
     import yaml
     from support.ros import PARAMS
 
-    from snake_energy.launch.plan import derived_overrides
+    from snake_energy.launch.params_file import derived_overrides
     from snake_sim.engine.simulator_config import SimulatorConfig
     from snake_sim.ros.topic_commands import TopicCommands
 

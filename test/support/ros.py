@@ -15,7 +15,8 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from support.domains import worker_domain
 
-from snake_energy.launch.plan import BACKGROUND_NODES, NODE_MODULES, composed_command, derived_overrides
+from snake_energy.launch.params_file import derived_overrides
+from snake_energy.launch.plan import BACKGROUND_NODES, NODE_MODULES, composed_command
 from snake_energy.launch.processes import lower_priority
 from snake_energy.launch.progress import unmatched_by_simulator
 from snake_sim import topics
