@@ -5,6 +5,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
 
 from snake_control.guidance import GUIDANCE_LAWS, PathSpec
 from snake_sim.node_params import param
@@ -32,9 +35,6 @@ class GuidanceConfig:
 
     def path(self) -> PathSpec:
         """The path these parameters (or their path file) describe; GuidanceError or ValueError if impossible."""
-        from pathlib import Path
-
-        import yaml
 
         if self.path_file:
             return PathSpec.from_mapping(yaml.safe_load(Path(self.path_file).read_text()))

@@ -13,16 +13,18 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from snake_control.controller import GaitController
+from snake_control.gait import Gait
+from snake_control.pd import JointPD
+from snake_energy.experiments.swim import SwimOptions
+from snake_sim.engine.simulator_config import SimulatorConfig
+from snake_sim.physics.model import SnakeModel
+from snake_sim.robot.params import load_preset
+
 
 def continuous_swims() -> str:
     """The study's compiled closed loop (snake_energy.experiments.fast_swim), with both of its methods."""
-    from snake_control.controller import GaitController
-    from snake_control.gait import Gait
-    from snake_control.pd import JointPD
-    from snake_energy.experiments.fast_swim import fast_swim
-    from snake_energy.experiments.swim import SwimOptions
-    from snake_sim.physics.model import SnakeModel
-    from snake_sim.robot.params import load_preset
+    from snake_energy.experiments.fast_swim import fast_swim  # costly: numba
 
     for current in (None, (0.02, 0.01)):
         model = SnakeModel(load_preset("paper", n=3, current=current))
@@ -34,15 +36,11 @@ def continuous_swims() -> str:
 
 def fixed_step_and_plots() -> str:
     """The simulator's compiled periods (snake_sim.physics.fast: rosenbrock and rk4) and matplotlib's font cache."""
-    import matplotlib
+    import matplotlib  # costly: matplotlib
 
-    from snake_control.controller import GaitController
-    from snake_control.gait import Gait
-    from snake_control.pd import JointPD
-    from snake_sim.engine.simulator_config import SimulatorConfig
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # costly: matplotlib
 
     plt.figure().text(0.5, 0.5, "warm")
     plt.close("all")

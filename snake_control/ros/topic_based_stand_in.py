@@ -18,12 +18,18 @@ per state received (what a lockstep simulator needs).
 
 from __future__ import annotations
 
+import argparse
+import sys
+
+from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from snake_control.gait import Gait
-from snake_sim import stamps
+from snake_sim import defaults, stamps
+from snake_sim.cli.help_format import DefaultsHelpFormatter
 from snake_sim.robot.robot_description import joint_names
+from snake_sim.ros import interface as ros
 
 # The plugin's publisher: rclcpp::QoS(1).
 COMMANDS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,14 +69,7 @@ class TopicBasedStandIn:
 def main(argv: list[str] | None = None) -> None:
     """``python -m snake_control.ros.topic_based_stand_in [--rate HZ] [--n N] [--alpha --omega --delta DEG]``:
     the stand-in as its own process (benchmarks/bench_realtime.py --topic-based)."""
-    import argparse
-    import sys
 
-    from rclpy.node import Node
-
-    from snake_sim import defaults
-    from snake_sim.cli.help_format import DefaultsHelpFormatter
-    from snake_sim.ros import interface as ros
 
     own, ros_args = ros.split_ros_args(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(prog="topic_based_stand_in", formatter_class=DefaultsHelpFormatter,

@@ -126,7 +126,7 @@ def animate(data: dict, path: Path, fps: int = ANIMATION_FPS) -> Path:
     if suffix == ".gif":
         writer = animation.PillowWriter(fps=fps)
     else:
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # costly: ffmpeg
 
         matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
         writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])

@@ -77,7 +77,7 @@ class Decoder:
 
     def __init__(self, topics: dict, names_expected: dict[str, tuple[str, ...]] | None = None) -> None:
         """``names_expected``: per JointState topic, the names its messages usually carry (read faster)."""
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import Stores, get_typestore  # costly: rosbags
 
         self.store = get_typestore(Stores.ROS2_JAZZY)
         self.topics = topics
@@ -91,7 +91,7 @@ class Decoder:
         return self.types[topic]
 
     def _resolve(self, topic) -> str | None:
-        from rosbags.typesys import get_types_from_msg
+        from rosbags.typesys import get_types_from_msg  # costly: rosbags
 
         if topic.type in self.store.types:
             return topic.type

@@ -179,7 +179,7 @@ class _Evaluate:
 
 def non_dominated(points: np.ndarray) -> np.ndarray:
     """Indices of the rows not dominated by any other (minimization)."""
-    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting  # costly: pymoo
 
     if len(points) == 0:
         return np.zeros(0, int)
@@ -188,7 +188,7 @@ def non_dominated(points: np.ndarray) -> np.ndarray:
 
 def hypervolume(points: np.ndarray, reference: np.ndarray) -> float:
     """pymoo's hypervolume of ``points`` (minimization) up to ``reference``; 0 for no point inside."""
-    from pymoo.indicators.hv import HV
+    from pymoo.indicators.hv import HV  # costly: pymoo
 
     inside = points[np.all(points < reference, axis=1)] if len(points) else points
     return float(HV(ref_point=reference)(inside)) if len(inside) else 0.0
@@ -304,7 +304,7 @@ def refine(space: SearchSpace, robot: Robot, objective: str, target_speed: float
            run: Callable[[np.ndarray], list[Evaluation]], budget: int = 40) -> Evaluation | None:
     """The cheapest gait with v_bar >= target_speed: from the best such front gait, COBYLA in scaled
     coordinates under the speed constraint (and the others), ``budget`` swims at most."""
-    from scipy.optimize import minimize as scipy_minimize
+    from scipy.optimize import minimize as scipy_minimize  # costly: scipy
 
     def cost(e: Evaluation) -> float:
         return e.objectives(objective)[1]

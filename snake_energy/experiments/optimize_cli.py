@@ -142,7 +142,7 @@ def plot(result: OptimizationResult, grid: list[Evaluation], path: Path, thumb: 
     import matplotlib  # costly
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # costly: matplotlib
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     feasible = [e for e in result.evaluations if e.feasible]

@@ -12,8 +12,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+import yaml
+
+from snake_control.controller import GaitController
 from snake_control.gait import GAIT_SHAPES, Gait, GaitError
-from snake_control.pd import FEEDFORWARDS, ControllerError
+from snake_control.guidance import PathSpec
+from snake_control.pd import FEEDFORWARDS, ControllerError, JointPD
+from snake_energy.experiments.path_swim import path_swim
 from snake_energy.experiments.swim import SwimError, SwimOptions, simulate_swim
 from snake_sim import defaults
 from snake_sim.cli.help_format import DefaultsHelpFormatter
@@ -69,9 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_path(path: Path):
-    import yaml
 
-    from snake_control.guidance import PathSpec
 
     try:
         data = yaml.safe_load(path.read_text())
@@ -82,10 +85,6 @@ def load_path(path: Path):
 
 def run_path(args: argparse.Namespace) -> dict:
     """A path-following swim on the fixed-step engine the nodes use (snake_energy.experiments.path_swim)."""
-    from snake_control.controller import GaitController
-    from snake_control.pd import JointPD
-    from snake_energy.experiments.path_swim import path_swim
-
     spec = load_path(args.path)
     robot = load_preset(args.preset, n=args.n, current=None if args.current is None else tuple(args.current))
     gait = Gait.from_degrees(robot.n, args.alpha, args.omega, args.delta, args.gamma, shape=args.gait)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import sys
@@ -18,6 +19,7 @@ import yaml
 
 from snake_energy.launch.plan import LaunchError, SwimPlan, build_parser, custom_data_file, make_plan
 from snake_energy.launch.processes import Children, check_plan_scheduling
+from snake_energy.launch.progress import format_summary
 from snake_sim.cli.json_output import json_safe
 
 
@@ -37,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def join_a_domain(plan: SwimPlan) -> tuple[int, list[str]]:
     """Choose the swim's domain (snake_energy.launch.ros.domain) and enter it; (it, the observers there)."""
-    from snake_energy.launch.ros.domain import choose_domain
+    from snake_energy.launch.ros.domain import choose_domain  # costly: rclpy
 
     domain, observers = choose_domain(plan.domain_id, os.environ.get("ROS_DOMAIN_ID"))
     os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -162,8 +164,6 @@ AGREEMENT = 1e-6  # relative: the monitor and the analysis do the same sums on t
 def disagreements(summary: dict, analysis: dict) -> str:
     """The figures on which the swim's summary (the live monitor) and the bag's analysis differ, as text
     ('' when they agree, or when the analysis failed, which is reported on its own)."""
-    import math
-
     out = []
     for key in ("energy", "cot", "p_avg", "v_bar", "distance"):
         live, recorded = summary.get(key), analysis.get(key)
@@ -181,15 +181,13 @@ def remove_custom_data_file(plan: SwimPlan) -> None:
 
 
 def print_summary(plan: SwimPlan, summary: dict) -> None:
-    from snake_energy.launch.progress import format_summary
-
     if plan.json:
         print(json.dumps(json_safe(summary)))
         return
     print(format_summary(summary, plan.distance))
     if plan.bag is None:
         return
-    from snake_energy.analysis.analyze import format_summary as format_analysis
+    from snake_energy.analysis.analyze import format_summary as format_analysis  # costly: rosbags
 
     print(f"bag: {plan.bag}")
     analysis = summary["analysis"]

@@ -6,9 +6,12 @@ reads files but starts no process and touches no ROS, so every rule here is unit
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
+import os
 import sys
+import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -16,6 +19,7 @@ from pathlib import Path
 
 import yaml
 
+from snake_control.guidance import GuidanceError, PathSpec
 from snake_energy.launch.errors import LaunchError
 from snake_energy.launch.params_file import (
     derived_overrides,
@@ -30,6 +34,7 @@ from snake_energy.launch.params_file import (
 )
 from snake_sim import defaults
 from snake_sim.cli.help_format import DefaultsHelpFormatter
+from snake_sim.robot.params import config_dir
 
 NODE_MODULES = {
     "simulator": "snake_sim.ros.simulator_node",
@@ -40,6 +45,7 @@ NODE_MODULES = {
     "composed": "snake_energy.launch.ros.composed",  # simulator, controller and monitor in one process
 }
 CLOSED_LOOP = ("simulator", "controller", "energy_monitor")  # what --composed puts in one process
+DOMAIN_CHECK_NODE = "swim_domain_check"  # the launcher's listener while it chooses a domain
 RECORDER_NODE = "recorder"  # the recorder's node name, in a process of its own or in the composed one
 LOOP_NODES = ("simulator", "controller", "composed")  # --realtime-priority and --cpus apply to these
 BACKGROUND_NODES = ("recorder", "energy_monitor")  # they only watch the loop: --background-nice
@@ -150,9 +156,6 @@ def recording_args(bag: Path) -> list[str]:
 def custom_data_file(bag: Path) -> Path:
     """Where the launcher hands the recorder its custom data: the temporary directory, not beside the
     bag, so that a full disk there is reported by the recorder as for the bag itself."""
-    import hashlib
-    import tempfile
-
     key = hashlib.sha256(str(bag).encode()).hexdigest()[:16]
     return Path(tempfile.gettempdir()) / f"underwater_snake_custom_data_{key}.yaml"
 
@@ -209,8 +212,6 @@ def checked_bag(bag: Path) -> Path:
 
 def checked_directory(directory: Path, use: str) -> Path:
     """``directory`` (resolved) if it is a directory or can be made one: not under a file, writable."""
-    import os
-
     directory = directory.resolve()
     if directory.exists():
         if not directory.is_dir():
@@ -226,8 +227,6 @@ def checked_directory(directory: Path, use: str) -> Path:
 
 
 def load_path(path_file: Path):
-    from snake_control.guidance import GuidanceError, PathSpec
-
     try:
         return PathSpec.from_mapping(yaml.safe_load(path_file.read_text()))
     except (OSError, UnicodeDecodeError, yaml.YAMLError, GuidanceError, TypeError, AttributeError) as exc:
@@ -336,8 +335,6 @@ def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[
 
 
 def default_params_file() -> Path:
-    from snake_sim.robot.params import config_dir
-
     return config_dir() / "swim.yaml"
 
 

@@ -9,8 +9,7 @@ import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
-from snake_energy.launch.plan import CLOSED_LOOP, RECORDER_NODE
-from snake_energy.launch.ros.domain import DOMAIN_CHECK_NODE
+from snake_energy.launch.plan import CLOSED_LOOP, DOMAIN_CHECK_NODE, RECORDER_NODE
 from snake_energy.monitor import whole_number
 from snake_sim import topics
 from snake_sim.cli.json_output import per_cycle

@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -328,7 +329,6 @@ def mcap_files(bag_dir: Path) -> list[Path]:
 def embedded_metadata(f: Path) -> BagMetadata | None:
     """The last readable ``rosbag2`` metadata record of an MCAP file (None: there is none). rosbag2
     Jazzy stores the bag information there; older bags stored only ``ROS_DISTRO``."""
-    import yaml
 
     found = None
     try:

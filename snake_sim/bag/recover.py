@@ -15,9 +15,11 @@ the next run (a marker lists what was complete). Running it again on a recovered
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -272,9 +274,6 @@ def _rebuild_all(broken: list[Path], states: dict, scratch: Path, listed: dict, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-    import sys
-
     parser = argparse.ArgumentParser(prog="snake-bag recover",
                                      description="Rebuild an unfinished bag (recorder killed) "
                                      "or its metadata.yaml (reindex).")

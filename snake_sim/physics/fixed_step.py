@@ -34,7 +34,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from snake_sim.physics import servo
+from snake_sim.physics import fast, servo
 from snake_sim.physics.methods import (
     COMMAND_MODES,
     INTEGRATORS,
@@ -134,7 +134,6 @@ class FixedStepIntegrator:
         self.engine = engine
         self._compiled_period = None
         if engine == "compiled" and integrator in ("rk4", "rosenbrock"):
-            from snake_sim.physics import fast
 
             self._compiled_period = fast.rk4_period if integrator == "rk4" else fast.rosenbrock_period
             self._fast_constants = (*fast.constants(model), self.limits)

@@ -84,7 +84,7 @@ class JointStateEncoder:
     loop per element)."""
 
     def __init__(self, names: Sequence[str], position: int, velocity: int, effort: int, frame_id: str = "") -> None:
-        from sensor_msgs.msg import JointState
+        from sensor_msgs.msg import JointState  # costly: ROS
 
         self.lengths = {"position": position, "velocity": velocity, "effort": effort}
         for field, count in self.lengths.items():
@@ -312,7 +312,7 @@ class MessageTemplate:
             self._write_value(getattr(msg, name), slot, prefix + name)
 
     def _write_value(self, value, slot, path: str) -> None:
-        from rosidl_parser import definition as d
+        from rosidl_parser import definition as d  # costly: rosidl
 
         if isinstance(slot, d.BasicType):
             fmt = _BASIC.get(slot.typename)

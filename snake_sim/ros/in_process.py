@@ -24,6 +24,8 @@ import time
 from collections import deque
 from collections.abc import Callable
 
+from rclpy.serialization import serialize_message
+
 BUDGET = 0.002  # s of hand-offs before the executor serves the process's other callbacks
 
 
@@ -80,8 +82,6 @@ def record_as_published(publisher, record: Callable[[str, bytes], None]) -> None
     def publish_and_record(msg) -> None:
         publish(msg)
         if not isinstance(msg, bytes):
-            from rclpy.serialization import serialize_message
-
             msg = serialize_message(msg)
         record(topic, msg)
 

@@ -7,20 +7,28 @@ from __future__ import annotations
 
 import math
 import os
+import signal
+import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
+import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterValueException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from snake_sim import topics
 from snake_sim.arrays import Floats
-from snake_sim.node_params import ParamInfo, parameters
+from snake_sim.node_params import ParamInfo, help_text, parameters
 from snake_sim.robot.robot_description import joint_names  # noqa: F401 - the nodes call it ros.joint_names
+from snake_sim.ros.launch_gate import wait_for_launcher
 from snake_sim.ros.publisher_lock import PublisherLock
 
 SHUTDOWN_LIMIT = 5.0  # s a node may take to shut down cleanly after a signal before it exits anyway
@@ -184,9 +192,6 @@ def stop_on_signals(exit_after: float | None = None) -> dict:
     work (drain a recorder, stop a player between messages). With ``exit_after``, a process whose clean
     shutdown has not ended that many seconds after the signal exits anyway: a stuck shutdown must not
     leave an orphan."""
-    import signal
-    import threading
-
     flag: dict = {"signal": None}
 
     def on_signal(signum, _frame) -> None:
@@ -206,11 +211,9 @@ def make_executor(preferred: str = "events", context=None):
     of the SingleThreadedExecutor, which bounds the lockstep rate); ``single``: the classic one, for
     nodes that must take every message of a burst (docs/ros.md). SNAKE_EXECUTOR overrides both.
     ``context``: the rclpy context of the nodes it will serve (default: the global one)."""
-    from rclpy.executors import SingleThreadedExecutor
 
     if os.environ.get("SNAKE_EXECUTOR", preferred) == "single":
         return SingleThreadedExecutor(context=context)
-    from rclpy.experimental import EventsExecutor
 
     return EventsExecutor(context=context)
 
@@ -258,10 +261,6 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
 def answer_help(node: str, summary: str, config_class, args=None) -> None:
     """``-h`` / ``--help`` before any ``--ros-args``: print the node's parameters and exit 0, without
     creating a node (or waiting for the suite)."""
-    import sys
-
-    from snake_sim.node_params import help_text
-
     argv = list(sys.argv[1:] if args is None else args[1:])
     own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "-h" in own or "--help" in own:
@@ -271,7 +270,6 @@ def answer_help(node: str, summary: str, config_class, args=None) -> None:
 
 def parameter_error_line(exc: Exception) -> str | None:
     """One line for rclpy's refusal of a parameter's type or value (its own text spans many lines)."""
-    from rclpy.exceptions import ParameterException
 
     if not isinstance(exc, ParameterException):
         return None
@@ -285,14 +283,7 @@ def run_node(node_class, args=None, executor_kind: str = "events") -> None:
     signal handler while the EventsExecutor waited deadlocked now and then on a loaded machine (the
     node then outlived its launcher). A node whose parameters are impossible raises ValueError in its
     constructor: logged, exit 2."""
-    import sys
 
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
-
-    from snake_sim.ros.launch_gate import wait_for_launcher
 
     wait_for_launcher()  # started by swim: imports done, join the domain it chose
     stop = stop_on_signals(exit_after=SHUTDOWN_LIMIT)

@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from snake_control.guidance import GuidanceError, PathSpec
 from snake_sim import defaults
 
 NS = (5, 10, 20)
@@ -123,7 +124,6 @@ def validate(c: Case) -> None:
     if not c.omega > 0 or not c.distance > 0:
         raise GridError(f"omega and distance must be > 0, got {c.omega}, {c.distance}")
     if c.path:
-        from snake_control.guidance import GuidanceError, PathSpec
 
         try:
             PathSpec.from_mapping(yaml.safe_load(Path(c.path).read_text()))

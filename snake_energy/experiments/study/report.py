@@ -32,10 +32,10 @@ def write_csv(rows: list[dict], path: Path) -> Path:
 
 def figure(rows: list[dict], name: str, path: Path) -> Path | None:
     """Panels v_bar, P_avg, COT (rows) by n (columns); x = delta (figs 2-5) or omega (figs 6-7)."""
-    import matplotlib
+    import matplotlib  # costly: matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # costly: matplotlib
 
     data = [r for r in rows if r["study"] == name and r.get("variant", "baseline") == "baseline"]
     if not data:

@@ -10,9 +10,13 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import yaml
+
 from snake_control.controller import GaitController
 from snake_control.gait import Gait
+from snake_control.guidance import PathSpec
 from snake_control.pd import JointPD
+from snake_energy.experiments.path_swim import path_swim
 from snake_energy.experiments.study.grid import Case
 from snake_energy.experiments.swim import SwimError, SwimOptions, SwimResult, swim
 from snake_sim import defaults
@@ -73,11 +77,7 @@ def run_case(case: Case, engine: str = "fast", rtol: float = 1e-4, atol: float =
 
 def path_row(case: Case, controller, model, row: dict, start: float, t_max: float) -> dict:
     """A path-following case: the fixed-step engine the nodes use (snake_energy.experiments.path_swim)."""
-    import yaml
 
-    from snake_control.guidance import PathSpec
-    from snake_energy.experiments.path_swim import path_swim
-    from snake_energy.experiments.swim import SwimError
 
     spec = PathSpec.from_mapping(yaml.safe_load(Path(case.path).read_text()))
     try:
@@ -93,7 +93,6 @@ def path_row(case: Case, controller, model, row: dict, start: float, t_max: floa
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the fast path once before workers start."""
-    from snake_energy.experiments import fast_swim  # noqa: F401
 
     run_case(Case("warm-up", 5, "lateral_undulation", 20.0, 90.0, 30.0, distance=0.05))
 
@@ -124,7 +123,7 @@ def run_cases(cases: Iterable[Case], executor: cf.Executor | None = None, jobs: 
 
 def dask_executor(address: str):
     """A concurrent.futures executor on a Dask distributed cluster (``tcp://host:port``)."""
-    from distributed import Client
+    from distributed import Client  # costly: dask
 
     client = Client(address)
     return client, client.get_executor()

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.signals import SignalHandlerOptions
 
 from snake_control.ros.controller_node import ControllerNode
@@ -56,9 +58,6 @@ def connect(simulator: SimulatorNode, controller: ControllerNode, executor,
 def flush(nodes, timeout: float = FLUSH_TIMEOUT) -> None:
     """Wait until every subscriber has acknowledged what the nodes published: sent asynchronously, the
     last messages may still be queued when the loop stops."""
-    import time
-
-    from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout
     for node in nodes:

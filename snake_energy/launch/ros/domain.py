@@ -8,22 +8,22 @@ import random
 import time
 from collections.abc import Callable
 
-from snake_energy.launch.plan import MAX_DOMAIN_ID, LaunchError
+import rclpy
+
+from snake_energy.launch.plan import DOMAIN_CHECK_NODE, MAX_DOMAIN_ID, LaunchError
+from snake_sim import topics
 from snake_sim.ros.publisher_lock import UNKNOWN_NODE
 
 # s of discovery before a domain counts as free: a newcomer often learns of the participants already
 # there at once, but some only at their next periodic announcement (Fast DDS: every 3 s; seen with a
 # running swim, whose nodes come into view one at a time). A loop publisher ends the listen early.
 DISCOVERY_LISTEN = 3.5
-DOMAIN_CHECK_NODE = "swim_domain_check"
 
 
 def graph_on(domain: int, listen: float = DISCOVERY_LISTEN) -> tuple[list[str], list[str]]:
     """(every node on ``domain``, the nodes among them that publish a loop topic), after ``listen``
     seconds of discovery on this machine (less when a loop publisher shows up early)."""
-    import rclpy
 
-    from snake_sim import topics
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)

@@ -9,6 +9,13 @@ import functools
 import sys
 import time
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
+
 from snake_energy.launch.plan import LaunchError, SwimPlan
 from snake_energy.launch.processes import Children, exit_description
 from snake_energy.launch.progress import (
@@ -20,6 +27,10 @@ from snake_energy.launch.progress import (
     swim_node_names,
     unmatched_by_simulator,
 )
+from snake_sim import topics
+from snake_sim.ros import cdr
+from snake_sim.ros import interface as ros
+from snake_sim.stamps import stamp_seconds
 
 RELEASE_TIMEOUT = 60.0  # s for every node to come up and subscribe
 # s after the simulator's publishers appear that observers already on the domain get to subscribe:
@@ -32,16 +43,7 @@ class Watcher:
     """rclpy node and executor in a private context; ``run`` follows the swim and returns its summary."""
 
     def __init__(self, plan: SwimPlan, children: Children, observers=()) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
-        from std_msgs.msg import Float64
-        from std_srvs.srv import SetBool
 
-        from snake_sim import topics
-        from snake_sim.ros import cdr
-        from snake_sim.ros import interface as ros
 
         self.plan, self.children = plan, children
         self.observers = {name.rsplit("/", 1)[-1] for name in observers}
@@ -81,25 +83,18 @@ class Watcher:
         self.progress.on_energy(name, value, time.monotonic())
 
     def on_pose_stamp(self, stamp_ns: int) -> None:
-        from snake_sim.stamps import stamp_seconds
-
         self.progress.on_sim_time(stamp_seconds(stamp_ns))
 
     def on_odometry_stamp(self, stamp_ns: int) -> None:
-        from snake_sim.stamps import stamp_seconds
-
         self.progress.on_odometry(stamp_seconds(stamp_ns))
 
     def on_diagnostics(self, msg) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus
 
         for st in msg.status:
             self.progress.on_status(st.name, st.level == DiagnosticStatus.ERROR, st.message,
                                     {kv.key: kv.value for kv in st.values})
 
     def on_guidance(self, msg) -> None:
-        from snake_sim.stamps import stamp_seconds
-
         for st in msg.status:
             self.progress.on_guidance({kv.key: kv.value for kv in st.values}, stamp_seconds(msg.header.stamp))
 
@@ -114,8 +109,6 @@ class Watcher:
 
     def ready(self) -> tuple[bool, list[str]]:
         """(every listener subscribed and matched by the simulator, the topics it has not matched yet)."""
-        from snake_sim import topics
-
         def subscribers(topic: str) -> set[str]:
             return {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
 
@@ -198,7 +191,6 @@ class Watcher:
         return self.progress.summary(time.monotonic() - start, self.plan.path)
 
     def close(self) -> None:
-        import rclpy
 
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)

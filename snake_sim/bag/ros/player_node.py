@@ -17,6 +17,7 @@ toggle_paused, is_paused, get_rate, set_rate, play_next (rosbag2_interfaces).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -64,7 +65,6 @@ def parse_args(argv: list[str], prog: str = "player") -> argparse.Namespace:
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error("--rate must be > 0")
-    import math
 
     if not (math.isfinite(args.rate) and args.rate >= 1e-6):
         parser.error(f"--rate must be a finite number >= 1e-6, got {args.rate}")

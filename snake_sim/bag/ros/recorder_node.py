@@ -17,12 +17,14 @@ from __future__ import annotations
 import argparse
 import functools
 import re
+import shutil
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
+import yaml
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -220,7 +222,6 @@ def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
             parser.error(f"--custom-data expects KEY=VALUE, got {item!r}")
     args.custom = dict(item.split("=", 1) for item in args.custom_data)
     if args.custom_data_file is not None:
-        import yaml
 
         try:
             extra = yaml.safe_load(args.custom_data_file.read_text())
@@ -337,8 +338,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def write_failure(bag_dir, error: OSError) -> str:
     """One line: what could not be written, why, and how much room is left there."""
-    import shutil
-
     place = Path(bag_dir).absolute()
     while not place.exists() and place != place.parent:  # a bag that could not even be created
         place = place.parent
