@@ -16,6 +16,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class GaitController:
+    """The gait's reference and the PD law together: a joint command for each state (eqs. 19-20)."""
     gait: Gait
     pd: JointPD
 

@@ -18,6 +18,7 @@ GAIT_KEYS = ("gait", "envelope", "alpha", "omega", "delta", "gamma", "kp", "kd",
 
 @dataclass(frozen=True)
 class ControllerConfig:
+    """The controller node's parameters; each field is one ROS parameter."""
     n: int = param(defaults.N_LINKS, "number of links", low=2, high=defaults.MAX_LINKS)
     gait: str = param(defaults.GAIT, "gait family (eq. 19)", choices=GAIT_FAMILIES, runtime=True)
     envelope: Sequence[float] = param((1.0, 1.0), "amplitude envelope [tail, head] for gait: envelope",

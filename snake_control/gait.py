@@ -52,6 +52,7 @@ class LinearEnvelope:
             object.__setattr__(self, key, float(v))
 
     def __call__(self, i: int, n: int) -> float:
+        """The amplitude scale g(i, n) of joint i of n links: linear from tail to head."""
         return self.tail + (self.head - self.tail) * (i - 1) / max(n - 2, 1)
 
 

@@ -137,6 +137,7 @@ class PathFollower:
     last_t: float | None = None
 
     def segment_frame(self, k: int) -> tuple[np.ndarray, float, float]:
+        """(start point, course angle, length) of path segment k."""
         a, b = np.asarray(self.spec.waypoints[k]), np.asarray(self.spec.waypoints[k + 1])
         d = b - a
         return a, math.atan2(d[1], d[0]), float(np.hypot(*d))

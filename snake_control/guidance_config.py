@@ -18,6 +18,7 @@ MAX_WAYPOINTS = 10000  # a longer path belongs in a path file, not a parameter
 
 @dataclass(frozen=True)
 class GuidanceConfig:
+    """The guidance node's parameters; each field is one ROS parameter."""
     path_file: str = param("", "path YAML (docs/guidance.md); its values win over the ones below")
     waypoints: Sequence[float] = param((0.0, 0.0, 1.0, 0.0), "waypoints [x0, y0, x1, y1, ...]", "m")
     guidance: str = param(DEFAULTS.guidance, "guidance law: LOS or integral LOS", choices=GUIDANCE_LAWS)

@@ -18,6 +18,7 @@ from snake_control.guidance import JOINT_OFFSET_RATE, slew
 
 
 class OffsetSchedule:
+    """When a joint offset from the guidance acts on the gait, and how fast it may change."""
     def __init__(self, sync_period: float = 0.0, rate: float = JOINT_OFFSET_RATE) -> None:
         if not (math.isfinite(sync_period) and sync_period >= 0):
             raise ValueError(f"joint_offset_sync_period must be >= 0 s, got {sync_period}")
@@ -33,6 +34,7 @@ class OffsetSchedule:
 
     @property
     def synchronised(self) -> bool:
+        """Whether offsets wait for the odometry stamp they were computed for (lockstep)."""
         return self.sync_period > 0
 
     def receive(self, value: float | None) -> None:

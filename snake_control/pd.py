@@ -48,15 +48,18 @@ class JointPD:
     @classmethod
     def create(cls, joints: int, kp: ArrayLike = defaults.KP, kd: ArrayLike = defaults.KD,
                feedforward: str = defaults.FEEDFORWARD) -> JointPD:
+        """A PD law for ``joints`` joints, the gains one value or one per joint; ControllerError if impossible."""
         if feedforward not in FEEDFORWARDS:
             raise ControllerError(f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got {feedforward!r}")
         return cls(kp=per_joint("kp", kp, joints), kd=per_joint("kd", kd, joints), feedforward=feedforward)  # type: ignore[arg-type]
 
     @property
     def joints(self) -> int:
+        """The number of joints the law drives."""
         return int(self.kp.shape[0])
 
     def feedforward_term(self, phid_ref: Array, phidd_ref: Array) -> Array | float:
+        """The feedforward of eq. (20): the reference acceleration, the printed velocity, or none."""
         if self.feedforward == "acceleration":
             return phidd_ref
         if self.feedforward == "velocity":

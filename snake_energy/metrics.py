@@ -112,6 +112,7 @@ class SwimMetrics:
     steady_cycles: float  # cycles actually averaged over
 
     def to_dict(self) -> dict[str, float | bool]:
+        """The metrics as plain floats and bools."""
         return {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in self.__dict__.items()}
 
 

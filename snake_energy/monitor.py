@@ -45,6 +45,7 @@ MAX_STAMP_LEAD = 10.0
 
 @dataclass
 class CycleAverage:
+    """The average of a quantity over one completed gait cycle."""
     cycle: int  # 1-based index of the completed cycle
     t_start: float
     t_end: float
@@ -122,6 +123,7 @@ class CycleIntegral:
 
     @property
     def last_cycle(self) -> CycleAverage | None:
+        """The newest completed cycle (None before the first)."""
         return self.completed[-1] if self.completed else None
 
 
@@ -252,6 +254,7 @@ class EnergyBook:
 
     @property
     def commands_seen(self) -> bool:
+        """Whether a joint command has arrived."""
         return self._newest_command is not None
 
     def energy_at(self, t: float) -> float:
@@ -267,6 +270,7 @@ class EnergyBook:
             self.cot_sample = (t, energy, cost_of_transportation(energy, self.total_mass, distance, self.g))
 
     def add_pose_sample(self, t: float, px: float, py: float, forward_velocity: float) -> bool:
+        """An odometry sample (position, forward velocity) at stamp t; False if ignored or not new."""
         if self._ahead(t, self._newest_energy):
             return False
         self._newest_pose = t if self._newest_pose is None else max(t, self._newest_pose)
@@ -294,6 +298,7 @@ class EnergyBook:
 
     @property
     def energy(self) -> float:
+        """Joint energy since the first sample, J (eq. 22)."""
         return self.energy_integral.total
 
     @property
@@ -305,11 +310,13 @@ class EnergyBook:
 
     @property
     def p_avg(self) -> float:
+        """Average power over the last complete gait cycle, W (eq. 23); NaN before one."""
         c = self.energy_integral.last_cycle
         return c.value if c else math.nan
 
     @property
     def v_bar(self) -> float:
+        """Forward velocity over the last complete gait cycle, m/s; NaN before one."""
         c = self.forward_integral.last_cycle
         return c.value if c else math.nan
 
@@ -330,6 +337,7 @@ class GuidanceTrack:
         self.path_length = math.nan  # m, as the guidance node reports it
 
     def add(self, t: float, values: dict) -> None:
+        """A guidance status at time t: its cross-track error and waypoints."""
         try:
             y = float(values["cross_track_error"])
         except (KeyError, ValueError):
@@ -347,9 +355,11 @@ class GuidanceTrack:
             self.after += 1
 
     def energy_per_meter(self, energy: float) -> float:
+        """``energy`` per metre of the path, J/m (NaN without a path)."""
         return energy / self.path_length if self.path_length > 0 else math.nan
 
     def summary(self) -> dict:
+        """The path following's figures: final and RMS cross-track error, waypoints, completion."""
         return {"cross_track_final": float(self.last.get("cross_track_error", math.nan)),
                 "cross_track_rms": math.sqrt(self.square_sum / self.after) if self.after else math.nan,
                 "settled_at": self.settled_at,

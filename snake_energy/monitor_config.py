@@ -14,6 +14,7 @@ MAX_GAIT_PERIOD = 3600.0
 
 @dataclass(frozen=True)
 class MonitorConfig:
+    """The energy monitor node's parameters; each field is one ROS parameter."""
     preset: str = param(defaults.PRESET, "robot preset (its mass sets COT): a name in config/robots or a path "
                         "to a robot YAML file")
     n: int = param(defaults.N_LINKS, "number of links", low=2, high=defaults.MAX_LINKS)

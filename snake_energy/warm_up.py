@@ -53,6 +53,7 @@ def fixed_step_and_plots() -> str:
 
 
 def main() -> int:
+    """Compile in two processes; the exit code."""
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=2) as pool:
         done = [f.result() for f in [pool.submit(continuous_swims), pool.submit(fixed_step_and_plots)]]

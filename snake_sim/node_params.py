@@ -22,6 +22,7 @@ INT64_MAX = 2**63 - 1  # rcl's IntegerRange holds int64
 
 @dataclass(frozen=True)
 class ParamInfo:
+    """A parameter's declaration: description, unit, range or choices, and whether it changes at runtime."""
     description: str
     unit: str = ""
     low: float | None = None  # inclusive, unless low_open
@@ -104,6 +105,7 @@ def check_ranges(config: Any) -> None:
 
 
 def runtime_names(config_class: type) -> tuple[str, ...]:
+    """The names of the parameters that may change at runtime."""
     return tuple(f.name for f, info in parameters(config_class) if info.runtime)
 
 

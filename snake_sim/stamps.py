@@ -8,6 +8,7 @@ from typing import Protocol
 
 
 class Stamp(Protocol):
+    """A ROS time stamp (builtin_interfaces/Time or rosbags' equivalent)."""
     sec: int
     nanosec: int
 

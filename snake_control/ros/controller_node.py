@@ -50,6 +50,7 @@ SUMMARY = ("The gait + PD joint controller: answers each /joint_states with the 
 
 
 class ControllerNode(Node):
+    """The controller: a joint command for every joint state, with runtime-changeable gait and gains."""
     def __init__(self, **kwargs) -> None:
         super().__init__("controller", **kwargs)
         config = ControllerConfig(**ros.declare_fields(self, ControllerConfig))
@@ -96,6 +97,7 @@ class ControllerNode(Node):
                                f"{math.degrees(g.omega):g} deg/s, delta = {math.degrees(g.delta):g} deg")
 
     def build(self, v: dict) -> GaitController:
+        """The controller the parameter values ``v`` describe; ControllerError naming an impossible one."""
         try:
             gait = gait_from_parameters(self.n, v)
             pd = JointPD.create(self.n - 1, float_list(v["kp"], "kp"), float_list(v["kd"], "kd"),
@@ -105,6 +107,7 @@ class ControllerNode(Node):
             raise ValueError(str(exc)) from None
 
     def on_set_parameters(self, params) -> SetParametersResult:
+        """A runtime parameter change: the new gait and gains, phase-continuous, or a refusal with its reason."""
         new = dict(self.values)
         for p in params:
             if p.name in GAIT_KEYS:
@@ -125,10 +128,12 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def publish_gains(self) -> None:
+        """Publish the PD gains (latched) so the simulator's joint servos use the same."""
         pd = self.controller.pd
         self.pub_gains.publish(Float64MultiArray(data=np.concatenate([pd.kp, pd.kd]).tolist()))
 
     def valid_offset(self, value: float) -> bool:
+        """Whether a joint offset is finite and within MAX_JOINT_OFFSET (counted and logged when not)."""
         if math.isfinite(value) and abs(value) <= MAX_JOINT_OFFSET:
             return True
         self.rejected += 1
@@ -137,12 +142,14 @@ class ControllerNode(Node):
         return False
 
     def on_joint_offset(self, msg: Float64) -> None:
+        """An unstamped joint offset from the guidance, applied as it arrives."""
         if self.offsets.synchronised:
             return  # the stamped copy of the same offset is applied on its schedule
         value = float(msg.data)
         self.offsets.receive(value if self.valid_offset(value) else None)
 
     def on_joint_offset_stamped(self, msg: JointState) -> None:
+        """A stamped joint offset: applied on the odometry schedule it was computed for."""
         if list(msg.name) != [topics.JOINT_OFFSET_NAME] or len(msg.position) != 1:
             self.rejected += 1
             self.get_logger().warn(f"rejected stamped joint offset: needs name [{topics.JOINT_OFFSET_NAME!r}] and "
@@ -161,6 +168,7 @@ class ControllerNode(Node):
             self.answer(held)
 
     def check_held(self) -> None:
+        """Answer a state held for its joint offset once the wait has run out (with an error)."""
         if self.held is None or time.monotonic() - self.held_since < self.sync_wait:
             return
         t = stamps.stamp_seconds(self.held.stamp_ns)
@@ -199,10 +207,12 @@ class ControllerNode(Node):
         self.answer(msg)
 
     def reject_state(self, reason: Exception) -> None:
+        """Count and log a joint state that cannot be answered."""
         self.rejected += 1
         self.get_logger().warn(f"rejected joint state: {reason} ({self.rejected} so far)", throttle_duration_sec=1.0)
 
     def answer(self, msg: cdr.JointStateData) -> None:
+        """The command answering joint state ``msg``: published, and handed over in a composed process."""
         phi, phid = msg.position, msg.velocity
         t = stamps.stamp_seconds(msg.stamp_ns)
         joint_offset = self.offsets.advance(t)
@@ -219,6 +229,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> None:
+    """``controller``: the node, or its --help."""
     ros.answer_help("controller", SUMMARY, ControllerConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(ControllerNode, args)

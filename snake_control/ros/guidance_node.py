@@ -42,10 +42,12 @@ SUMMARY = ("LOS / integral-LOS path following: answers each /snake/odom with a j
 
 
 def yaw(q) -> float:
+    """The heading (rad) of a planar orientation quaternion."""
     return 2.0 * math.atan2(q.z, q.w)
 
 
 class GuidanceNode(Node):
+    """LOS or integral-LOS guidance: a joint offset for each odometry, from the path it follows."""
     def __init__(self, **kwargs) -> None:
         super().__init__("guidance", **kwargs)
         config = GuidanceConfig(**ros.declare_fields(self, GuidanceConfig))
@@ -77,6 +79,7 @@ class GuidanceNode(Node):
                                f"{self.spec.length:.3f} m")
 
     def on_path(self, msg: PathMsg) -> None:
+        """A new path (nav_msgs/Path): its waypoints replace the current ones."""
         points = tuple((p.pose.position.x, p.pose.position.y) for p in msg.poses)
         try:
             spec = PathSpec(points, self.spec.guidance, self.spec.lookahead, self.spec.sigma,
@@ -90,6 +93,7 @@ class GuidanceNode(Node):
         self.get_logger().info(f"new path: {len(spec.waypoints)} waypoints, {spec.length:.3f} m")
 
     def on_odom(self, msg: Odometry) -> None:
+        """An odometry: the guidance's joint offset for its stamp, and the path's progress."""
         p = msg.pose.pose.position
         if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.get_logger().warn("rejected odometry with a non-finite position", throttle_duration_sec=1.0)
@@ -131,12 +135,14 @@ class GuidanceNode(Node):
         # A lockstep controller holds the swim until this answer arrives; one sent before the
         # controller's subscription was matched here is lost, so a quiet loop gets it again (a repeat
         # of an answer already taken changes nothing).
+        """Send the last answer again while the controller waits for it (a match that came late)."""
         if self.answered_at is not None and time.monotonic() - self.answered_at >= RESEND_AFTER:
             self.pub_offset_stamped.publish(self.offset_stamped_msg)
             self.answered_at = time.monotonic()
 
 
 def main(args=None) -> None:
+    """``guidance``: the node, or its --help."""
     ros.answer_help("guidance", SUMMARY, GuidanceConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(GuidanceNode, args)

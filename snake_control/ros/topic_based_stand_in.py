@@ -50,6 +50,7 @@ class TopicBasedStandIn:
         self.timer = node.create_timer(1.0 / rate, self.cycle) if rate > 0 else None
 
     def on_state(self, msg: JointState) -> None:
+        """A robot state: the latest is what the next controller-manager cycle reads."""
         self.latest = msg
         self.states += 1
         if self.timer is None:

@@ -270,6 +270,7 @@ def is_number(value) -> bool:
 
 
 def format_summary(s: dict) -> str:
+    """The analysis' summary as the lines snake-bag analyze prints, beside the monitor's figures."""
     def row(label: str, key: str, unit: str) -> str:
         mine, theirs = (math.nan if s.get(k) is None else s[k] for k in (key, f"monitor_{key}"))
         if not math.isfinite(mine) and key in ("v_bar", "p_avg"):
@@ -298,6 +299,7 @@ def format_summary(s: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``snake-bag analyze``: the exit code (2 with one line for a bag it cannot analyse)."""
     parser = argparse.ArgumentParser(prog="snake-bag analyze", formatter_class=DefaultsHelpFormatter,
                                      description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path)

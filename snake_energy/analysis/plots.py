@@ -22,6 +22,7 @@ ANIMATION_FPS = 20
 
 def plot(data: dict, out: Path) -> list[Path]:
 
+    """Joint angles with their references, the CM path, power and energy (and path following) as PNGs."""
     s = data["series"]
     written = []
     t, phi = s["phi"].arrays()

@@ -32,14 +32,17 @@ class AnalysisError(RuntimeError):
 
 @dataclass
 class Series:
+    """A time series of rows, appended one sample at a time."""
     t: list[float] = field(default_factory=list)
     rows: list[np.ndarray] = field(default_factory=list)
 
     def add(self, t: float, values) -> None:
+        """One sample at time t."""
         self.t.append(t)
         self.rows.append(np.asarray(values, float))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, rows) as arrays."""
         return np.asarray(self.t), np.asarray(self.rows)
 
 
@@ -86,6 +89,7 @@ class Decoder:
         self.names_expected = names_expected or {}
 
     def type_of(self, topic: str) -> str | None:
+        """The message type rosbags decodes ``topic`` with (None: it cannot)."""
         if topic not in self.types:
             self.types[topic] = self._resolve(self.topics[topic])
         return self.types[topic]
@@ -122,6 +126,7 @@ class Decoder:
             raise AnalysisError(f"{topic}: {self.topics[topic].type} is not a sensor_msgs/JointState") from None
 
     def decode(self, topic: str, data: bytes):
+        """``data`` of ``topic`` as a rosbags message object; AnalysisError if it cannot be decoded."""
         msgtype = self.type_of(topic)
         if msgtype is None:
             raise AnalysisError(f"{topic}: its type {self.topics[topic].type or '(none)'} cannot be decoded "
@@ -141,6 +146,7 @@ class Decimated:
         self.seen = 0
 
     def add(self, t: float, values) -> None:
+        """Keep every k-th sample, so that a series holds at most its point budget."""
         if self.seen % self.step == 0:
             self.series.add(t, values)
         self.seen += 1
@@ -158,12 +164,14 @@ class ValidityScan:
         self.count = 0
 
     def add(self, t: float, phi) -> None:
+        """The joint angles at time t, scanned a block at a time."""
         self.t.append(t)
         self.phi.append(phi)
         if len(self.t) >= VALIDITY_BLOCK:
             self.flush()
 
     def flush(self) -> None:
+        """Scan the block held so far for the largest joint angle and the first link crossing."""
         if not self.t:
             return
         block = validity(self.robot, np.asarray(self.t), np.asarray(self.phi, float))
@@ -174,6 +182,7 @@ class ValidityScan:
         self.t, self.phi = [], []
 
     def result(self) -> dict:
+        """The largest joint angle (deg) and when links first crossed (None: never)."""
         self.flush()
         return {"max_joint_angle_deg": self.max_angle if self.count else math.nan, "links_cross_at": self.cross_at}
 
@@ -187,6 +196,7 @@ class CsvTables:
         self.skipped: set[str] = set()
 
     def add(self, topic: str, log_time: int, data: bytes, msg=None) -> None:
+        """One message as a CSV row of its topic's table (fields flattened)."""
         if topic in self.skipped:
             return
         if msg is None:
@@ -206,6 +216,7 @@ class CsvTables:
         self.writers[topic][1].writerow(row)
 
     def close(self) -> None:
+        """Close every table's file."""
         for f, _ in self.writers.values():
             f.close()
 

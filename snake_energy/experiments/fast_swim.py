@@ -55,6 +55,7 @@ SETTLE_AGREEMENTS = 1
 
 @njit(cache=True)
 def closed_loop_rhs(t, y, out, amp, offsets, omega, gamma, kp, kd, ff_mode, scal, K, Kt, V, D):  # pragma: no cover
+    """The closed loop's right-hand side (eqs. 18-20) into ``out``, compiled."""
     n = K.shape[0]
     _, rates, velocity, size = fast.state_offsets(n)
     x = y[:size]
@@ -492,6 +493,7 @@ def integrate(method, y0, t_max, distance, rtol, atol, max_steps, stats, rhs_arg
 
 @dataclass
 class FastSwimResult(TrajectoryValidity):
+    """A compiled swim: its metrics, final state, solver statistics and the periodic finish."""
     metrics: SwimMetrics
     x_final: np.ndarray
     steps: int

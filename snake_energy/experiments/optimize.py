@@ -66,25 +66,30 @@ class SearchSpace:
 
     @property
     def names(self) -> list[str]:
+        """The searched parameters' names, in the order of a parameter vector."""
         return ["alpha", "omega", "delta"] + (["tail", "head"] if self.family == "envelope" else [])
 
     @property
     def lower(self) -> np.ndarray:
+        """The lower bounds, in the order of :attr:`names`."""
         bounds = [self.alpha, self.omega, self.delta] + ([self.envelope] * 2 if self.family == "envelope" else [])
         return np.array([b[0] for b in bounds], float)
 
     @property
     def upper(self) -> np.ndarray:
+        """The upper bounds, in the order of :attr:`names`."""
         bounds = [self.alpha, self.omega, self.delta] + ([self.envelope] * 2 if self.family == "envelope" else [])
         return np.array([b[1] for b in bounds], float)
 
     def contains(self, params: dict) -> bool:
+        """Whether ``params`` lie within the bounds."""
         x = np.array([params[k] for k in self.names], float)
         return bool(np.all(x >= self.lower - 1e-9) and np.all(x <= self.upper + 1e-9))
 
 
 @dataclass(frozen=True)
 class Robot:
+    """The robot and the swim every evaluation runs: preset, n, current, distance and the constraints."""
     preset: str = defaults.PRESET
     n: int | None = None
     current: tuple[float, float] | None = None
@@ -110,6 +115,7 @@ class Evaluation:
 
     @property
     def feasible(self) -> bool:
+        """Whether the swim ran and met every constraint."""
         return not self.error and all(g <= 0 for g in self.constraints)
 
     def objectives(self, objective: str) -> list[float]:
@@ -119,12 +125,14 @@ class Evaluation:
                 second if math.isfinite(second) else FAILED_VIOLATION]
 
     def row(self) -> dict:
+        """The evaluation as a CSV row."""
         return {**self.params, "v_bar": self.v_bar, "p_avg": self.p_avg, "cot": self.cot,
                 "max_joint_angle_deg": self.max_joint_angle_deg, "links_cross": self.links_cross,
                 "max_torque": self.max_torque, "feasible": self.feasible, "error": self.error}
 
 
 def gait_shape(family: str, params: dict):
+    """The gait shape the parameters give: a linear envelope, or the family's own."""
     return LinearEnvelope(params["tail"], params["head"]) if family == "envelope" else family
 
 
@@ -202,6 +210,7 @@ def reference_point(*point_sets: np.ndarray) -> np.ndarray:
 
 @dataclass
 class OptimizationResult:
+    """What a search found: every evaluation, the front, its hypervolume and the refined gait."""
     evaluations: list[Evaluation]
     front: list[Evaluation]
     objective: str
@@ -405,6 +414,7 @@ def params_file_text(best: Evaluation, family: str, robot: Robot, base_text: str
 
 
 def summary_dict(result: OptimizationResult) -> dict:
+    """The result as one JSON-ready dict."""
     return {"front": [e.row() for e in result.front], "hypervolume": result.hypervolume,
             "reference_point": result.reference.tolist(), "evaluations": len(result.evaluations),
             "wall_time": result.wall_time, "objective": result.objective,

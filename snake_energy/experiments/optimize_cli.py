@@ -53,6 +53,7 @@ SECOND = {"power": ("p_avg", "P_avg [W]"), "cot": ("cot", "COT")}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """snake-optimize's arguments."""
     p = argparse.ArgumentParser(prog="snake-optimize", formatter_class=DefaultsHelpFormatter,
                                 description=__doc__.splitlines()[0])
     p.add_argument("--preset", default=defaults.PRESET, help="robot: a preset name or a path to a robot YAML file")
@@ -139,6 +140,7 @@ def rule_of_thumb(grid: list[Evaluation], family: str, n: int) -> tuple[float, l
 
 
 def plot(result: OptimizationResult, grid: list[Evaluation], path: Path, thumb: tuple | None = None) -> Path:
+    """The front against the grid and the rule of thumb, as front.png."""
     import matplotlib  # costly
 
     matplotlib.use("Agg")

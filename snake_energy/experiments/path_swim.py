@@ -29,6 +29,7 @@ from snake_sim.engine.simulator_config import SimulatorConfig
 
 @dataclass
 class PathSwimResult:
+    """A path swim's guidance track, energy and how it ended."""
     t: np.ndarray  # guidance times, s
     position: np.ndarray  # CM (len(t), 2), m
     cross_track: np.ndarray  # m
@@ -46,10 +47,12 @@ class PathSwimResult:
 
     @property
     def reached(self) -> bool:
+        """Whether the path was completed."""
         return self.ended == "path complete"
 
     @property
     def cross_track_final(self) -> float:
+        """The cross-track error at the end, m."""
         return float(self.cross_track[-1])
 
     @cached_property
@@ -72,6 +75,7 @@ class PathSwimResult:
 
     @property
     def energy_per_meter(self) -> float:
+        """Joint energy per metre of path, J/m."""
         return self.energy / self.path_length
 
     @property
@@ -80,6 +84,7 @@ class PathSwimResult:
         return self.energy / (self.total_mass * GRAVITY * self.path_length)
 
     def metrics(self) -> dict:
+        """The swim's figures as one dict."""
         return {"ended": self.ended, "reached": self.reached, "time": self.time, "energy": self.energy,
                 "path_length": self.path_length, "waypoints_reached": self.waypoints_reached,
                 "cross_track_final": self.cross_track_final, "cross_track_rms": self.cross_track_rms,

@@ -86,10 +86,12 @@ class SteadyCycle:
 
     @cached_property
     def energy_per_cycle(self) -> float:
+        """Joint energy over one steady gait cycle, J."""
         return float(self.E[-1] - self.E[0])
 
     @cached_property
     def forward_per_cycle(self) -> float:
+        """Forward distance over one steady gait cycle, m."""
         return float(self.s[-1] - self.s[0])
 
     @cached_property
@@ -122,12 +124,14 @@ class SteadyCycle:
         return k, h, (tau - self.tau[k]) / h
 
     def energy_at(self, t: float) -> float:
+        """Energy from the steady cycle's start to time t, in closed form, J."""
         j, tau = self._split(t)
         k, h, s = self._interval(tau)
         within = _hermite(s, h, self.E[k], self.E[k + 1], self.fE[k], self.fE[k + 1]) - self.E[0]
         return float(self.E[0] + j * self.energy_per_cycle + within)
 
     def forward_at(self, t: float) -> float:
+        """Forward distance from the steady cycle's start to time t, in closed form, m."""
         j, tau = self._split(t)
         k, h, s = self._interval(tau)
         within = _hermite(s, h, self.s[k], self.s[k + 1], self.fs[k], self.fs[k + 1]) - self.s[0]

@@ -35,6 +35,7 @@ class SwimError(RuntimeError):
 
 @dataclass(frozen=True)
 class SwimOptions:
+    """The continuous-time swim's solver and stop settings."""
     distance: float = defaults.DISTANCE  # m; stop when |p - p(0)| reaches it
     t_max: float = 400.0  # s; time cap
     method: str = "Radau"
@@ -69,13 +70,16 @@ class Trajectory(Protocol):
     """What :class:`TrajectoryValidity` reads: the model, the times and the states (rows)."""
 
     @property
-    def model(self) -> SnakeModel: ...
+    def model(self) -> SnakeModel:
+        """The robot's model."""
 
     @property
-    def t(self) -> Array: ...
+    def t(self) -> Array:
+        """The stored times, s."""
 
     @property
-    def x(self) -> Array: ...
+    def x(self) -> Array:
+        """The stored states, one row per time."""
 
 
 class TrajectoryValidity:
@@ -112,6 +116,7 @@ class SwimResult(TrajectoryValidity):
 
     @property
     def x_final(self) -> Array:
+        """The last state of the swim."""
         return self.y[: self.model.layout.size, -1]
 
     @property

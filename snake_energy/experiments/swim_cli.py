@@ -33,6 +33,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """snake-swim's arguments."""
     p = _Parser(prog="snake-swim", formatter_class=DefaultsHelpFormatter,
                 description="Swim the underwater snake robot (Kelasidi et al.) until it has "
                 "travelled --distance, and report forward velocity, average power and cost of transportation. "
@@ -76,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
 def load_path(path: Path):
 
 
+    """The path file's PathSpec; a one-line error for one that cannot be read."""
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -104,6 +106,7 @@ def run_path(args: argparse.Namespace) -> dict:
 
 
 def format_path_summary(s: dict) -> str:
+    """A path swim's summary as snake-swim prints it."""
     p = s["parameters"]
     return "\n".join([
         f"underwater snake, path following ({s['guidance']}): n = {p['n']}, {p['gait']}, alpha = {p['alpha_deg']:g} "
@@ -120,6 +123,7 @@ def format_path_summary(s: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> dict:
+    """The swim the arguments describe, as a JSON-ready summary."""
     opts = SwimOptions(distance=args.distance, t_max=args.t_max, method=args.method, rtol=args.rtol,
                        atol=args.atol, steady_cycles=args.steady_cycles, initial_rates=args.initial_rates)
     start = time.perf_counter()
@@ -149,6 +153,7 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def format_summary(s: dict) -> str:
+    """A swim's summary as snake-swim prints it."""
     p = s["parameters"]
     period = 360.0 / p["omega_deg_s"] if p.get("omega_deg_s") else None
     lines = [
@@ -173,6 +178,7 @@ def format_summary(s: dict) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``snake-swim``: the exit code (2 with one line for an impossible argument)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -24,6 +24,7 @@ from snake_sim.cli.json_output import json_safe
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``swim``: the exit code (0 when the swim reached its end, 2 for a usage error)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -176,11 +177,13 @@ def disagreements(summary: dict, analysis: dict) -> str:
 
 
 def remove_custom_data_file(plan: SwimPlan) -> None:
+    """Remove the custom data file handed to the recorder."""
     if plan.bag is not None:
         custom_data_file(plan.bag).unlink(missing_ok=True)
 
 
 def print_summary(plan: SwimPlan, summary: dict) -> None:
+    """The swim's summary and the bag's analysis, as lines or one JSON object."""
     if plan.json:
         print(json.dumps(json_safe(summary)))
         return
@@ -197,6 +200,7 @@ def print_summary(plan: SwimPlan, summary: dict) -> None:
 
 
 def analyze_bag(bag: Path, plots: bool = True) -> dict:
+    """The bag's analysis (and its plots) as a JSON-ready dict, or {'error': ...}."""
     from snake_energy.analysis.analyze import AnalysisError, analyze  # costly: numba, rosbags
 
     try:

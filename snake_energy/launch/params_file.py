@@ -32,6 +32,7 @@ RclLoader.add_implicit_resolver(
 
 
 def read_params_file(params_file: Path) -> object:
+    """The params file as YAML, read as rcl reads it (exponents without a dot are floats)."""
     return yaml.load(params_file.read_text(), Loader=RclLoader)  # noqa: S506 - a SafeLoader subclass
 
 
@@ -56,6 +57,7 @@ ROS_BUILTIN_PARAMETERS = {"use_sim_time", "start_type_description_service"}  # e
 
 
 def node_configs() -> dict[str, type]:
+    """Each node's config dataclass, by node name."""
     return {"simulator": SimulatorConfig, "controller": ControllerConfig, "energy_monitor": MonitorConfig,
             "guidance": GuidanceConfig}
 
@@ -86,6 +88,7 @@ def unknown_parameters(params_file: Path) -> list[str]:
 
 
 def simulator_mode(params_file: Path) -> str:
+    """The simulator's timing mode in the params file."""
     return str(node_parameters(params_file, "simulator").get("mode", SimulatorConfig.mode))
 
 

@@ -59,6 +59,7 @@ REALTIME_MARGIN = 60.0  # s of wall time beyond a realtime duration: start-up, r
 
 @dataclass(frozen=True)
 class NodeSpec:
+    """One child process: its name, command line and whether it writes the swim's bag."""
     name: str
     argv: tuple[str, ...]
     records: bool = False  # writes the swim's bag (the recorder, or a composed process that records)
@@ -66,6 +67,7 @@ class NodeSpec:
 
 @dataclass(frozen=True)
 class Scheduling:
+    """Where and how the nodes run: real-time priority, CPUs and the background nice."""
     realtime_priority: int | None = None  # SCHED_FIFO for the loop nodes
     loop_cpus: frozenset[int] | None = None  # the loop nodes' CPUs (--cpus)
     simulator_cpus: frozenset[int] | None = None  # the simulator alone here (--simulator-cpus) ...
@@ -73,19 +75,23 @@ class Scheduling:
     background_nice: int = BACKGROUND_NICE
 
     def cpus_for(self, node: str) -> frozenset[int] | None:
+        """The CPUs ``node`` is placed on (None: any)."""
         if self.simulator_cpus is not None:
             return self.simulator_cpus if node in ("simulator", "composed") else self.other_cpus
         return self.loop_cpus if node in LOOP_NODES else None
 
     def priority_for(self, node: str) -> int | None:
+        """The SCHED_FIFO priority of ``node`` (None: normal scheduling)."""
         return self.realtime_priority if node in LOOP_NODES else None
 
     def nice_for(self, node: str) -> int:
+        """The nice value of ``node``."""
         return self.background_nice if node in BACKGROUND_NODES else 0
 
 
 @dataclass(frozen=True)
 class SwimPlan:
+    """Everything swim does, decided before any process starts."""
     params_file: Path
     mode: str
     distance: float  # m; not used with a path
@@ -111,6 +117,7 @@ class SwimPlan:
 
     @property
     def recording(self) -> bool:
+        """Whether the swim writes a bag."""
         return self.bag is not None
 
     @property
@@ -119,10 +126,12 @@ class SwimPlan:
         return next((n.name for n in self.nodes if n.records), None)
 
     def node(self, name: str) -> NodeSpec:
+        """The child named ``name``."""
         return next(n for n in self.nodes if n.name == name)
 
 
 def node_command(node: str, params_file: Path, overrides: Sequence[str]) -> list[str]:
+    """A node's command line: its module with the params file and ``-p`` overrides."""
     cmd = [sys.executable, "-m", NODE_MODULES[node], "--ros-args", "--params-file", str(params_file)]
     for o in overrides:
         cmd += ["-p", f"{node}:{o}"]  # node-scoped: a params file's node section beats a global -p in rcl
@@ -204,6 +213,7 @@ def scheduling_from(args: argparse.Namespace, allowed: set[int], mode: str = "lo
 
 
 def checked_bag(bag: Path) -> Path:
+    """The bag directory, resolved; LaunchError if it exists already or cannot be made."""
     bag = bag.resolve()
     if bag.exists():
         raise LaunchError(f"bag directory exists: {bag}")
@@ -227,6 +237,7 @@ def checked_directory(directory: Path, use: str) -> Path:
 
 
 def load_path(path_file: Path):
+    """The path file's PathSpec; LaunchError for one that cannot be read."""
     try:
         return PathSpec.from_mapping(yaml.safe_load(path_file.read_text()))
     except (OSError, UnicodeDecodeError, yaml.YAMLError, GuidanceError, TypeError, AttributeError) as exc:
@@ -234,6 +245,7 @@ def load_path(path_file: Path):
 
 
 def check_numbers(args: argparse.Namespace) -> None:
+    """LaunchError for a non-finite or impossible number among the arguments."""
     if not (args.distance > 0 and math.isfinite(args.distance)):
         raise LaunchError("--distance must be > 0")
     if args.time_limit is not None and not (args.time_limit > 0 and math.isfinite(args.time_limit)):
@@ -335,10 +347,12 @@ def custom_data(params_file: Path, args: argparse.Namespace, overrides: Mapping[
 
 
 def default_params_file() -> Path:
+    """The package's config/swim.yaml."""
     return config_dir() / "swim.yaml"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """swim's arguments."""
     parser = argparse.ArgumentParser(
         prog="swim", formatter_class=DefaultsHelpFormatter,
         description="Run the simulator, controller and energy monitor as ROS 2 nodes until the robot has swum "

@@ -87,6 +87,7 @@ def check_plan_scheduling(plan: Scheduling) -> None:
 
 
 def preexec_for(name: str, plan: Scheduling, launcher_pid: int) -> Callable[[], None]:
+    """What a child runs before exec: die with the launcher, its placement, priority and nice."""
     owned = die_with_launcher(launcher_pid)
     placed = scheduling(plan.priority_for(name), plan.cpus_for(name))
     nice = plan.nice_for(name)
@@ -157,6 +158,7 @@ class Children:
         self.gates.clear()
 
     def dead(self) -> list[str]:
+        """The children that have exited."""
         return [k for k, p in self.procs.items() if p.poll() is not None]
 
     def last_line(self, name: str) -> str:

@@ -103,6 +103,7 @@ def timing(status: Mapping[str, str]) -> dict[str, float | int | None]:
 
 
 class Next(enum.Enum):
+    """What the watcher does next: go on, pause the simulator, or end the swim."""
     CONTINUE = "continue"
     PAUSE = "pause"  # the swim's end is reached where only the launcher knows it: stop the simulator
     DONE = "done"
@@ -126,13 +127,16 @@ class SwimProgress:
     monitor_caught_up: float | None = None  # the newest stamp the monitor has taken both streams to, s
 
     def on_energy(self, name: str, value: float, now: float) -> None:
+        """A figure from the energy monitor (at wall time ``now``)."""
         self.latest[name] = value
         self.heard_monitor_at = now
 
     def on_sim_time(self, t: float) -> None:
+        """The simulation time the newest pose carries, s."""
         self.latest["sim_time"] = t
 
     def on_status(self, name: str, is_error: bool, message: str, values: Mapping[str, str]) -> None:
+        """A node's diagnostics status: errors are kept to report, the monitor's catch-up stamp is noted."""
         line = f"{name}: {message}"
         if is_error and line not in self.errors:
             self.errors.append(line)
@@ -145,6 +149,7 @@ class SwimProgress:
                 pass
 
     def on_odometry(self, t: float) -> None:
+        """The stamp of an odometry message, s (the newest one counts)."""
         self.last_odometry = t if self.last_odometry is None else max(t, self.last_odometry)
 
     def on_paused(self, now: float) -> None:
@@ -153,6 +158,7 @@ class SwimProgress:
             self.stopped_at = now
 
     def on_guidance(self, values: Mapping[str, str], sim_time: float) -> None:
+        """The guidance's status at simulation time ``sim_time``."""
         if self.path_complete:
             return  # the path ended at the first complete status; later ones come from the run-out
         self.guidance.update(values)
@@ -160,13 +166,16 @@ class SwimProgress:
 
     @property
     def path_complete(self) -> bool:
+        """Whether the guidance said the path is complete."""
         return self.guidance.get("complete") == "True"
 
     @property
     def sim_time(self) -> float:
+        """The newest simulation time heard, s."""
         return self.latest.get("sim_time", 0.0)
 
     def reached(self) -> bool:
+        """Whether the monitor's distance has reached the swim's."""
         return self.latest.get("distance", 0.0) >= self.distance - 1e-9
 
     def step(self, now: float) -> Next:
@@ -192,6 +201,7 @@ class SwimProgress:
         return Next.DONE if settled else Next.CONTINUE
 
     def monitor_has_caught_up(self) -> bool:
+        """Whether the monitor has taken both its inputs to the loop's last odometry stamp."""
         if self.last_odometry is None:
             return True  # no odometry to wait for
         return self.monitor_caught_up is not None and self.monitor_caught_up >= self.last_odometry - 1e-9
@@ -205,6 +215,7 @@ class SwimProgress:
         return f"  t = {self.sim_time:7.2f} s  distance = {self.latest.get('distance', 0.0):.3f} m"
 
     def summary(self, wall: float, path=None) -> dict:
+        """The swim's summary: the monitor's figures, the simulated and wall time, the path's."""
         out = {
             "v_bar": self.latest.get("v_bar", math.nan), "p_avg": self.latest.get("p_avg", math.nan),
             "energy": self.latest.get("energy", math.nan), "cot": self.latest.get("cot", math.nan),
@@ -225,6 +236,7 @@ class SwimProgress:
 
 
 def format_summary(s: Mapping, distance: float) -> str:
+    """The swim's summary as the lines swim prints."""
     period = s.get("gait_period")
     if "path_length" in s:
         head = [f"swim: path {'complete' if s['reached'] else 'NOT complete'} ({s['waypoints_reached']} waypoints "

@@ -36,6 +36,7 @@ SUMMARY = ("The energy monitor: joint power, energy, P_avg, v_bar, COT and dista
 
 
 class EnergyMonitorNode(Node):
+    """The energy monitor: power, energy, P_avg, v_bar and COT of the run, from the simulator's topics."""
     def __init__(self, **kwargs) -> None:
         super().__init__("energy_monitor", **kwargs)
         config = MonitorConfig(**ros.declare_fields(self, MonitorConfig))
@@ -146,6 +147,7 @@ class EnergyMonitorNode(Node):
             book.commands_expected = self.count_publishers(topics.JOINT_COMMAND) > 0
 
     def on_measured_command(self, data: bytes) -> None:
+        """A /joint_command for the measured energy's book."""
         if (decoded := self._decode(data, "joint command", ("effort",))) is not None:
             t, (u,) = decoded
             if self.measured is not None:
@@ -213,6 +215,7 @@ class EnergyMonitorNode(Node):
             self._publish_new_results()
 
     def on_guidance(self, msg: DiagnosticArray) -> None:
+        """The guidance's status: the path's energy per metre and cross-track figures."""
         values = {kv.key: kv.value for st in msg.status for kv in st.values}
         self.guidance.add(stamps.stamp_seconds(msg.header.stamp), values)
         g = self.guidance
@@ -223,6 +226,7 @@ class EnergyMonitorNode(Node):
             self.pub_cross_track_rms.publish(cdr.encode_float64(g.summary()["cross_track_rms"]))
 
     def publish_diagnostics(self) -> None:
+        """The monitor's figures and health on /diagnostics, with the stamp it has caught up to."""
         b = self.book
         st = DiagnosticStatus(name=topics.MONITOR_STATUS, level=DiagnosticStatus.OK,
                               message=f"{len(b.energy_integral.completed)} gait cycles")
@@ -251,6 +255,7 @@ class EnergyMonitorNode(Node):
 
 
 def main(args=None) -> None:
+    """``energy_monitor``: the node, or its --help."""
     ros.answer_help("energy_monitor", SUMMARY, MonitorConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(EnergyMonitorNode, args)  # EventsExecutor: keeps up with lockstep (docs/ros.md)

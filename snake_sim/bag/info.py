@@ -38,6 +38,7 @@ def format_time(ns: int) -> str:
 
 
 def format_duration(ns: int) -> str:
+    """Nanoseconds as rosbag2 prints a duration (``12.000000001s``)."""
     seconds, rest = divmod(int(ns), 1_000_000_000)
     return f"{seconds}.{rest:09d}s"
 
@@ -59,6 +60,7 @@ def service_counts(bag: BagReader, topic: str) -> tuple[int, int]:
 
 
 def format_info(bag: BagReader, meta: BagMetadata, verbose: bool = False) -> str:
+    """What ``ros2 bag info`` prints for the bag."""
     size = sum(f.stat().st_size for f in bag.files)
     topics = [t for t in bag.topics.values() if not t.is_service_event]
     services = [t for t in bag.topics.values() if t.is_service_event]
@@ -91,6 +93,7 @@ def format_info(bag: BagReader, meta: BagMetadata, verbose: bool = False) -> str
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``snake-bag info``: the exit code (2 with one line for something that is not a bag)."""
     parser = argparse.ArgumentParser(prog="snake-bag info", description="What a bag holds (`ros2 bag info`).")
     parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
     parser.add_argument("-t", "--topic-name", action="store_true", help="only the topic names, one per line")

@@ -26,6 +26,7 @@ OUTER_KEY = "rosbag2_bagfile_information"
 
 @dataclass(frozen=True)
 class TopicMetadata:
+    """A topic as metadata.yaml lists it."""
     name: str
     type: str  # pkg/msg/Type
     serialization_format: str = "cdr"
@@ -35,12 +36,14 @@ class TopicMetadata:
 
 @dataclass(frozen=True)
 class TopicInformation:
+    """A topic and how many messages the bag holds of it."""
     topic_metadata: TopicMetadata
     message_count: int = 0
 
 
 @dataclass(frozen=True)
 class FileInformation:
+    """One storage file: its path, time span and message count."""
     path: str
     starting_time_ns: int = 0
     duration_ns: int = 0
@@ -49,6 +52,7 @@ class FileInformation:
 
 @dataclass(frozen=True)
 class BagMetadata:
+    """metadata.yaml's bag information (rosbag2 metadata version 9)."""
     version: int = VERSION
     storage_identifier: str = STORAGE
     duration_ns: int = 0
@@ -64,9 +68,11 @@ class BagMetadata:
 
     @property
     def topics(self) -> dict[str, TopicInformation]:
+        """The topics by name."""
         return {t.topic_metadata.name: t for t in self.topics_with_message_count}
 
     def to_dict(self) -> dict[str, Any]:
+        """The metadata as rosbag2's YAML mapping."""
         return {
             "version": self.version,
             "storage_identifier": self.storage_identifier,

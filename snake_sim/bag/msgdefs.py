@@ -27,6 +27,7 @@ SEPARATOR = "=" * 80
 
 
 def share_dirs() -> list[Path]:
+    """The share/ folders message definitions are looked up in (AMENT_PREFIX_PATH, then this prefix)."""
     dirs = [Path(p) / "share" for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     dirs.append(Path(sys.prefix) / "share")
     return dirs
@@ -43,6 +44,7 @@ def split_type(type_name: str) -> tuple[str, str, str]:
 
 
 def interface_file(type_name: str, extension: str) -> Path:
+    """The .msg (or .srv, .idl) file of ``type_name``; BagError if none is installed."""
     pkg, ns, name = split_type(type_name)
     for share in share_dirs():
         candidate = share / pkg / ns / f"{name}.{extension}"
@@ -52,6 +54,7 @@ def interface_file(type_name: str, extension: str) -> Path:
 
 
 def dependencies(text: str, package: str) -> set[str]:
+    """The message types a definition's fields use (``package`` for names without one)."""
     deps = set()
     for match in _FIELD_TYPE.finditer(text):
         field_type = match.group(1)

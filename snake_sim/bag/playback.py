@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 
 class PlaybackClock:
+    """Bag time under the player's controls: pause, resume, rate and play-next."""
     def __init__(self, rate: float = 1.0, paused: bool = False, now: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"rate must be > 0, got {rate}")
@@ -40,14 +41,17 @@ class PlaybackClock:
         self._anchor_bag, self._anchor_wall = self.position(), self._now()
 
     def pause(self) -> None:
+        """Bag time stands still."""
         self._anchor()
         self.paused = True
 
     def resume(self) -> None:
+        """Bag time runs again from where it stood."""
         self._anchor()
         self.paused = False
 
     def toggle(self) -> None:
+        """Pause when playing, resume when paused."""
         self.resume() if self.paused else self.pause()
 
     def set_rate(self, rate: float) -> bool:

@@ -21,19 +21,23 @@ INFINITE_NS = 9223372036854775807  # rmw's "infinite" duration as rosbag2 writes
 
 @dataclass(frozen=True)
 class QosDuration:
+    """A QoS duration as rosbag2 stores it."""
     sec: int = 0
     nsec: int = 0
 
     @property
     def nanoseconds(self) -> int:
+        """The duration in nanoseconds."""
         return self.sec * 1_000_000_000 + self.nsec
 
     @classmethod
     def from_nanoseconds(cls, ns: int) -> QosDuration:
+        """A duration of ``ns`` nanoseconds."""
         return cls(sec=int(ns) // 1_000_000_000, nsec=int(ns) % 1_000_000_000)
 
     @classmethod
     def from_value(cls, value: Any) -> QosDuration:
+        """A duration from metadata's mapping ({sec, nsec}); zero for anything else."""
         if not isinstance(value, dict):
             return cls()
         return cls(sec=int(value.get("sec", 0) or 0), nsec=int(value.get("nsec", 0) or 0))
@@ -54,6 +58,7 @@ class QosProfile:
     avoid_ros_namespace_conventions: bool = False
 
     def to_dict(self) -> dict[str, Any]:
+        """The profile as rosbag2's YAML mapping."""
         def duration(d: QosDuration) -> dict[str, int]:
             return {"sec": d.sec, "nsec": d.nsec}
 

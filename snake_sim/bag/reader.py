@@ -58,11 +58,13 @@ class Topic:
 
     @property
     def is_service_event(self) -> bool:
+        """Whether the topic is a service's event topic."""
         return self.name.endswith(SERVICE_EVENT_SUFFIX)
 
 
 @dataclass(frozen=True)
 class BagMessage:
+    """One message as read: topic, log time, bytes, publish time."""
     topic: str
     log_time: int  # ns
     data: bytes  # serialized (CDR)
@@ -80,6 +82,7 @@ class DamagedChunk:
     reason: str
 
     def describe(self) -> str:
+        """The damaged chunk in one line."""
         return (f"{self.file.name}: chunk at byte {self.offset} (log time {self.start_time * 1e-9:.3f}-"
                 f"{self.end_time * 1e-9:.3f} s) is damaged ({self.reason})")
 
@@ -97,6 +100,7 @@ class BagReader:
         self._open = False
 
     def open(self) -> BagReader:
+        """Read the bag's summary (metadata.yaml and each file's index); the reader."""
         if self.path.is_file():
             with self.path.open("rb") as f:
                 if f.read(8) != MCAP_MAGIC:
@@ -196,6 +200,7 @@ class BagReader:
         return summary
 
     def close(self) -> None:
+        """Stop reading."""
         self._open = False
 
     def __enter__(self) -> BagReader:
@@ -315,6 +320,7 @@ def check_summary(f: Path, stream, summary) -> None:
 
 
 def natural_key(path: Path) -> list:
+    """A file name's sort key with its numbers as numbers (bag_2 before bag_10)."""
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name)]
 
 

@@ -39,6 +39,7 @@ READY = "READY"  # in the scratch directory: the rebuilt files are complete, one
 
 @dataclass
 class RecoveryReport:
+    """What recovery did: the files, messages, rebuilt files, damaged chunks and dropped topics."""
     bag: Path
     files: list[str]
     messages: int  # messages in the bag after recovery
@@ -274,6 +275,7 @@ def _rebuild_all(broken: list[Path], states: dict, scratch: Path, listed: dict, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``snake-bag recover``: the exit code (2 with one line for a bag it cannot recover)."""
     parser = argparse.ArgumentParser(prog="snake-bag recover",
                                      description="Rebuild an unfinished bag (recorder killed) "
                                      "or its metadata.yaml (reindex).")

@@ -39,6 +39,7 @@ _COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 
 @dataclass
 class TopicInfo:
+    """A topic to record: name, type, QoS, type hash, definition and encodings."""
     name: str
     type: str  # pkg/msg/Type
     offered_qos_profiles: list[QosProfile]
@@ -51,12 +52,14 @@ class TopicInfo:
 
 @dataclass
 class FileInfo:
+    """One storage file being written: its path, time span and message count."""
     path: str
     starting_time: int | None = None
     end_time: int | None = None
     message_count: int = 0
 
     def add(self, t: int) -> None:
+        """A message at log time t."""
         self.starting_time = t if self.starting_time is None else min(self.starting_time, t)
         self.end_time = t if self.end_time is None else max(self.end_time, t)
         self.message_count += 1
@@ -71,6 +74,7 @@ class BagInfo:
     custom_data: dict[str, str] = field(default_factory=dict)
 
     def metadata(self) -> BagMetadata:
+        """The bag's metadata as written so far."""
         starts = [f.starting_time for f in self.files if f.starting_time is not None]
         ends = [f.end_time for f in self.files if f.end_time is not None]
         start, end = (min(starts), max(ends)) if starts else (0, 0)
@@ -140,6 +144,7 @@ class SpilledChunkIndexes(list):
         self._count = 0
 
     def append(self, index) -> None:
+        """Write one index record."""
         builder = RecordBuilder()
         index.write(builder)
         self._file.write(builder.end())
@@ -162,6 +167,7 @@ class SpilledChunkIndexes(list):
             self._file.seek(0, os.SEEK_END)
 
     def close(self) -> None:
+        """Close the spill file."""
         self._file.close()
 
 
@@ -188,6 +194,7 @@ class McapWriter(_LibraryWriter):
                       and hasattr(chunk.record_writer, "_buffer"))
 
     def finish(self) -> None:
+        """Write the summary and close, whatever happens to the spilled indexes."""
         try:
             super().finish()
         finally:
@@ -195,6 +202,7 @@ class McapWriter(_LibraryWriter):
                 self._spilled.close()
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """A message into the current chunk (the fast path frames it directly)."""
         if not self._fast:
             return super().add_message(channel_id=channel_id, log_time=log_time, data=data,
                                        publish_time=publish_time, sequence=sequence)
@@ -335,6 +343,7 @@ class BagWriter:
         self._register(topic)
 
     def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None) -> None:
+        """One message of ``topic``; a new file first when the size or duration limit is reached."""
         if self._mcap is None:
             raise BagError("bag is closed")
         current = self.info.files[-1]

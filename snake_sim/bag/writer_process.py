@@ -60,6 +60,7 @@ class BagWriterProcess:
         self.failed: Exception | None = None
 
     def open(self, bag_dir: Path | str, **bag_writer_args) -> BagWriterProcess:
+        """Create the bag in the child with BagWriter's arguments; raises what BagWriter would."""
         self.dir = Path(bag_dir)
         self.info.custom_data = dict(bag_writer_args.get("custom_data") or {})
         self._control(OPEN, (str(bag_dir), bag_writer_args))
@@ -73,6 +74,7 @@ class BagWriterProcess:
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[QosProfile],
                   type_hash: str | None = None, definition: bytes | None = None,
                   schema_encoding: str = "ros2msg", serialization_format: str = "cdr") -> None:
+        """A topic to record, as :meth:`BagWriter.add_topic` takes it."""
         if name in self.info.topics:
             return
         topic = describe_topic(name, type_name, offered_qos_profiles, type_hash, definition, schema_encoding,
@@ -82,6 +84,7 @@ class BagWriterProcess:
         self._control(TOPIC, topic)
 
     def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None) -> None:
+        """One message, framed into the buffer (sent when it fills)."""
         buffer = self.buffer
         buffer += _MESSAGE.pack(MESSAGE, self._numbers[topic], log_time,
                                 log_time if publish_time is None else publish_time, len(data))
@@ -292,6 +295,7 @@ class _Server:
 
 
 def main() -> int:
+    """The child: serve the pipe on stdin until it closes; the exit code."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return serve(sys.stdin.fileno(), sys.stdout.buffer)

@@ -24,6 +24,7 @@ Array = np.ndarray
 
 @dataclass(frozen=True)
 class Imperfections:
+    """The seeded imperfections of the joint modules and their bus (all off by default)."""
     encoder_resolution: float = 0.0  # rad per count; 0: exact angles
     angle_noise: float = 0.0  # rad, standard deviation
     rate_noise: float = 0.0  # rad/s, standard deviation
@@ -51,6 +52,7 @@ class Imperfections:
 
     @property
     def measuring(self) -> bool:
+        """Whether the sensors change the angles or rates (quantization, noise)."""
         return bool(self.encoder_resolution or self.angle_noise or self.rate_noise)
 
     @property
@@ -60,10 +62,12 @@ class Imperfections:
 
     @property
     def commands_delayed(self) -> bool:
+        """Whether commands are late or lost."""
         return bool(self.command_latency or self.command_jitter or self.command_loss)
 
     @property
     def active(self) -> bool:
+        """Whether any imperfection is on."""
         return self.measuring or self.states_delayed or self.commands_delayed
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator]:
@@ -87,6 +91,7 @@ class DelayLine:
         self.lost = 0
 
     def push(self, k: int, item: Any) -> None:
+        """An item sent in period k: lost, or due after the latency and jitter."""
         if self.loss and self.rng.random() < self.loss:
             self.lost += 1
             return
@@ -101,6 +106,7 @@ class DelayLine:
         return out
 
     def clear(self) -> None:
+        """Drop everything on the line."""
         self._queue.clear()
 
 
@@ -127,6 +133,7 @@ class StateChannel:
         return phi, phid
 
     def send(self, k: int, stamp_ns: int, phi: Array, phid: Array, effort: Array) -> list[tuple]:
+        """The state of period k measured and put on the line; what the line delivers now."""
         phi_m, phid_m = self.measure(phi, phid)
         self.line.push(k, (stamp_ns, phi_m, phid_m, np.array(effort, float)))
         return self.line.due(k)

@@ -41,6 +41,7 @@ class LatenessWindow:
         return min(FLOOR * math.exp((b - 0.5) * self._growth), CEILING)
 
     def add(self, lateness: float) -> None:
+        """One tick's lateness, s."""
         b = self._bin(lateness)
         slot = self.count % self.size
         if self.count >= self.size:

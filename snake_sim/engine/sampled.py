@@ -22,7 +22,8 @@ Array = NDArray[np.float64]
 class CommandSource(Protocol):
     """Anything that answers a state with a joint command (snake_control.GaitController does)."""
 
-    def command(self, t: float, phi: Array, phid: Array) -> JointCommand: ...
+    def command(self, t: float, phi: Array, phid: Array) -> JointCommand:
+        """The joint command answering the state (phi, phid) at time t."""
 
 
 @dataclass

@@ -30,6 +30,7 @@ HARDWARE_INTERFACES = ("native", "topic_based")
 
 @dataclass(frozen=True)
 class SimulatorConfig:
+    """The simulator node's parameters; each field is one ROS parameter."""
     preset: str = param(defaults.PRESET, "robot preset: a name in config/robots or a path to a robot YAML file")
     n: int = param(defaults.N_LINKS, "number of links", low=2, high=defaults.MAX_LINKS)
     current: Sequence[float] = param(defaults.CURRENT, "constant ocean current [V_x, V_y], inertial frame", "m/s")

@@ -268,6 +268,7 @@ def rk4_period(x, dt, steps, effort, position, velocity, kp, kd, impedance, tau0
 
 @njit(cache=True)
 def lu_factor(a, piv):  # pragma: no cover - LU with partial pivoting, in place; False if singular
+    """LU factorization with partial pivoting, in place; False if singular."""
     m = a.shape[0]
     for k in range(m):
         p = k + np.argmax(np.abs(a[k:, k]))
@@ -288,6 +289,7 @@ def lu_factor(a, piv):  # pragma: no cover - LU with partial pivoting, in place;
 
 @njit(cache=True)
 def lu_solve(a, piv, b):  # pragma: no cover - with lu_factor's a and piv
+    """Solve with lu_factor's factors and pivots."""
     m = a.shape[0]
     x = b.copy()
     for k in range(m):

@@ -82,6 +82,7 @@ def health_problem(model: SnakeModel, x: Array, max_joint_rate: float) -> str | 
 
 @dataclass
 class StepResult:
+    """One period's outcome: the state, the torque at its end, the joint work and the limits' activity."""
     x: Array  # state at t_k + dt
     effort: Array  # motor torque at the end of the period (left limit), N m
     work: float  # joint work over the period, J

@@ -26,6 +26,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ConstantMatrices:
+    """The constant matrices of eqs. 1-18 for n links."""
     A: Array  # (n-1, n): row i has 1, 1 in columns i, i+1
     D: Array  # (n-1, n): row i has 1, -1 in columns i, i+1
     e: Array  # (n,)
@@ -35,6 +36,7 @@ class ConstantMatrices:
 
 
 def constant_matrices(n: int) -> ConstantMatrices:
+    """A, D, e, E, K and V for n links."""
     A = np.zeros((n - 1, n))
     D = np.zeros((n - 1, n))
     idx = np.arange(n - 1)
@@ -90,6 +92,7 @@ class SnakeModel:
         return -l * (self._Kt @ np.cos(theta)) + p[0], -l * (self._Kt @ np.sin(theta)) + p[1]
 
     def link_velocities(self, x: Array) -> tuple[Array, Array]:
+        """The links' CM velocities (Xd, Yd) of state x."""
         theta, _, thd, pd = self.split(x)
         l = self.params.l  # noqa: E741
         return l * (self._Kt @ (np.sin(theta) * thd)) + pd[0], -l * (self._Kt @ (np.cos(theta) * thd)) + pd[1]

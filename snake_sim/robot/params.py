@@ -101,12 +101,15 @@ class RobotParams:
         return self.n * self.m
 
     def with_current(self, vx: float, vy: float) -> RobotParams:
+        """The same robot in the current (V_x, V_y), m/s."""
         return replace(self, current=(vx, vy))
 
     def with_links(self, n: int) -> RobotParams:
+        """The same robot with n links."""
         return replace(self, n=n)
 
     def to_dict(self) -> dict[str, Any]:
+        """The parameters as a YAML-ready mapping."""
         d = asdict(self)
         d["current"] = list(self.current)
         return d
@@ -210,6 +213,7 @@ def config_dir() -> Path:
 
 
 def preset_names() -> list[str]:
+    """The robot presets in config/robots."""
     return sorted(p.stem for p in (config_dir() / "robots").glob("*.yaml"))
 
 

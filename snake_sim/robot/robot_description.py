@@ -27,6 +27,7 @@ JOINT_VELOCITY_LIMIT = 50.0  # rad/s: likewise
 
 
 def link_names(n: int) -> list[str]:
+    """The URDF's link names, link_1 (tail) to link_n (head)."""
     return [f"link_{i}" for i in range(1, n + 1)]
 
 
@@ -37,6 +38,7 @@ def joint_names(n: int) -> list[str]:
 
 
 class PlanarTransform(NamedTuple):
+    """One transform of /tf in the plane: parent, child, position and yaw."""
     parent: str
     child: str
     x: float

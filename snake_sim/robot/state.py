@@ -29,6 +29,7 @@ class StateLayout:
 
     @property
     def size(self) -> int:
+        """The length of the state vector, 2n + 4."""
         return offsets(self.n)[3]
 
     @property
@@ -80,6 +81,7 @@ class StateLayout:
         return x[..., self.theta], x[..., self.position], x[..., self.theta_dot], x[..., self.velocity]
 
     def assemble(self, theta: Array, position: Array, theta_dot: Array, velocity: Array) -> Array:
+        """A state vector from its parts."""
         out = np.empty(self.size)
         out[self.theta], out[self.position], out[self.theta_dot], out[self.velocity] = (
             theta, position, theta_dot, velocity)

@@ -210,6 +210,7 @@ class JointStateDecoder:
         self._layout: _JointStateLayout | None = None
 
     def __call__(self, data: bytes) -> JointStateData:
+        """A JointState's bytes decoded (the known layout without parsing when it matches)."""
         known = self._layout
         if known is not None and len(data) == known.size and all(data[a:b] == same for a, b, same in known.fixed):
             sec, nanosec = _STAMP_LE.unpack_from(data, _HEADER)
@@ -351,7 +352,9 @@ class MessageTemplate:
         return offset
 
     def set_stamp(self, offset: int, stamp_ns: int) -> None:
+        """Write a stamp into the template at ``offset``."""
         struct.pack_into("<iI", self.buffer, offset, *_split_stamp(stamp_ns))
 
     def encode(self) -> bytes:
+        """The message's bytes."""
         return bytes(self.buffer)

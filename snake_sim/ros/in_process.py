@@ -41,6 +41,7 @@ class Trampoline:
         self.executor = executor
 
     def post(self, deliver: Callable, *args) -> None:
+        """Queue ``deliver(*args)`` for the executor's next turn."""
         if self.closed:
             return
         self.queue.append((deliver, args))

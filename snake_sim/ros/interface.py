@@ -53,6 +53,7 @@ QOS_TF = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def to_stamp(nanoseconds: int) -> Time:
+    """A builtin_interfaces/Time of ``nanoseconds``."""
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
 
 
@@ -76,6 +77,7 @@ def checked_array(field: str, values: Floats, length: int) -> np.ndarray:
 
 
 def check_names(names: Sequence[str], expected: list[str]) -> None:
+    """MessageRejected unless ``names`` are the robot's joint names, in order."""
     if list(names) != expected:
         shown = list(names)[:4]
         raise MessageRejected(f"joint names {shown}{'...' if len(names) > 4 else ''} do not match "

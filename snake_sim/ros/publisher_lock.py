@@ -21,6 +21,7 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what the graph reports before discovery 
 
 
 class PublisherLock:
+    """Which publisher a topic is taken from: the one seen first; others are intruders."""
     def __init__(self, topic: str) -> None:
         self.topic = topic
         self.gid: bytes | None = None

@@ -211,6 +211,7 @@ class SimulatorNode(Node):
             s.offer(setpoint, s.newest_stamp)
 
     def on_gains(self, msg: Float64MultiArray) -> None:
+        """New servo gains (kp then kd, one per joint)."""
         joints = self.model.n - 1
         try:
             gains = ros.checked_array("gains", msg.data, 2 * joints)
@@ -221,12 +222,14 @@ class SimulatorNode(Node):
         self.get_logger().info("joint servo gains updated")
 
     def on_effort_array(self, msg: Float64MultiArray) -> None:
+        """A torque command as an array (ros2_control's effort interface)."""
         try:
             self.session.hold_torque(ros.checked_array("effort command", msg.data, self.model.n - 1))
         except ros.MessageRejected as exc:
             self._reject("effort command", str(exc))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """~/reset: back to the initial state, unless allow_reset is false."""
         if not self.config.allow_reset:
             response.success = False
             response.message = ("reset refused: allow_reset is false (swim sets it: a swim's energy and distance "
@@ -239,6 +242,7 @@ class SimulatorNode(Node):
         return response
 
     def on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        """~/pause: pause or run (refused past the stop distance)."""
         if self.tick_timer is not None and not request.data:
             # The timer's phase is where the session's schedule restarts: otherwise every tick runs a
             # fixed fraction of a period late, all of it phase.
@@ -249,6 +253,7 @@ class SimulatorNode(Node):
         return response
 
     def on_set_parameters(self, params) -> SetParametersResult:
+        """A runtime parameter change, refused with its reason when impossible."""
         try:
             config = self.config.changed({p.name: p.value for p in params})
         except (ValueError, TypeError) as exc:
@@ -259,6 +264,7 @@ class SimulatorNode(Node):
         return SetParametersResult(successful=True)
 
     def on_watchdog(self) -> None:
+        """Lockstep: warn, then report a stall, while no command answers."""
         waited = self.session.watchdog()
         if waited is None:
             return
@@ -271,6 +277,7 @@ class SimulatorNode(Node):
 
     # --- outputs ----------------------------------------------------------------------------------
     def on_session_event(self, event: Event) -> None:
+        """Publish what the session's event calls for (a failure, the stop distance)."""
         if event is Event.FAILED:
             self.get_logger().error(f"simulation stopped at t = {self.session.t:.4f} s: {self.session.failed}")
             self.publish_diagnostics()
@@ -340,6 +347,7 @@ class SimulatorNode(Node):
             self.pub_markers.publish(self.body.marker_bytes())
 
     def publish_diagnostics(self) -> None:
+        """The simulator's status on /diagnostics."""
         d = self.session.diagnose()
         values = {**d.values, "rejected_commands": str(self.rejected)}
         if self.session.bus.sensors is not None:
@@ -360,6 +368,7 @@ class SimulatorNode(Node):
 
 
 def main(args=None) -> None:
+    """``simulator``: the node, or its --help."""
     ros.answer_help("simulator", SUMMARY, SimulatorConfig, args)
     ros.ensure_localhost_discovery()
     ros.run_node(SimulatorNode, args)

@@ -33,6 +33,7 @@ class CommandRefused(ValueError):
 
 
 class TopicCommands:
+    """The robot's joint targets, folded from ros2_control's topic-based commands."""
     def __init__(self, joint_names: Sequence[str]) -> None:
         self.joint_names = list(joint_names)
         self.index = {name: i for i, name in enumerate(self.joint_names)}

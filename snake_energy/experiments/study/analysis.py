@@ -41,6 +41,7 @@ def typical_delta_max(table: dict[tuple[str, int, float], float], gait: str, n: 
 
 
 def paper_matches(table: dict, gaits=("lateral_undulation", "eel_like"), ns=(5, 10, 20)) -> int:
+    """How many of the paper's delta_max values the table reproduces."""
     return sum(typical_delta_max(table, g, n) == PAPER_DELTA_MAX[(g, n)] for g in gaits for n in ns)
 
 
@@ -55,6 +56,7 @@ class Check:
 
     @property
     def passed(self) -> bool:
+        """Whether every series of the check holds."""
         return self.total > 0 and self.holding == self.total
 
 
@@ -70,6 +72,7 @@ def _monotone_violation(points: list[tuple[float, float]], increasing: bool, flo
 
 
 def monotone(rows: list[dict], by: tuple[str, ...], x: str, y: str, increasing: bool, statement: str) -> Check:
+    """Whether y is monotone in x in every family of rows grouped by ``by``."""
     families = {k: v for k, v in group(rows, by, x, y).items() if len(v) > 1}
     bad = {k: _monotone_violation(v, increasing, ABS_TOL.get(y, 0.0)) for k, v in families.items()}
     holding = sum(1 for v in bad.values() if v == 0.0)
@@ -97,6 +100,7 @@ def _peaks(points: list[tuple[float, float]], floor: float = 0.0) -> int:
 
 
 def unimodal(rows: list[dict], by: tuple[str, ...], x: str, y: str, statement: str) -> Check:
+    """Whether y has a single maximum in x in every family of rows grouped by ``by``."""
     families = {k: v for k, v in group(rows, by, x, y).items() if len(v) > 2}
     peaks = {k: _peaks(v, ABS_TOL.get(y, 0.0)) for k, v in families.items()}
     holding = sum(1 for p in peaks.values() if p == 1)
@@ -111,6 +115,7 @@ def unimodal(rows: list[dict], by: tuple[str, ...], x: str, y: str, statement: s
 
 @dataclass
 class PropertyResult:
+    """One of the paper's Properties 1-6 and the checks behind it."""
     name: str
     text: str
     checks: list[Check]
@@ -122,10 +127,12 @@ class PropertyResult:
 
     @property
     def passed(self) -> bool:
+        """Whether every computed check holds."""
         return bool(self.computed) and all(c.passed for c in self.computed)
 
     @property
     def verdict(self) -> str:
+        """PASS, FAIL or not computed."""
         return "not computed" if not self.computed else "PASS" if self.passed else "FAIL"
 
 

@@ -27,6 +27,7 @@ class GridError(ValueError):
 
 @dataclass(frozen=True)
 class Case:
+    """One swim of a study: robot, gait, distance, current and start."""
     study: str  # the figure (fig2 .. fig7, custom)
     n: int
     gait: str
@@ -47,6 +48,7 @@ class Case:
     start_heading: float = 0.0
 
     def as_dict(self) -> dict:
+        """The case as a CSV row's columns."""
         return asdict(self)
 
 
@@ -73,6 +75,7 @@ FIGURES = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 
 
 def study_cases(name: str, custom: Path | None = None) -> list[Case]:
+    """The swims of study ``name`` (a figure, all, or the custom grid file)."""
     if name == "all":
         return [c for f in FIGURES for c in figure_cases(f)]
     if name == "custom":
@@ -112,6 +115,7 @@ def custom_cases(path: Path) -> list[Case]:
 
 
 def validate(c: Case) -> None:
+    """GridError naming the first impossible value of case ``c``."""
     for key in ("alpha", "omega", "delta", "gamma", "distance", "current_x", "current_y", "start_x", "start_y",
                 "start_heading"):
         value = getattr(c, key)

@@ -20,6 +20,7 @@ GAIT_TITLES = {"lateral_undulation": "lateral undulation", "eel_like": "eel-like
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
+    """The rows as one CSV (columns in order of first appearance)."""
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
@@ -76,6 +77,7 @@ def _fmt(v: float) -> str:
 
 
 def delta_max_section(rows: list[dict]) -> list[str]:
+    """The report's delta_max table beside the paper's."""
     base = [r for r in rows if r["study"] in ("fig2", "fig3") and r.get("variant", "baseline") == "baseline"]
     if not base:
         return []
@@ -95,6 +97,7 @@ def delta_max_section(rows: list[dict]) -> list[str]:
 
 
 def properties_section(rows: list[dict]) -> list[str]:
+    """The report's section on Properties 1-6."""
     out = ["## The paper's Properties 1-6, checked on these data", "",
            f"A series counts as monotone when no step goes against the stated direction by more than "
            f"{0.1:g} % (solver noise).", ""]
@@ -112,6 +115,7 @@ def properties_section(rows: list[dict]) -> list[str]:
 
 
 def variants_section(rows: list[dict]) -> list[str]:
+    """The report's section on the readings of the paper (the variant swims)."""
     base = [r for r in rows if r["study"] in ("fig2", "fig3") and r.get("variant", "baseline") == "baseline"
             and r["omega"] in VARIANT_OMEGAS and r["delta"] <= VARIANT_MAX_DELTA]
     if not base:
@@ -147,6 +151,7 @@ def variants_section(rows: list[dict]) -> list[str]:
 
 
 def write_report(rows: list[dict], out: Path, title: str, meta: dict) -> Path:
+    """report.md for the rows, with the run's engine, method, tolerance and wall time."""
     lines = [f"# {title}", "",
              f"{len(rows)} swims ({sum(1 for r in rows if r.get('reached'))} reached the distance), "
              f"engine {meta.get('engine')} ({meta.get('method', 'Radau')}), tolerance {meta.get('rtol')}, "

@@ -72,6 +72,7 @@ class Watcher:
         self.executor.add_node(self.node)
 
     def on_raw(self, error_type, topic: str, decode, handle, data: bytes) -> None:
+        """A raw message decoded with ``decode`` and handed to ``handle``; logged and dropped if it is garbage."""
         try:
             value = decode(data)
         except error_type as exc:
@@ -80,28 +81,35 @@ class Watcher:
         handle(value)
 
     def on_energy(self, name: str, value: float) -> None:
+        """An energy figure from the monitor."""
         self.progress.on_energy(name, value, time.monotonic())
 
     def on_pose_stamp(self, stamp_ns: int) -> None:
+        """A pose's stamp: the swim's simulation time."""
         self.progress.on_sim_time(stamp_seconds(stamp_ns))
 
     def on_odometry_stamp(self, stamp_ns: int) -> None:
+        """An odometry's stamp: the loop's last one, for the monitor's catch-up."""
         self.progress.on_odometry(stamp_seconds(stamp_ns))
 
     def on_diagnostics(self, msg) -> None:
 
+        """A /diagnostics array: each status to the progress."""
         for st in msg.status:
             self.progress.on_status(st.name, st.level == DiagnosticStatus.ERROR, st.message,
                                     {kv.key: kv.value for kv in st.values})
 
     def on_guidance(self, msg) -> None:
+        """The guidance's status, at its stamp."""
         for st in msg.status:
             self.progress.on_guidance({kv.key: kv.value for kv in st.values}, stamp_seconds(msg.header.stamp))
 
     def spin(self, seconds: float = 0.05) -> None:
+        """Serve the watcher's subscriptions for at most ``seconds``."""
         self.executor.spin_once(timeout_sec=seconds)
 
     def check_children(self, during: str) -> None:
+        """LaunchError naming the children that died ``during`` a phase of the swim."""
         dead = self.children.dead()
         if dead:
             what = "; ".join(f"{k} {exit_description(self.children.procs[k].returncode)}" for k in dead)
@@ -192,11 +200,13 @@ class Watcher:
 
     def close(self) -> None:
 
+        """Leave ROS: the node and its context."""
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
 
 def watch(plan: SwimPlan, children: Children, observers=()) -> dict:
+    """Follow the swim to its end and return its summary (the watcher joins the swim's domain)."""
     watcher = Watcher(plan, children, observers)
     try:
         return watcher.run(quiet=plan.json)

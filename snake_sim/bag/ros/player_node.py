@@ -42,6 +42,7 @@ WRITER_DEPTH = 2000
 
 
 def parse_args(argv: list[str], prog: str = "player") -> argparse.Namespace:
+    """The player's arguments (``ros2 bag play``'s)."""
     parser = argparse.ArgumentParser(prog=prog, formatter_class=DefaultsHelpFormatter,
                                      description="Play a rosbag2 MCAP bag back onto ROS 2 topics.")
     parser.add_argument("bag", help="bag directory (or .mcap file)")
@@ -218,6 +219,7 @@ def playable_topics(bag: BagReader, wanted: list[str] | None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``player`` / ``snake-bag play``: the exit code."""
     own, ros_args = ros.split_ros_args(sys.argv if argv is None else argv)
     args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "player")
     ros.ensure_localhost_discovery()

@@ -88,11 +88,13 @@ class RecorderNode(Node):
             self.create_timer(1.0, self.discover, clock=wall)
 
     def selected(self, topic: str) -> bool:
+        """Whether ``topic`` is to be recorded (the topic list, --all, the regexes)."""
         if topic in self.exclude_topics or (self.exclude and self.exclude.fullmatch(topic)):
             return False
         return self.record_all or topic in self.wanted or bool(self.regex and self.regex.fullmatch(topic))
 
     def discover(self) -> None:
+        """Subscribe to the selected topics the graph shows and this recorder does not have yet."""
         if time.monotonic() - self.started > 3.0 and self.fast_timer is not None:
             self.fast_timer.cancel()
             self.fast_timer = None
@@ -158,6 +160,7 @@ class RecorderNode(Node):
         return self.on_handed
 
     def on_handed(self, topic: str, data: bytes) -> None:
+        """A message a node of this process handed over as published."""
         if topic not in self.subscriptions_by_topic:
             if not self.selected(topic):
                 return
@@ -169,6 +172,7 @@ class RecorderNode(Node):
 
     def on_message(self, topic: str, data: bytes, log_time: int | None = None,
                    publish_time: int | None = None) -> None:
+        """Write one message (log time: now, unless given); a write error stops the recording."""
         if self.write_error is not None:
             return
         if log_time is None:  # rclpy's clock builds two objects per call; the wall clock is what it reads
@@ -182,6 +186,7 @@ class RecorderNode(Node):
 
 
 def parse_args(argv: list[str], prog: str = "recorder") -> argparse.Namespace:
+    """The recorder's arguments (``ros2 bag record``'s)."""
     parser = argparse.ArgumentParser(prog=prog, formatter_class=DefaultsHelpFormatter,
                                      description="Record ROS 2 topics to a rosbag2 MCAP bag.")
     parser.add_argument("-o", "--output", required=True, help="bag directory to create")
@@ -267,6 +272,7 @@ def drain(node: RecorderNode, take: Callable[[], int]) -> None:
 
 
 def polled(node: RecorderNode) -> Callable[[], int]:
+    """A drain step for a recorder that takes its messages itself (poll)."""
     def take() -> int:
         taken = node.poll()
         if not taken:
@@ -277,6 +283,7 @@ def polled(node: RecorderNode) -> Callable[[], int]:
 
 
 def by_executor(executor, node: RecorderNode) -> Callable[[], int]:
+    """A drain step for a recorder whose messages come through ``executor``."""
     def take() -> int:
         before = node.received
         executor.spin_once(timeout_sec=0.05)
@@ -303,6 +310,7 @@ def finish(writer: BagWriter | BagWriterProcess, node: RecorderNode) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``recorder`` / ``snake-bag record``: the exit code (3: the bag could not be written)."""
     argv = list(sys.argv if argv is None else argv)
     own = rclpy.utilities.remove_ros_args(argv)
     args = parse_args(own[1:], prog=own[0] if own and own[0].startswith("snake-bag") else "recorder")
