@@ -59,7 +59,7 @@ LIMITS = {
 }
 
 
-# rk4 refuses stops and the lag (test_joint_limits), so it meets the motor's limits only.
+# rk4 refuses stops and the lag (test_servo), so it meets the motor's limits only.
 CASES = [(integrator, limits) for integrator in ("rk4", "rosenbrock") for limits in LIMITS
          if integrator == "rosenbrock" or not (LIMITS[limits][1] or "angle_limit" in LIMITS[limits][0])]
 

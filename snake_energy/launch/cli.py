@@ -159,7 +159,7 @@ def signals_deferred() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
-AGREEMENT = 1e-6  # relative: the monitor and the analysis do the same sums on the same messages (test_bags: 1e-9)
+AGREEMENT = 1e-6  # relative: the monitor and the analysis do the same sums on the same messages (test_snake_bag: 1e-9)
 
 
 def disagreements(summary: dict, analysis: dict) -> str:

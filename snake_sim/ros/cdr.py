@@ -9,7 +9,7 @@ functions read and write. The wire is unchanged: any ROS 2 node, recorder or bag
 ordinary messages.
 
 The format is OMG XCDR1 plain CDR as Fast DDS writes it (checked byte for byte against its bytes in
-test_cdr, and live in test_ros_interfaces): a 4-byte encapsulation header (00 01 = little endian, 00 00 = big),
+test_cdr, and live in test_simulator_node): a 4-byte encapsulation header (00 01 = little endian, 00 00 = big),
 then the fields, each aligned to its own size counted from the end of that header; a sequence is a
 uint32 count and its elements, an empty double sequence has no alignment padding, a string is a
 uint32 length including the terminating NUL. Nothing here imports rclpy (the encoders use the

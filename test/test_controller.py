@@ -1,3 +1,5 @@
+"""The gait (eq. 19), the PD law (eq. 20) and the GaitController that combines them."""
+
 import math
 
 import numpy as np

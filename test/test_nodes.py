@@ -1,3 +1,5 @@
+"""The node executables on a private domain: lockstep against the ROS-free engine, composed, rehearsals, parameters."""
+
 import math
 import subprocess
 import sys

@@ -1,3 +1,5 @@
+"""The energy measures (eqs. 22-24) and the streaming EnergyBook the monitor and the bag analysis share."""
+
 import math
 
 import numpy as np
