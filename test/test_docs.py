@@ -71,3 +71,24 @@ def test_the_readme_has_exactly_two_commands():
     assert commands == ["bash scripts/main.sh", "bash scripts/test.sh"]
     ci = (README.parent / ".ci" / "run").read_text()
     assert "bash scripts/test.sh" in ci
+
+
+def module_table(text: str) -> dict[str, set[str]]:
+    """docs/architecture.md's folder -> modules table."""
+    rows = re.findall(r"^\| `([a-z_/]+)/` \| ([a-z_, ]+) \|$", text, flags=re.M)
+    return {folder: {m.strip() for m in modules.split(",")} for folder, modules in rows}
+
+
+def test_the_architecture_doc_lists_every_module_by_its_folder():
+    root = Path(__file__).resolve().parents[1]
+    tree = {}
+    for package in ("snake_sim", "snake_control", "snake_energy"):
+        for folder in sorted({p.parent for p in (root / package).rglob("*.py")}):
+            modules = {p.stem for p in folder.glob("*.py")} - {"__init__", "__main__"}
+            tree[folder.relative_to(root).as_posix()] = modules
+    assert module_table((root / "docs" / "architecture.md").read_text()) == tree
+
+
+def test_the_module_table_check_sees_a_missing_module():
+    table = module_table("| folder | modules |\n| --- | --- |\n| `snake_sim/engine/` | bus, plant |\n")
+    assert table == {"snake_sim/engine": {"bus", "plant"}}
