@@ -99,9 +99,14 @@ def parameters(config_class: type) -> Iterator[tuple[dataclasses.Field, ParamInf
 
 
 def check_ranges(config: Any) -> None:
-    """ValueError naming the first field of ``config`` whose value is out of its declared range."""
+    """ValueError naming the first field of ``config`` whose value is out of its declared range, or not a
+    whole number where the field is declared ``int``."""
     for f, info in parameters(type(config)):
-        info.check(f.name, getattr(config, f.name))
+        value = getattr(config, f.name)
+        if f.type in ("int", int) and (isinstance(value, bool) or not isinstance(value, int)):
+            unit = f" of {info.unit}" if info.unit else ""
+            raise ValueError(f"{f.name} must be a whole number{unit}, got {value!r}")
+        info.check(f.name, value)
 
 
 def runtime_names(config_class: type) -> tuple[str, ...]:

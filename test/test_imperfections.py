@@ -41,7 +41,7 @@ def test_encoders_count_whole_steps_and_the_same_seed_draws_the_same_noise():
 @pytest.mark.parametrize("field, value, message", [
     ("angle_noise", -1.0, "angle_noise must be >= 0"),
     ("state_latency", 2.5, "state_latency must be a whole number of periods"),
-    ("command_loss", 1.0, "command_loss must be a probability"),
+    ("command_loss", 1.0, "command_loss must be 0 to 0.99"),  # the one declaration SimulatorConfig shares
 ])
 def test_impossible_imperfections_are_refused(field, value, message):
     with pytest.raises(ValueError, match=message):

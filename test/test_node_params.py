@@ -9,10 +9,12 @@ import pytest
 from snake_control.controller_config import ControllerConfig
 from snake_control.guidance_config import GuidanceConfig
 from snake_energy.monitor_config import MonitorConfig
+from snake_sim.engine.imperfections import Imperfections
+from snake_sim.engine.rules import SessionRules
 from snake_sim.engine.simulator_config import SimulatorConfig
 from snake_sim.node_params import ParamInfo, check_ranges, help_text, parameters, runtime_names
 
-CONFIGS = (SimulatorConfig, ControllerConfig, MonitorConfig, GuidanceConfig)
+CONFIGS = (SimulatorConfig, ControllerConfig, MonitorConfig, GuidanceConfig, SessionRules, Imperfections)
 
 
 @pytest.mark.parametrize("config", CONFIGS)

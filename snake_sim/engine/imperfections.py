@@ -13,42 +13,42 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from snake_sim.node_params import check_ranges, param
+
 Array = np.ndarray
+MAX_DELAY_PERIODS = 1000  # a second at 1 kHz: more is no bus, and the simulator remembers that much
 
 
 @dataclass(frozen=True)
 class Imperfections:
-    """The seeded imperfections of the joint modules and their bus (all off by default)."""
-    encoder_resolution: float = 0.0  # rad per count; 0: exact angles
-    angle_noise: float = 0.0  # rad, standard deviation
-    rate_noise: float = 0.0  # rad/s, standard deviation
-    state_latency: int = 0  # control periods between a state and its publication
-    state_jitter: int = 0  # up to this many periods more, uniformly
-    state_loss: float = 0.0  # probability that a state is never published
-    command_latency: int = 0  # control periods between a command's arrival and its effect
-    command_jitter: int = 0
-    command_loss: float = 0.0  # probability that a command is dropped
-    seed: int = 0
+    """The seeded imperfections of the joint modules and their bus (all off by default). Declared once:
+    the simulator's parameters reuse these declarations."""
+
+    encoder_resolution: float = param(0.0, "imperfection: joint angle per encoder count; 0: exact", "rad", low=0)
+    angle_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint angles (std)", "rad", low=0)
+    rate_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint rates (std)", "rad/s",
+                              low=0)
+    state_latency: int = param(0, "imperfection: periods between a state and its publication", "periods",
+                               low=0, high=MAX_DELAY_PERIODS)
+    state_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
+                              low=0, high=MAX_DELAY_PERIODS)
+    state_loss: float = param(0.0, "imperfection: probability that a state is never published", low=0,
+                              high=0.99)
+    command_latency: int = param(0, "imperfection: periods between a command's arrival and its effect",
+                                 "periods", low=0, high=MAX_DELAY_PERIODS)
+    command_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
+                                low=0, high=MAX_DELAY_PERIODS)
+    command_loss: float = param(0.0, "imperfection: probability that a command is dropped", low=0,
+                                high=0.99)
+    seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
 
     def __post_init__(self) -> None:
-        for name in ("encoder_resolution", "angle_noise", "rate_noise"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0, got {value}")
-        for name in ("state_latency", "state_jitter", "command_latency", "command_jitter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or not 0 <= value <= MAX_DELAY_PERIODS:
-                raise ValueError(f"{name} must be a whole number of periods from 0 to {MAX_DELAY_PERIODS}, got {value}")
-        for name in ("state_loss", "command_loss"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0 <= value < 1):
-                raise ValueError(f"{name} must be a probability in [0, 1), got {value}")
+        check_ranges(self)
 
     @property
     def measuring(self) -> bool:
@@ -76,8 +76,6 @@ class Imperfections:
         states, commands = np.random.SeedSequence(self.seed).spawn(2)
         return np.random.default_rng(states), np.random.default_rng(commands)
 
-
-MAX_DELAY_PERIODS = 1000  # a second at 1 kHz: more is no bus, and the simulator remembers that much
 
 
 class DelayLine:

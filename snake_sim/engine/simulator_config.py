@@ -15,7 +15,7 @@ import numpy as np
 
 from snake_sim import defaults
 from snake_sim.engine.bus import Bus
-from snake_sim.engine.imperfections import MAX_DELAY_PERIODS, DelayLine, Imperfections, StateChannel
+from snake_sim.engine.imperfections import DelayLine, Imperfections, StateChannel
 from snake_sim.engine.rules import SessionRules
 from snake_sim.engine.session import Event, SimulationSession
 from snake_sim.node_params import check_ranges, param, runtime_names, same_as
@@ -70,25 +70,18 @@ class SimulatorConfig:
                                          "block declares for every joint", choices=COMMAND_INTERFACES)
     velocity_gain: float = param(defaults.KD, "topic_based: the joint module's velocity loop gain kv for velocity "
                                  "commands", "N m s/rad", low=0, low_open=True)
-    encoder_resolution: float = param(0.0, "imperfection: joint angle per encoder count; 0: exact", "rad", low=0)
-    angle_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint angles (std)", "rad", low=0)
-    rate_noise: float = param(0.0, "imperfection: Gaussian noise on the published joint rates (std)", "rad/s",
-                              low=0)
-    state_latency: int = param(0, "imperfection: periods between a state and its publication", "periods",
-                               low=0, high=MAX_DELAY_PERIODS)
-    state_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
-                              low=0, high=MAX_DELAY_PERIODS)
-    state_loss: float = param(0.0, "imperfection: probability that a state is never published", low=0,
-                              high=0.99)
-    command_latency: int = param(0, "imperfection: periods between a command's arrival and its effect",
-                                 "periods", low=0, high=MAX_DELAY_PERIODS)
-    command_jitter: int = param(0, "imperfection: up to this many periods more, uniformly", "periods",
-                                low=0, high=MAX_DELAY_PERIODS)
-    command_loss: float = param(0.0, "imperfection: probability that a command is dropped", low=0,
-                                high=0.99)
+    encoder_resolution: float = same_as(Imperfections, "encoder_resolution")
+    angle_noise: float = same_as(Imperfections, "angle_noise")
+    rate_noise: float = same_as(Imperfections, "rate_noise")
+    state_latency: int = same_as(Imperfections, "state_latency")
+    state_jitter: int = same_as(Imperfections, "state_jitter")
+    state_loss: float = same_as(Imperfections, "state_loss")
+    command_latency: int = same_as(Imperfections, "command_latency")
+    command_jitter: int = same_as(Imperfections, "command_jitter")
+    command_loss: float = same_as(Imperfections, "command_loss")
     actuator_lag: float = param(0.0, "imperfection: time constant of the motors' first-order lag behind the "
                                 "servo's demand; 0: none (rosenbrock only)", "s", low=0, high=1.0)
-    imperfection_seed: int = param(0, "seed of the imperfections' random draws (the same seed, the same run)")
+    imperfection_seed: int = same_as(Imperfections, "seed")
     start_paused: bool = same_as(SessionRules, "start_paused")
     allow_reset: bool = param(True, "answer ~/reset; swim turns it off, since a swim's energy and distance come "
                               "from one run", runtime=True)
