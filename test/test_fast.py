@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from support.oracles import NumpyFixedStep
 
 from snake_sim.physics import fast
 from snake_sim.physics.fixed_step import FixedStepIntegrator
@@ -85,8 +86,8 @@ def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, 
     applied = rng.normal(size=joints) * 0.2
     kwargs = dict(integrator=integrator, mode=mode, substeps=13 if mode == "impedance" else 2, actuator_lag=lag)
     dt = 1e-3 if mode == "impedance" else 5e-5
-    compiled = FixedStepIntegrator(model, engine="compiled", **kwargs).step(x, dt, cmd, anchor, applied)
-    reference = FixedStepIntegrator(model, engine="numpy", **kwargs).step(x, dt, cmd, anchor, applied)
+    compiled = FixedStepIntegrator(model, **kwargs).step(x, dt, cmd, anchor, applied)
+    reference = NumpyFixedStep(model, **kwargs).step(x, dt, cmd, anchor, applied)
     np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(compiled.effort, reference.effort, rtol=1e-12, atol=1e-11)
     assert compiled.work == pytest.approx(reference.work, rel=1e-11, abs=1e-15)
@@ -94,7 +95,7 @@ def test_compiled_period_equals_the_numpy_reference(integrator, mode, anchored, 
     if "effort_limit" in fields:
         assert np.all(np.abs(compiled.effort) <= robot.effort_limit)
     if fields or lag:  # the random command meets each feature: it acts within the period
-        free = FixedStepIntegrator(SnakeModel(free_robot), engine="compiled", **{**kwargs, "actuator_lag": 0.0})
+        free = FixedStepIntegrator(SnakeModel(free_robot), **{**kwargs, "actuator_lag": 0.0})
         assert np.max(np.abs(free.step(x, dt, cmd, anchor, applied).x - compiled.x)) > 1e-9
 
 
